@@ -1,0 +1,25 @@
+"""Shared helpers: typed errors, shape checks and seeding."""
+
+from __future__ import annotations
+
+from evo_toolkit.utils.checks import check_same_device, check_shape, checks_enabled
+from evo_toolkit.utils.errors import (
+    CheckpointError,
+    DataFormatError,
+    EventFormatError,
+    EvoToolkitError,
+    ShapeError,
+)
+from evo_toolkit.utils.seeding import make_generator
+
+__all__ = [
+    "CheckpointError",
+    "DataFormatError",
+    "EventFormatError",
+    "EvoToolkitError",
+    "ShapeError",
+    "check_same_device",
+    "check_shape",
+    "checks_enabled",
+    "make_generator",
+]
