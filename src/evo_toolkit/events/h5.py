@@ -467,6 +467,8 @@ def read_events(
         if len(reader) == 0:
             h, w = reader.sensor_size
             return Events.empty(h, w, coord_dtype=torch.int32)
+        if t_start_us is None and t_end_us is None:
+            return reader.read_all()
         t0 = reader.t_start_us if t_start_us is None else int(t_start_us)
         t1 = reader.t_end_us + 1 if t_end_us is None else int(t_end_us)
         if t1 < t0:
