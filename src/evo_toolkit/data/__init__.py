@@ -1,0 +1,1 @@
+"""Datasets, datamodules, augmentation, evaluation protocols."""

@@ -1,0 +1,1 @@
+"""Torch datasets yielding the common sample dict (see evo_toolkit.data)."""
