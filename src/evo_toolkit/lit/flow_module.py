@@ -1,0 +1,200 @@
+"""``FlowModule``: trains and evaluates an event-based optical-flow backbone (E-RAFT or EV-FlowNet).
+
+Training follows E-RAFT / RAFT: AdamW, a one-cycle learning-rate schedule with linear annealing
+(``pct_start=0.05``, ``cycle_momentum=False``), the exponentially weighted sequence loss over the
+refinement iterations (``gamma=0.8``, masked by flow validity and ``max_flow``), and gradient clipping
+through the Trainer (``gradient_clip_val: 1.0`` in the recipes). EV-FlowNet is trained with its
+multi-scale loss. Validation and test report AEE and the N-px accuracies over valid pixels, and log
+flow colour images (standard colour wheel) to whatever logger the Trainer has.
+
+The backbone is injected (``class_path``/``init_args`` in the recipe), so the same module trains the
+full E-RAFT on a GPU and ``eraft-small`` on a CPU.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import lightning as L
+import torch
+from torch import nn
+
+from evo_toolkit.flow import ERAFT, EVFlowNet
+from evo_toolkit.flow.losses import MultiScaleFlowLoss, SequenceLoss
+from evo_toolkit.lit.logging import log_images
+from evo_toolkit.metrics import EndPointError, NPixelAccuracy
+from evo_toolkit.viz import flow_to_color
+
+__all__ = ["FlowModule", "predict_flow"]
+
+
+def predict_flow(
+    backbone: nn.Module, batch: dict[str, Any], iters: int | None = None, flow_init: torch.Tensor | None = None
+) -> tuple[list[torch.Tensor], torch.Tensor | None]:
+    """Run a flow backbone on a batch of samples.
+
+    Args:
+        backbone: :class:`~evo_toolkit.flow.ERAFT` (reads ``voxel_t0``, ``voxel_t1``) or
+            :class:`~evo_toolkit.flow.EVFlowNet` (reads ``histogram`` — 2-channel per-polarity counts
+            of the flow window — or, if absent, ``voxel_t1``; see ``in_channels``).
+        batch: collated sample dict.
+        iters: refinement iterations (E-RAFT only; ``None`` = the model's default).
+        flow_init: optional 1/8-resolution warm start (E-RAFT only).
+
+    Returns:
+        ``(predictions, flow_low)``: full-resolution flows ``(B, 2, H, W)`` (last = final estimate; for
+        EV-FlowNet the multi-scale outputs, coarse to fine) and the 1/8-resolution flow (``None`` for
+        EV-FlowNet).
+    """
+    if isinstance(backbone, ERAFT):
+        kwargs: dict[str, Any] = {"flow_init": flow_init}
+        if iters is not None:
+            kwargs["iters"] = iters
+        flow_low, preds = backbone(batch["voxel_t0"], batch["voxel_t1"], **kwargs)
+        return list(preds), flow_low
+    if isinstance(backbone, EVFlowNet):
+        x = batch["histogram"] if "histogram" in batch else batch["voxel_t1"]
+        return list(backbone(x)), None
+    raise TypeError(f"predict_flow: unsupported backbone {type(backbone).__name__} (ERAFT or EVFlowNet)")
+
+
+class FlowModule(L.LightningModule):
+    """Lightning wrapper for flow training / evaluation.
+
+    Args:
+        backbone: the flow network (``ERAFT`` or ``EVFlowNet``).
+        loss: training loss; default ``SequenceLoss(gamma=0.8)`` for E-RAFT and
+            ``MultiScaleFlowLoss()`` for EV-FlowNet.
+        iters: refinement iterations in training (E-RAFT); ``val_iters`` in validation/test
+            (default: the same).
+        lr: peak learning rate of the one-cycle schedule (E-RAFT retraining note: 1e-4 to 2e-4).
+        weight_decay: AdamW weight decay (RAFT: 1e-4 / 1e-5).
+        adam_eps: AdamW epsilon (RAFT: 1e-8).
+        scheduler: ``"onecycle"`` (RAFT's) or ``"constant"``.
+        pct_start: fraction of steps spent warming up (RAFT: 0.05).
+        image_log_every_n_epochs: log flow colour images for the first validation batch every N epochs
+            (0 disables).
+        max_logged_images: images per logging call.
+
+    Batch keys: ``voxel_t0``, ``voxel_t1`` (or ``histogram``), ``flow``, ``flow_valid``.
+    Logged: ``train/loss``, ``train/epe``, ``val/epe``, ``val/1pe_acc`` ... (``{stage}/epe``,
+    ``{stage}/acc_{n}px``).
+    """
+
+    def __init__(
+        self,
+        backbone: nn.Module,
+        loss: nn.Module | None = None,
+        iters: int = 12,
+        val_iters: int | None = None,
+        lr: float = 2e-4,
+        weight_decay: float = 1e-5,
+        adam_eps: float = 1e-8,
+        scheduler: Literal["onecycle", "constant"] = "onecycle",
+        pct_start: float = 0.05,
+        image_log_every_n_epochs: int = 1,
+        max_logged_images: int = 4,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters(ignore=["backbone", "loss"])
+        self.backbone = backbone
+        if loss is None:
+            loss = MultiScaleFlowLoss() if isinstance(backbone, EVFlowNet) else SequenceLoss(gamma=0.8)
+        self.loss = loss
+        self.iters = iters
+        self.val_iters = val_iters if val_iters is not None else iters
+        self.metrics = nn.ModuleDict(
+            {
+                stage: nn.ModuleDict({"epe": EndPointError(), "acc": NPixelAccuracy(thresholds=(1, 3, 5))})
+                for stage in ("train", "val", "test")
+            }
+        )
+
+    def forward(self, batch: dict[str, Any], iters: int | None = None) -> list[torch.Tensor]:
+        """Flow predictions for a batch (list, last = final)."""
+        return predict_flow(self.backbone, batch, iters=iters if iters is not None else self.val_iters)[0]
+
+    # ------------------------------------------------------------------------------------ steps
+    def _loss(self, preds: list[torch.Tensor], batch: dict[str, Any]) -> torch.Tensor:
+        return self.loss(preds, batch["flow"], batch["flow_valid"])
+
+    def _update_metrics(self, stage: str, pred: torch.Tensor, batch: dict[str, Any]) -> None:
+        m = self.metrics[stage]
+        m["epe"].update(pred.detach().float(), batch["flow"], batch["flow_valid"])
+        m["acc"].update(pred.detach().float(), batch["flow"], batch["flow_valid"])
+
+    def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        preds, _ = predict_flow(self.backbone, batch, iters=self.iters)
+        loss = self._loss(preds, batch)
+        bs = batch["flow"].shape[0]
+        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=bs)
+        self.metrics["train"]["epe"](preds[-1].detach().float(), batch["flow"], batch["flow_valid"])
+        self.log("train/epe", self.metrics["train"]["epe"], on_step=True, on_epoch=True, batch_size=bs)
+        return loss
+
+    def _eval_step(self, stage: str, batch: dict[str, Any], batch_idx: int) -> None:
+        preds, _ = predict_flow(self.backbone, batch, iters=self.val_iters)
+        bs = batch["flow"].shape[0]
+        self.log(f"{stage}/loss", self._loss(preds, batch), on_epoch=True, batch_size=bs)
+        self._update_metrics(stage, preds[-1], batch)
+        self.log(f"{stage}/epe", self.metrics[stage]["epe"], on_epoch=True, batch_size=bs, prog_bar=True)
+        if stage == "val" and batch_idx == 0:
+            self._maybe_log_images(preds[-1], batch)
+
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        self._eval_step("val", batch, batch_idx)
+
+    def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        self._eval_step("test", batch, batch_idx)
+
+    def _epoch_end(self, stage: str) -> None:
+        acc = self.metrics[stage]["acc"]
+        values = acc.compute()
+        self.log_dict({f"{stage}/{k}": v for k, v in values.items()})
+        acc.reset()
+
+    def on_validation_epoch_end(self) -> None:
+        self._epoch_end("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._epoch_end("test")
+
+    def predict_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        preds, _ = predict_flow(self.backbone, batch, iters=self.val_iters)
+        return {"flow": preds[-1]}
+
+    # -------------------------------------------------------------------------------- images
+    def _maybe_log_images(self, pred: torch.Tensor, batch: dict[str, Any]) -> None:
+        every = self.hparams.image_log_every_n_epochs
+        if not every or self.current_epoch % every or self.logger is None or self.trainer.sanity_checking:
+            return
+        k = min(self.hparams.max_logged_images, pred.shape[0])
+        gt = batch["flow"][:k].float()
+        valid = batch["flow_valid"][:k]
+        max_flow = torch.linalg.vector_norm(gt, dim=1)[valid].max() if valid.any() else None
+        max_flow_px = float(max_flow) if max_flow is not None and max_flow > 0 else None
+        pred_img = flow_to_color(pred[:k].detach().float(), max_flow_px=max_flow_px)
+        gt_img = flow_to_color(gt * valid[:, None], max_flow_px=max_flow_px)
+        rows = torch.cat([gt_img, pred_img], dim=-1)  # (k, 3, H, 2W): ground truth | prediction
+        log_images(self.logger, "val/flow_gt_vs_pred", list(rows), step=self.global_step)
+
+    # ----------------------------------------------------------------------------- optimiser
+    def configure_optimizers(self) -> Any:
+        opt = torch.optim.AdamW(
+            (p for p in self.parameters() if p.requires_grad),
+            lr=self.hparams.lr,
+            weight_decay=self.hparams.weight_decay,
+            eps=self.hparams.adam_eps,
+        )
+        if self.hparams.scheduler == "constant":
+            return opt
+        total = int(self.trainer.estimated_stepping_batches)
+        sched = torch.optim.lr_scheduler.OneCycleLR(
+            opt,
+            max_lr=self.hparams.lr,
+            total_steps=max(total, 1) + 100,
+            pct_start=self.hparams.pct_start,
+            cycle_momentum=False,
+            anneal_strategy="linear",
+        )
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
