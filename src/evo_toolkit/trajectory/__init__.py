@@ -1,0 +1,40 @@
+"""Trajectories: container, integration, timestamp association, Umeyama alignment and TUM/KITTI I/O.
+
+:class:`Trajectory` holds int64 µs timestamps and float64 ``T_world_cam`` poses; alignment
+(SE(3)/Sim(3)/scale/origin) always returns new objects.
+"""
+
+from __future__ import annotations
+
+from evo_toolkit.trajectory.align import (
+    AlignmentError,
+    AlignmentMode,
+    SimilarityTransform,
+    align_poses,
+    align_trajectory,
+    umeyama_alignment,
+)
+from evo_toolkit.trajectory.associate import AssociationError, associate, matching_time_indices
+from evo_toolkit.trajectory.integrate import integrate, relative_motions
+from evo_toolkit.trajectory.io import read_kitti, read_kitti_poses, read_tum, write_kitti, write_tum
+from evo_toolkit.trajectory.trajectory import Trajectory
+
+__all__ = [
+    "AlignmentError",
+    "AlignmentMode",
+    "AssociationError",
+    "SimilarityTransform",
+    "Trajectory",
+    "align_poses",
+    "align_trajectory",
+    "associate",
+    "integrate",
+    "matching_time_indices",
+    "read_kitti",
+    "read_kitti_poses",
+    "read_tum",
+    "relative_motions",
+    "umeyama_alignment",
+    "write_kitti",
+    "write_tum",
+]
