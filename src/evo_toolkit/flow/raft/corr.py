@@ -1,0 +1,228 @@
+"""All-pairs correlation pyramid and windowed lookup (RAFT, Teed & Deng, ECCV 2020).
+
+The correlation of every 1/8-resolution feature vector of the first map with every vector of the second
+map is stored as a 4D volume and average-pooled over the second map's dimensions into ``num_levels``
+levels. At each refinement step a ``(2r+1) x (2r+1)`` window around the current correspondence is
+bilinearly sampled from every level.
+
+Two lookup implementations give the same values (to float rounding):
+
+* ``"grid_sample"``: the reference formulation, ``F.grid_sample(align_corners=True)`` with zero padding
+  on each level, one sample (four reads) per window cell.
+* ``"gather"``: all window cells of one query share the same sub-pixel fraction, so this path gathers the
+  integer ``(2r+2) x (2r+2)`` patch once and interpolates it separably (zero outside the map, as zero
+  padding). This is the default.
+
+Window ordering follows the reference: output channel ``level * (2r+1)**2 + i * (2r+1) + j`` holds the
+sample at ``(x + i - r, y + j - r)``, i.e. the *first* window index offsets x (the reference builds the
+offsets with ij-indexed ``meshgrid(dy, dx)`` and adds them to (x, y)). The first motion-encoder
+convolution's weights depend on this order.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+
+from evo_toolkit.utils.checks import check_shape
+from evo_toolkit.utils.errors import ShapeError
+
+LookupImpl = Literal["gather", "grid_sample"]
+
+
+def coords_grid(
+    batch: int,
+    height: int,
+    width: int,
+    device: torch.device | None = None,
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
+    """Pixel coordinate grid.
+
+    Args:
+        batch: batch size B.
+        height: H.
+        width: W.
+        device: device of the grid.
+        dtype: floating dtype of the grid.
+
+    Returns:
+        (B, 2, H, W) tensor; channel 0 is x (column index), channel 1 is y (row index), in pixels.
+    """
+    ys = torch.arange(height, device=device, dtype=dtype)
+    xs = torch.arange(width, device=device, dtype=dtype)
+    grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
+    return torch.stack([grid_x, grid_y], dim=0).unsqueeze(0).expand(batch, 2, height, width).clone()
+
+
+def bilinear_sampler(img: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
+    """Sample ``img`` at pixel coordinates with ``grid_sample(align_corners=True)`` and zero padding.
+
+    Args:
+        img: (N, C, H, W) with H, W >= 2 (a 1-pixel dimension would divide by zero).
+        coords: (N, h, w, 2) pixel coordinates (x, y).
+
+    Returns:
+        (N, C, h, w) samples.
+    """
+    height, width = img.shape[-2:]
+    if height < 2 or width < 2:
+        raise ShapeError(f"bilinear_sampler: img must be at least 2x2 pixels, got {height}x{width}")
+    x, y = coords.unbind(-1)
+    grid = torch.stack([2.0 * x / (width - 1) - 1.0, 2.0 * y / (height - 1) - 1.0], dim=-1)
+    return F.grid_sample(img, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+
+
+def all_pairs_correlation(fmap1: torch.Tensor, fmap2: torch.Tensor) -> torch.Tensor:
+    """Dot product of every feature vector pair, divided by sqrt(D).
+
+    Args:
+        fmap1: (B, D, H, W).
+        fmap2: (B, D, H, W).
+
+    Returns:
+        (B * H * W, 1, H, W): row ``b*H*W + y1*W + x1`` is the correlation of pixel (x1, y1) of ``fmap1``
+        with all of ``fmap2``.
+    """
+    check_shape(fmap1, "B D H W", "fmap1")
+    if fmap1.shape != fmap2.shape:
+        raise ShapeError(f"fmap2 must have the shape of fmap1 {tuple(fmap1.shape)}, got {tuple(fmap2.shape)}")
+    b, d, h, w = fmap1.shape
+    corr = torch.matmul(fmap1.reshape(b, d, h * w).transpose(1, 2), fmap2.reshape(b, d, h * w))
+    return (corr / math.sqrt(d)).reshape(b * h * w, 1, h, w)
+
+
+def build_corr_pyramid(fmap1: torch.Tensor, fmap2: torch.Tensor, num_levels: int = 4) -> list[torch.Tensor]:
+    """Correlation volume and its 2x2 average-pooled levels (pooled over the second map only).
+
+    Args:
+        fmap1: (B, D, H, W) features of the first (older) input.
+        fmap2: (B, D, H, W) features of the second (newer) input.
+        num_levels: number of pyramid levels (4 in E-RAFT).
+
+    Returns:
+        ``num_levels`` tensors of shape (B*H*W, 1, H / 2**l, W / 2**l) (floor division per level).
+
+    Raises:
+        ShapeError: if the coarsest level would be smaller than 2 pixels in either dimension (bilinear
+            sampling of a 1-pixel map divides by zero and produces NaN).
+    """
+    if num_levels < 1:
+        raise ValueError(f"num_levels must be >= 1, got {num_levels}")
+    h, w = fmap1.shape[-2:]
+    min_needed = 2 ** num_levels
+    if h < min_needed or w < min_needed:
+        raise ShapeError(
+            f"feature maps of {h}x{w} are too small for a {num_levels}-level correlation pyramid: "
+            f"need at least {min_needed}x{min_needed} (coarsest level >= 2x2)"
+        )
+    corr = all_pairs_correlation(fmap1, fmap2)
+    pyramid = [corr]
+    for _ in range(num_levels - 1):
+        corr = F.avg_pool2d(corr, 2, stride=2)
+        pyramid.append(corr)
+    return pyramid
+
+
+def _window_offsets(radius: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    """(2r+1, 2r+1, 2) offsets; [i, j] = (i - r, j - r) added to (x, y) (the reference ordering)."""
+    d = torch.arange(-radius, radius + 1, device=device, dtype=dtype)
+    first, second = torch.meshgrid(d, d, indexing="ij")
+    return torch.stack([first, second], dim=-1)
+
+
+def _lookup_level_grid_sample(corr: torch.Tensor, centers: torch.Tensor, radius: int) -> torch.Tensor:
+    """(N, 1, Hl, Wl), (N, 2) -> (N, (2r+1)**2) with grid_sample."""
+    k = 2 * radius + 1
+    offsets = _window_offsets(radius, centers.device, centers.dtype).view(1, k, k, 2)
+    coords = centers.view(-1, 1, 1, 2) + offsets
+    return bilinear_sampler(corr, coords).view(corr.shape[0], k * k)
+
+
+def _lookup_level_gather(corr: torch.Tensor, centers: torch.Tensor, radius: int) -> torch.Tensor:
+    """(N, 1, Hl, Wl), (N, 2) -> (N, (2r+1)**2) by one integer-patch gather and separable interpolation."""
+    n, _, hl, wl = corr.shape
+    k = 2 * radius + 1
+    x, y = centers[:, 0], centers[:, 1]
+    x0 = torch.floor(x)
+    y0 = torch.floor(y)
+    fx = (x - x0).unsqueeze(1).unsqueeze(1)  # (N, 1, 1)
+    fy = (y - y0).unsqueeze(1).unsqueeze(1)
+    steps = torch.arange(-radius, radius + 2, device=corr.device)
+    cols = x0.long().unsqueeze(1) + steps  # (N, k+1)
+    rows = y0.long().unsqueeze(1) + steps
+    col_ok = (cols >= 0) & (cols < wl)
+    row_ok = (rows >= 0) & (rows < hl)
+    idx = rows.clamp(0, hl - 1).unsqueeze(2) * wl + cols.clamp(0, wl - 1).unsqueeze(1)  # (N, k+1, k+1)
+    ok = row_ok.unsqueeze(2) & col_ok.unsqueeze(1)
+    patch = torch.gather(corr.reshape(n, hl * wl), 1, idx.reshape(n, -1)).view(n, k + 1, k + 1)
+    patch = patch * ok.to(patch.dtype)  # zero padding outside the map
+    # patch[n, row, col]; interpolate along x (cols), then y (rows).
+    along_x = patch[:, :, :-1] * (1 - fx) + patch[:, :, 1:] * fx  # (N, k+1 rows, k cols)
+    window = along_x[:, :-1, :] * (1 - fy) + along_x[:, 1:, :] * fy  # (N, k rows (y), k cols (x))
+    # Reference order: first index offsets x, second offsets y.
+    return window.transpose(1, 2).reshape(n, k * k)
+
+
+def corr_lookup(
+    pyramid: list[torch.Tensor], coords: torch.Tensor, radius: int = 4, impl: LookupImpl = "gather"
+) -> torch.Tensor:
+    """Sample a ``(2r+1)^2`` window around ``coords`` from every pyramid level.
+
+    Args:
+        pyramid: output of :func:`build_corr_pyramid` for a (B, D, H, W) feature map.
+        coords: (B, 2, H, W) current correspondences in level-0 pixels (x, y).
+        radius: window radius r (4 in E-RAFT).
+        impl: ``"gather"`` (default, faster) or ``"grid_sample"`` (the reference formulation).
+
+    Returns:
+        (B, L * (2r+1)^2, H, W) correlation features, in the pyramid's dtype.
+    """
+    check_shape(coords, "B 2 H W", "coords")
+    b, _, h, w = coords.shape
+    if not pyramid or pyramid[0].shape[0] != b * h * w:
+        rows = pyramid[0].shape[0] if pyramid else 0
+        raise ShapeError(f"coords (B={b}, H={h}, W={w}) do not match a pyramid with {rows} rows (need B*H*W)")
+    if radius < 0:
+        raise ValueError(f"radius must be >= 0, got {radius}")
+    if impl == "gather":
+        sample = _lookup_level_gather
+    elif impl == "grid_sample":
+        sample = _lookup_level_grid_sample
+    else:
+        raise ValueError(f"impl must be 'gather' or 'grid_sample', got {impl!r}")
+    centers = coords.permute(0, 2, 3, 1).reshape(b * h * w, 2).to(pyramid[0].dtype)
+    out = [sample(corr, centers / 2**level, radius) for level, corr in enumerate(pyramid)]
+    return torch.cat(out, dim=1).view(b, h, w, -1).permute(0, 3, 1, 2).contiguous()
+
+
+class CorrBlock:
+    """Correlation pyramid of one input pair plus its lookup (a callable, not an ``nn.Module``: no weights).
+
+    Args:
+        fmap1: (B, D, H, W) features of the first input.
+        fmap2: (B, D, H, W) features of the second input.
+        num_levels: pyramid levels.
+        radius: lookup radius.
+        impl: lookup implementation, see :func:`corr_lookup`.
+    """
+
+    def __init__(
+        self,
+        fmap1: torch.Tensor,
+        fmap2: torch.Tensor,
+        num_levels: int = 4,
+        radius: int = 4,
+        impl: LookupImpl = "gather",
+    ) -> None:
+        self.num_levels = num_levels
+        self.radius = radius
+        self.impl = impl
+        self.pyramid = build_corr_pyramid(fmap1, fmap2, num_levels)
+
+    def __call__(self, coords: torch.Tensor) -> torch.Tensor:
+        """Look up (B, L*(2r+1)^2, H, W) correlation features at ``coords`` (B, 2, H, W)."""
+        return corr_lookup(self.pyramid, coords, self.radius, self.impl)

@@ -1,0 +1,149 @@
+"""RAFT update operator: motion encoder, separable ConvGRU, flow head and upsampling-mask head.
+
+Names and default widths follow ``BasicUpdateBlock`` of RAFT (Teed & Deng, ECCV 2020) as used unchanged by
+E-RAFT, so the official state_dict loads with ``strict=True``; the widths are arguments so that the
+``eraft-small`` preset can be narrower.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+class MotionEncoder(nn.Module):
+    """Encode correlation features and the current flow (RAFT ``BasicMotionEncoder``).
+
+    Args:
+        corr_channels: correlation feature channels, ``levels * (2r+1)**2`` (324 in E-RAFT).
+        dims: ``(convc1, convc2, convf1, convf2, out)`` widths; ``out`` includes the 2 flow channels that
+            are appended to the output. RAFT: ``(256, 192, 128, 64, 128)``.
+
+    Shape:
+        - flow: :math:`(B, 2, H, W)`, corr: :math:`(B, C_{corr}, H, W)`
+        - Output: :math:`(B, out, H, W)`
+    """
+
+    def __init__(self, corr_channels: int = 324, dims: Sequence[int] = (256, 192, 128, 64, 128)) -> None:
+        super().__init__()
+        c1, c2, f1, f2, out = (int(d) for d in dims)
+        if out <= 2:
+            raise ValueError(f"motion encoder output width must exceed 2 (flow is appended), got {out}")
+        self.out_channels = out
+        self.convc1 = nn.Conv2d(corr_channels, c1, 1, padding=0)
+        self.convc2 = nn.Conv2d(c1, c2, 3, padding=1)
+        self.convf1 = nn.Conv2d(2, f1, 7, padding=3)
+        self.convf2 = nn.Conv2d(f1, f2, 3, padding=1)
+        self.conv = nn.Conv2d(c2 + f2, out - 2, 3, padding=1)
+
+    def forward(self, flow: torch.Tensor, corr: torch.Tensor) -> torch.Tensor:
+        """Return motion features ``cat(conv(cat(corr_feat, flow_feat)), flow)``."""
+        cor = F.relu(self.convc2(F.relu(self.convc1(corr))))
+        flo = F.relu(self.convf2(F.relu(self.convf1(flow))))
+        out = F.relu(self.conv(torch.cat([cor, flo], dim=1)))
+        return torch.cat([out, flow], dim=1)
+
+
+class SepConvGRU(nn.Module):
+    """GRU with a horizontal (1x5) then a vertical (5x1) pass (RAFT ``SepConvGRU``).
+
+    Args:
+        hidden_dim: hidden state channels.
+        input_dim: input channels (context + motion features).
+
+    Shape:
+        - h: :math:`(B, hidden, H, W)`, x: :math:`(B, input, H, W)`
+        - Output: :math:`(B, hidden, H, W)`
+    """
+
+    def __init__(self, hidden_dim: int = 128, input_dim: int = 256) -> None:
+        super().__init__()
+        c = hidden_dim + input_dim
+        self.convz1 = nn.Conv2d(c, hidden_dim, (1, 5), padding=(0, 2))
+        self.convr1 = nn.Conv2d(c, hidden_dim, (1, 5), padding=(0, 2))
+        self.convq1 = nn.Conv2d(c, hidden_dim, (1, 5), padding=(0, 2))
+        self.convz2 = nn.Conv2d(c, hidden_dim, (5, 1), padding=(2, 0))
+        self.convr2 = nn.Conv2d(c, hidden_dim, (5, 1), padding=(2, 0))
+        self.convq2 = nn.Conv2d(c, hidden_dim, (5, 1), padding=(2, 0))
+
+    @staticmethod
+    def _step(h: torch.Tensor, x: torch.Tensor, cz: nn.Conv2d, cr: nn.Conv2d, cq: nn.Conv2d) -> torch.Tensor:
+        hx = torch.cat([h, x], dim=1)
+        z = torch.sigmoid(cz(hx))
+        r = torch.sigmoid(cr(hx))
+        q = torch.tanh(cq(torch.cat([r * h, x], dim=1)))
+        return (1 - z) * h + z * q
+
+    def forward(self, h: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        """Update hidden state ``h`` with input ``x``."""
+        h = self._step(h, x, self.convz1, self.convr1, self.convq1)
+        return self._step(h, x, self.convz2, self.convr2, self.convq2)
+
+
+class FlowHead(nn.Module):
+    """Two 3x3 convs predicting the flow update (RAFT ``FlowHead``).
+
+    Shape:
+        - Input: :math:`(B, C_{in}, H, W)`
+        - Output: :math:`(B, 2, H, W)`
+    """
+
+    def __init__(self, input_dim: int = 128, hidden_dim: int = 256) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(input_dim, hidden_dim, 3, padding=1)
+        self.conv2 = nn.Conv2d(hidden_dim, 2, 3, padding=1)
+        self.relu = nn.ReLU(inplace=True)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Predict Δflow."""
+        return self.conv2(self.relu(self.conv1(x)))
+
+
+class UpdateBlock(nn.Module):
+    """One refinement step: motion features -> GRU -> Δflow and upsampling mask (RAFT ``BasicUpdateBlock``).
+
+    Args:
+        corr_channels: correlation feature channels (324 for 4 levels, radius 4).
+        hidden_dim: GRU hidden channels (128).
+        context_dim: context feature channels fed to the GRU (128).
+        motion_dims: see :class:`MotionEncoder`.
+        head_dim: hidden width of the flow head and of the mask head (256).
+        upsample_factor: convex upsampling factor; the mask has ``9 * factor**2`` channels (576).
+
+    Shape:
+        - net: :math:`(B, hidden, H, W)`, inp: :math:`(B, context, H, W)`, corr: :math:`(B, C_{corr}, H, W)`,
+          flow: :math:`(B, 2, H, W)`
+        - Output: net :math:`(B, hidden, H, W)`, mask :math:`(B, 9 f^2, H, W)`, Δflow :math:`(B, 2, H, W)`
+    """
+
+    def __init__(
+        self,
+        corr_channels: int = 324,
+        hidden_dim: int = 128,
+        context_dim: int = 128,
+        motion_dims: Sequence[int] = (256, 192, 128, 64, 128),
+        head_dim: int = 256,
+        upsample_factor: int = 8,
+    ) -> None:
+        super().__init__()
+        self.encoder = MotionEncoder(corr_channels, motion_dims)
+        self.gru = SepConvGRU(hidden_dim=hidden_dim, input_dim=context_dim + self.encoder.out_channels)
+        self.flow_head = FlowHead(hidden_dim, hidden_dim=head_dim)
+        self.mask = nn.Sequential(
+            nn.Conv2d(hidden_dim, head_dim, 3, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(head_dim, upsample_factor * upsample_factor * 9, 1, padding=0),
+        )
+
+    def forward(
+        self, net: torch.Tensor, inp: torch.Tensor, corr: torch.Tensor, flow: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Return ``(net, mask, delta_flow)``; the mask is scaled by 0.25 as in RAFT (gradient balance)."""
+        motion = self.encoder(flow, corr)
+        net = self.gru(net, torch.cat([inp, motion], dim=1))
+        delta_flow = self.flow_head(net)
+        mask = 0.25 * self.mask(net)
+        return net, mask, delta_flow
