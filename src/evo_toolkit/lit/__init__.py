@@ -1,0 +1,21 @@
+"""Lightning modules and callbacks: flow training, two-stage pose fine-tuning, odometry evaluation."""
+
+from __future__ import annotations
+
+from evo_toolkit.lit.callbacks import FreezeFlow, freeze_module
+from evo_toolkit.lit.flow_module import FlowModule, predict_flow
+from evo_toolkit.lit.odometry_module import OdometryModule, SequenceAccumulator, trajectory_metrics
+from evo_toolkit.lit.pose_module import PoseModule, load_flow_weights, load_submodule_weights
+
+__all__ = [
+    "FlowModule",
+    "FreezeFlow",
+    "OdometryModule",
+    "PoseModule",
+    "SequenceAccumulator",
+    "freeze_module",
+    "load_flow_weights",
+    "load_submodule_weights",
+    "predict_flow",
+    "trajectory_metrics",
+]

@@ -1,0 +1,217 @@
+"""``OdometryModule``: evaluates TartanEVO on sequences (trajectory metrics), and the per-sequence accumulator.
+
+Trajectory metrics need whole, time-ordered sequences, so evaluation loaders must not shuffle, and
+trajectory metrics are computed on a single device (with several devices, Lightning's distributed
+sampler interleaves samples across ranks; the module then logs only per-step metrics and warns).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from torch import nn
+
+from evo_toolkit.odometry import OdometryResult, TartanEVO, sample_reference_trajectory
+from evo_toolkit.trajectory import integrate
+
+__all__ = ["OdometryModule", "SequenceAccumulator", "trajectory_metrics"]
+
+
+def trajectory_metrics(result: OdometryResult, mpe_delta: int = 1) -> dict[str, float]:
+    """The thesis' trajectory metrics of one run (needs ground truth).
+
+    Keys (protocol in the name): ``ate_sim3_m`` and ``ate_se3_m`` (evo APE translation RMSE after
+    Umeyama alignment), ``mpe_pct`` (the thesis' MPE, eq. 2.3-2.5, Δ=``mpe_delta`` frames, consecutive
+    pairs), ``normalized_ape_pct`` (HKU/DEVO "MPE %/m": mean APE after Sim(3) / GT path length),
+    ``rpe_trans_m`` / ``rpe_rot_deg`` (evo RPE RMSE, Δ=1 frame), ``path_length_m``.
+    """
+    from evo_toolkit.metrics.functional import (
+        absolute_trajectory_error,
+        mean_position_error,
+        normalized_ape,
+        relative_pose_error,
+    )
+
+    if result.reference is None:
+        raise ValueError(f"trajectory_metrics: sequence {result.sequence!r} has no ground truth")
+    est, ref = result.estimate.poses, result.reference.poses
+    rpe = relative_pose_error(est, ref, delta=1, unit="frames")
+    return {
+        "ate_sim3_m": float(absolute_trajectory_error(est, ref, alignment="sim3")),
+        "ate_se3_m": float(absolute_trajectory_error(est, ref, alignment="se3")),
+        "mpe_pct": float(mean_position_error(est, ref, delta=mpe_delta)),
+        "normalized_ape_pct": float(normalized_ape(est, ref)),
+        "rpe_trans_m": float(rpe["trans"]["rmse"]),
+        "rpe_rot_deg": float(rpe["rot"]["rmse"]),
+        "path_length_m": float(result.reference.path_length_m()),
+    }
+
+
+class SequenceAccumulator:
+    """Collects per-sample relative motions of an evaluation epoch and turns them into trajectories."""
+
+    def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self._rows: dict[str, list[tuple[int, dict[str, Any], torch.Tensor]]] = defaultdict(list)
+
+    def update(self, batch: dict[str, Any], T_prev_curr_est: torch.Tensor) -> None:
+        """Store one batch: ``T_prev_curr_est`` ``(B, 4, 4)`` and the batch's metadata."""
+        names = batch.get("sequence")
+        if names is None or "index" not in batch:
+            raise KeyError("SequenceAccumulator: batches need 'sequence' and 'index' keys")
+        for b in range(T_prev_curr_est.shape[0]):
+            meta = {
+                "timestamp_us": int(batch["timestamp_us"][b]),
+                "dt_us": int(batch["dt_us"][b]),
+                "sequence": names[b],
+            }
+            if "t0_us" in batch:
+                meta["t0_us"] = int(batch["t0_us"][b])
+            for k in ("T_prev_curr", "T_world_cam"):
+                if k in batch:
+                    meta[k] = batch[k][b].detach().double().cpu()
+            self._rows[names[b]].append((int(batch["index"][b]), meta, T_prev_curr_est[b].detach().double().cpu()))
+
+    def results(self, scale_source: str) -> list[OdometryResult]:
+        """One :class:`OdometryResult` per sequence, samples sorted by index."""
+        out = []
+        for name in sorted(self._rows):
+            rows = sorted(self._rows[name], key=lambda r: r[0])
+            metas = [m for _, m, _ in rows]
+            motions = torch.stack([T for _, _, T in rows])
+            reference = sample_reference_trajectory(metas)
+            t0 = metas[0].get("t0_us", metas[0]["timestamp_us"] - metas[0]["dt_us"])
+            ts = torch.tensor([t0] + [m["timestamp_us"] for m in metas], dtype=torch.int64)
+            estimate = integrate(motions, reference.poses[0] if reference is not None else None, timestamps_us=ts)
+            out.append(OdometryResult(estimate, reference, motions, scale_source, name))  # type: ignore[arg-type]
+        return out
+
+
+def write_odometry_outputs(results: list[OdometryResult], metrics: dict[str, dict[str, float]], out_dir: Path) -> None:
+    """Write TUM trajectories, plots and ``metrics.json`` of an evaluation under ``out_dir``."""
+    from evo_toolkit.trajectory.io import write_tum
+    from evo_toolkit.viz import plot_trajectories
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for r in results:
+        write_tum(out_dir / f"{r.sequence}_estimate.tum", r.estimate)
+        if r.reference is not None:
+            write_tum(out_dir / f"{r.sequence}_reference.tum", r.reference)
+        plot_trajectories(
+            r.estimate.positions.numpy(),
+            r.reference.positions.numpy() if r.reference is not None else None,
+            labels=("TartanEVO", "ground truth"),
+            path=out_dir / f"{r.sequence}_trajectory.png",
+        )
+    tmp = out_dir / ".metrics.json.tmp"
+    tmp.write_text(json.dumps(metrics, indent=2, sort_keys=True))
+    os.replace(tmp, out_dir / "metrics.json")
+
+
+class OdometryModule(L.LightningModule):
+    """Evaluation of :class:`~evo_toolkit.odometry.TartanEVO` with ``Trainer.test`` / ``predict``.
+
+    Args:
+        model: the TartanEVO network.
+        checkpoint: optional Lightning checkpoint of a :class:`~evo_toolkit.lit.PoseModule` (stage 2)
+            whose ``flow_net.*`` and ``pose_head.*`` weights are loaded strictly into ``model``.
+        scale_from_gt: TartanVO's test protocol (translation length from ground truth); see
+            :mod:`evo_toolkit.odometry`.
+        mpe_delta: Δ (frames) of the thesis' MPE.
+        output_dir: where to write trajectories (TUM), plots and ``metrics.json`` (``None``: nothing written).
+
+    Logged: ``test/ate_sim3_m``, ``test/ate_se3_m``, ``test/mpe_pct``, ``test/normalized_ape_pct``,
+    ``test/rpe_trans_m``, ``test/rpe_rot_deg`` (means over sequences).
+    """
+
+    def __init__(
+        self,
+        model: TartanEVO,
+        checkpoint: str | None = None,
+        scale_from_gt: bool = True,
+        mpe_delta: int = 1,
+        output_dir: str | None = None,
+    ) -> None:
+        super().__init__()
+        self.save_hyperparameters(ignore=["model"])
+        self.model = model
+        if checkpoint is not None:
+            load_tartanevo_checkpoint(self.model, checkpoint)
+        self.accumulator = SequenceAccumulator()
+        self.results: list[OdometryResult] = []
+        self.sequence_metrics: dict[str, dict[str, float]] = {}
+
+    def _step(self, batch: dict[str, Any]) -> torch.Tensor:
+        scale = None
+        if self.hparams.scale_from_gt:
+            if "T_prev_curr" not in batch:
+                raise KeyError("OdometryModule: scale_from_gt=True needs T_prev_curr in the batch")
+            scale = torch.linalg.vector_norm(batch["T_prev_curr"][:, :3, 3], dim=1)
+        out = self.model(batch["voxel_t0"], batch["voxel_t1"], batch["intrinsics"], scale=scale)
+        return out.pose.T_prev_curr
+
+    def on_test_epoch_start(self) -> None:
+        self.accumulator.reset()
+
+    def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        self.accumulator.update(batch, self._step(batch))
+
+    def on_test_epoch_end(self) -> None:
+        scale_source = "ground_truth" if self.hparams.scale_from_gt else "network"
+        if self.trainer.world_size > 1:
+            warnings.warn("OdometryModule: trajectory metrics need one device; run evaluation with devices=1",
+                          stacklevel=1)
+            return
+        self.results = self.accumulator.results(scale_source)
+        self.sequence_metrics = {r.sequence: trajectory_metrics(r, self.hparams.mpe_delta)
+                                 for r in self.results if r.reference is not None}
+        if self.sequence_metrics:
+            keys = next(iter(self.sequence_metrics.values())).keys()
+            means = {k: sum(m[k] for m in self.sequence_metrics.values()) / len(self.sequence_metrics) for k in keys}
+            self.log_dict({f"test/{k}": v for k, v in means.items() if k != "path_length_m"})
+        if self.hparams.output_dir:
+            doc = {"scale_source": scale_source, "sequences": self.sequence_metrics}
+            write_odometry_outputs(self.results, doc, Path(self.hparams.output_dir))
+
+    def predict_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        return {"T_prev_curr": self._step(batch), "index": batch["index"]}
+
+
+def load_tartanevo_checkpoint(model: TartanEVO, path: str | os.PathLike) -> TartanEVO:
+    """Load ``flow_net.*`` and ``pose_head.*`` weights of a PoseModule / TartanEVO checkpoint strictly.
+
+    Accepts a Lightning checkpoint (``state_dict`` key) or a plain state dict. Raises
+    :class:`~evo_toolkit.utils.errors.CheckpointError` naming missing and unexpected keys.
+    """
+    from evo_toolkit.utils.errors import CheckpointError
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {p}")
+    ckpt = torch.load(p, map_location="cpu", weights_only=True)
+    sd = ckpt.get("state_dict", ckpt) if isinstance(ckpt, dict) else None
+    if not isinstance(sd, dict):
+        raise CheckpointError(f"{p}: not a state dict or Lightning checkpoint")
+    wanted = {k: v for k, v in sd.items() if k.startswith(("flow_net.", "pose_head."))}
+    missing, unexpected = _strict_load(model, wanted)
+    if missing or unexpected:
+        raise CheckpointError(f"{p}: missing keys {missing[:8]}..., unexpected keys {unexpected[:8]}")
+    return model
+
+
+def _strict_load(module: nn.Module, sd: dict[str, torch.Tensor]) -> tuple[list[str], list[str]]:
+    own = module.state_dict()
+    missing = sorted(set(own) - set(sd))
+    unexpected = sorted(set(sd) - set(own))
+    if not missing and not unexpected:
+        module.load_state_dict(sd, strict=True)
+    return missing, unexpected
