@@ -381,7 +381,8 @@ class EventSimulator:
             raise SimulatorInputError(f"log_image: expected a floating tensor, got {log_image.dtype}")
         if log_image.device != self.device:
             raise SimulatorInputError(
-                f"log_image: on {log_image.device}, but the simulator state is on {self.device} (set at reset)"
+                f"log_image: on {log_image.device}, but the simulator state is on {self.device} "
+                "(set at reset)"
             )
         t1 = _as_time_us(t_us)
         if t1 <= self._t_us:
@@ -395,7 +396,8 @@ class EventSimulator:
             raise ShapeError(f"{name}: expected shape (H, W), got {tuple(img.shape)}")
         if self._initialized and (int(img.shape[0]), int(img.shape[1])) != (self.height, self.width):
             raise ShapeError(
-                f"{name}: expected shape ({self.height}, {self.width}) as the first frame, got {tuple(img.shape)}"
+                f"{name}: expected shape ({self.height}, {self.width}) as the first frame, "
+                f"got {tuple(img.shape)}"
             )
 
     # ------------------------------------------------------------------ core
