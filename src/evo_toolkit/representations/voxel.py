@@ -1,0 +1,306 @@
+"""Event voxel grids, exactly as E-RAFT builds them (DSEC: trilinear; MVSEC: linear in time).
+
+E-RAFT (Gehrig et al., "E-RAFT: Dense Optical Flow from Event Cameras", 3DV 2021) feeds two voxel
+grids of ``num_bins = 15`` channels to a RAFT-style network. This module reproduces its two
+constructions to float rounding, batched over many windows with one scatter per chunk of events:
+
+``mode="dsec"`` (uzh-rpg/E-RAFT ``utils/dsec_utils.py VoxelGrid.convert`` fed by
+``loader/loader_dsec.py Sequence.events_to_voxel_grid``):
+
+* time normalised by the first and the last *event* of the window (not the window bounds):
+  ``t_norm = (C - 1) * float32(t - t_first) / float32(t_last - t_first)``, in float32;
+* value ``p`` in {-1, +1};
+* trilinear splat: for the 8 corners ``xlim in {x0, x0 + 1}`` (``x0 = trunc(x)``, toward zero, as
+  ``Tensor.int()`` does), ``ylim``, ``tlim``, weight
+  ``p * (1 - |xlim - x|) * (1 - |ylim - y|) * (1 - |tlim - t_norm|)``; corners outside
+  ``[0, W) x [0, H) x [0, C)`` are dropped. With integer pixel coordinates the x and y weights are
+  exactly 1 and 0, so only the two time corners are splatted (same result, 4x less work).
+  E-RAFT quirk kept on purpose: because of the truncation, a rectified coordinate in ``(-1, 0)``
+  puts a *negative* weight ``x`` on pixel 1 (and one in ``(-2, -1)`` a negative weight on pixel 0);
+* optional normalisation over the non-zero voxels (:func:`normalize_voxel_grid`).
+
+``mode="mvsec"`` (E-RAFT ``utils/transformers.py EventSequenceToVoxelGrid_Pytorch``, from rpg_e2vid):
+``ts = (C - 1) * (t - t_first) / (t_last - t_first)`` in float64, no spatial interpolation (pixel
+``trunc(x), trunc(y)``), value split ``p * (1 - frac)`` to bin ``floor(ts)`` and ``p * frac`` to bin
+``floor(ts) + 1``, same normalisation.
+
+Deviations from E-RAFT (both only where E-RAFT's output is undefined or crashes):
+
+* A window whose events all share one timestamp (in particular a single event): E-RAFT's DSEC code
+  divides 0 by 0 and casts NaN to int (a zero grid on CPU, NaN on CUDA). We put every event at
+  ``t_norm = 0`` (rpg_e2vid's ``deltaT = 1`` rule, which E-RAFT's MVSEC path uses). After
+  normalisation one event at an integer pixel still gives a zero grid, as in E-RAFT: a single non-zero
+  voxel has no unbiased std, so only the mean is subtracted.
+* ``mode="mvsec"`` with pixels outside the sensor: rpg_e2vid indexes out of range; we drop them.
+* An empty window gives a zero grid (E-RAFT crashes on ``t[-1]``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal
+
+import torch
+from torch import nn
+
+from evo_toolkit.events import Events
+from evo_toolkit.representations._batch import CHUNK_EVENTS, FlatBatch, flatten_windows
+from evo_toolkit.utils.checks import check_shape
+
+VoxelMode = Literal["dsec", "mvsec"]
+
+__all__ = [
+    "VoxelGrid",
+    "events_to_voxel_grid",
+    "events_to_voxel_grid_batch",
+    "normalize_voxel_grid",
+]
+
+
+def _check_options(num_bins: int, mode: str) -> None:
+    if isinstance(num_bins, bool) or not isinstance(num_bins, int) or num_bins < 1:
+        raise ValueError(f"num_bins must be an int >= 1, got {num_bins!r}")
+    if mode not in ("dsec", "mvsec"):
+        raise ValueError(f"mode must be 'dsec' or 'mvsec', got {mode!r}")
+
+
+def normalize_voxel_grid(voxel: torch.Tensor) -> torch.Tensor:
+    """Normalise each grid over its non-zero voxels, as E-RAFT does.
+
+    For every grid (the last three dimensions), the non-zero voxels ``v`` become
+    ``(v - mean) / std`` with the unbiased standard deviation (torch's default). When ``std`` is 0 or
+    undefined (a single non-zero voxel) only the mean is subtracted. Zeros stay zero, and a grid that
+    is all zeros is returned unchanged.
+
+    Args:
+        voxel: ``(*, C, H, W)`` floating tensor (not modified).
+
+    Returns:
+        ``(*, C, H, W)`` new tensor of the same dtype and device.
+
+    Raises:
+        ShapeError: fewer than three dimensions.
+
+    Example:
+        >>> v = torch.zeros(1, 2, 2); v[0, 0, 0] = 3.0; v[0, 1, 1] = 1.0
+        >>> normalize_voxel_grid(v).flatten().tolist()
+        [0.7071067690849304, 0.0, 0.0, -0.7071067690849304]
+    """
+    check_shape(voxel, "* C H W", "voxel")
+    if not voxel.is_floating_point():
+        raise TypeError(f"voxel: expected a floating tensor, got {voxel.dtype}")
+    out = voxel.clone(memory_format=torch.contiguous_format)
+    if out.numel():
+        _normalize_(out.view(-1, *voxel.shape[-3:]))
+    return out
+
+
+def _normalize_(grids: torch.Tensor) -> torch.Tensor:
+    """In-place non-zero normalisation of ``(B, C, H, W)`` (the caller owns ``grids``)."""
+    v = grids.view(grids.shape[0], -1)
+    nz = v != 0
+    count = nz.sum(dim=1, keepdim=True).to(v.dtype)
+    mean = v.sum(dim=1, keepdim=True) / count  # zeros add nothing to the sum; NaN for empty grids
+    dev = torch.where(nz, v - mean, torch.zeros((), dtype=v.dtype, device=v.device))
+    std = ((dev * dev).sum(dim=1, keepdim=True) / (count - 1)).sqrt()
+    std = torch.where(std > 0, std, torch.ones((), dtype=v.dtype, device=v.device))  # NaN > 0 is False
+    v.sub_(mean).div_(std).masked_fill_(~nz, 0.0)
+    return grids
+
+
+def _axis_corners(c: torch.Tensor, size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Corner indices ``(N, 2)`` int64 (clamped) and linear weights ``(N, 2)`` (0 outside ``[0, size)``).
+
+    ``c0 = trunc(c)`` (E-RAFT's ``.int()``), weights ``1 - |c0 - c|`` and ``1 - |c0 + 1 - c|``.
+    """
+    c0 = torch.trunc(c)
+    corners = torch.stack((c0, c0 + 1), dim=1)
+    w = 1 - (corners - c[:, None]).abs()
+    valid = (corners >= 0) & (corners < size)
+    w = torch.where(valid, w, torch.zeros((), dtype=w.dtype, device=w.device))
+    return corners.clamp_(0, size - 1).to(torch.int64), w
+
+
+def _scatter_dsec(fb: FlatBatch, grid: torch.Tensor, num_bins: int, i0: int, i1: int,
+                  t_first: torch.Tensor, span: torch.Tensor) -> None:
+    """Splat events ``i0:i1`` into the flat ``grid`` (``B * C * H * W``) with E-RAFT's DSEC weights."""
+    h, w, c = fb.height, fb.width, num_bins
+    hw = h * w
+    win = fb.window_index(i0, i1)
+    t = fb.t[i0:i1]
+    # float32 exactly as E-RAFT: (t - t0) cast to float32, divided by float32(t_last - t0), times (C - 1)
+    t_norm = (t - t_first[win]).to(torch.float32) / span[win] * (c - 1)
+    value = fb.p[i0:i1].to(torch.float32)
+    it, wt = _axis_corners(t_norm, c)
+    it = it * hw + (win * (c * hw))[:, None]
+    if not fb.is_rectified:
+        # integer pixels: x/y weights are exactly 1 (corner x0) and 0 (corner x0 + 1)
+        pix = fb.y[i0:i1].to(torch.int64) * w + fb.x[i0:i1].to(torch.int64)
+        idx = it + pix[:, None]
+        src = value[:, None] * wt
+    else:
+        ix, wx = _axis_corners(fb.x[i0:i1], w)
+        iy, wy = _axis_corners(fb.y[i0:i1], h)
+        # same association as E-RAFT: ((value * wx) * wy) * wt, corners ordered x, y, t
+        vxy = (value[:, None] * wx)[:, :, None] * wy[:, None, :]
+        src = vxy[:, :, :, None] * wt[:, None, None, :]
+        idx = (ix[:, :, None] + iy[:, None, :] * w)[:, :, :, None] + it[:, None, None, :]
+    grid.scatter_add_(0, idx.reshape(-1), src.reshape(-1))
+
+
+def _scatter_mvsec(fb: FlatBatch, grid: torch.Tensor, num_bins: int, i0: int, i1: int,
+                   t_first: torch.Tensor, span: torch.Tensor) -> None:
+    """Splat events ``i0:i1`` with rpg_e2vid's temporal-linear weights (float64 time, integer pixels)."""
+    h, w, c = fb.height, fb.width, num_bins
+    hw = h * w
+    win = fb.window_index(i0, i1)
+    t = fb.t[i0:i1]
+    ts = ((t - t_first[win]) * (c - 1)).to(torch.float64) / span[win]
+    tis = torch.floor(ts)
+    frac = (ts - tis).to(torch.float32)
+    value = fb.p[i0:i1].to(torch.float32)
+    src = torch.stack((value * (1.0 - frac), value * frac), dim=1)
+    bins = torch.stack((tis, tis + 1), dim=1)
+    ok = (bins >= 0) & (bins < c)
+    if fb.is_rectified:
+        xs, ys = torch.trunc(fb.x[i0:i1]), torch.trunc(fb.y[i0:i1])
+        inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+        ok &= inside[:, None]
+        xs, ys = xs.clamp_(0, w - 1).to(torch.int64), ys.clamp_(0, h - 1).to(torch.int64)
+    else:
+        xs, ys = fb.x[i0:i1].to(torch.int64), fb.y[i0:i1].to(torch.int64)
+    src = torch.where(ok, src, torch.zeros((), dtype=src.dtype, device=src.device))
+    idx = bins.clamp_(0, c - 1).to(torch.int64) * hw + (ys * w + xs + win * (c * hw))[:, None]
+    grid.scatter_add_(0, idx.reshape(-1), src.reshape(-1))
+
+
+def _voxel_from_flat(fb: FlatBatch, num_bins: int, normalize: bool, mode: str) -> torch.Tensor:
+    b, c, h, w = fb.num_windows, num_bins, fb.height, fb.width
+    grid = torch.zeros(b * c * h * w, dtype=torch.float32, device=fb.device)
+    n = fb.num_events
+    if n:
+        t_first, t_last = fb.first_last_t()
+        span_i = t_last - t_first
+        if mode == "dsec":
+            span = span_i.to(torch.float32)
+            scatter = _scatter_dsec
+        else:
+            span = span_i.to(torch.float64)
+            scatter = _scatter_mvsec
+        span = torch.where(span_i == 0, torch.ones_like(span), span)  # all events at one time -> t_norm 0
+        for i0 in range(0, n, CHUNK_EVENTS):
+            scatter(fb, grid, c, i0, min(i0 + CHUNK_EVENTS, n), t_first, span)
+    grid = grid.view(b, c, h, w)
+    if normalize:
+        _normalize_(grid)
+    return grid
+
+
+def events_to_voxel_grid(
+    events: Events, num_bins: int = 15, normalize: bool = True, mode: VoxelMode = "dsec"
+) -> torch.Tensor:
+    """Build E-RAFT's voxel grid of one window of events.
+
+    See the module docstring for the exact construction (trilinear in x, y, t for ``"dsec"``;
+    linear in time for ``"mvsec"``) and the documented deviations.
+
+    Args:
+        events: the window's events, sorted by time; integer or rectified float32 coordinates
+            (float coordinates outside the sensor are dropped corner by corner, as in E-RAFT).
+        num_bins: number of temporal bins ``C`` (E-RAFT: 15).
+        normalize: normalise the non-zero voxels to zero mean and unit (unbiased) std.
+        mode: ``"dsec"`` (E-RAFT's DSEC loader) or ``"mvsec"`` (E-RAFT's MVSEC loader / rpg_e2vid).
+
+    Returns:
+        ``(C, H, W)`` float32 on the events' device; all zeros for an empty window.
+
+    Raises:
+        EventFormatError: wrong field dtypes, integer coordinates outside the sensor, timestamps
+            that decrease (the last two checks are skipped with ``EVO_TOOLKIT_DISABLE_CHECKS=1``).
+        ValueError: ``num_bins < 1`` or an unknown ``mode``.
+
+    Example:
+        >>> ev = Events.from_numpy(x=[0, 1], y=[0, 0], t=[0, 10], p=[1, -1], height=1, width=2)
+        >>> events_to_voxel_grid(ev, num_bins=2, normalize=False).tolist()
+        [[[1.0, 0.0]], [[0.0, -1.0]]]
+    """
+    _check_options(num_bins, mode)
+    fb = flatten_windows(events, None, "events")
+    return _voxel_from_flat(fb, num_bins, normalize, mode)[0]
+
+
+def events_to_voxel_grid_batch(
+    events: Events | Sequence[Events],
+    offsets: torch.Tensor | None = None,
+    num_bins: int = 15,
+    normalize: bool = True,
+    mode: VoxelMode = "dsec",
+) -> torch.Tensor:
+    """Voxel grids of ``B`` windows at once (one scatter per chunk of events, no loop over windows).
+
+    Each window is normalised in time by its own first and last event and normalised in value on its
+    own, so the result equals stacking :func:`events_to_voxel_grid` over the windows.
+
+    Args:
+        events: one stream holding the ``B`` windows back to back (with ``offsets``), or a list of
+            ``B`` windows of one sensor.
+        offsets: ``(B + 1,)`` int64 CSR offsets: window ``b`` is ``events[offsets[b]:offsets[b+1]]``.
+            Timestamps need to be sorted only inside each window.
+        num_bins: number of temporal bins ``C``.
+        normalize: per-window non-zero normalisation (see :func:`normalize_voxel_grid`).
+        mode: ``"dsec"`` or ``"mvsec"`` (see the module docstring).
+
+    Returns:
+        ``(B, C, H, W)`` float32 on the events' device (zero grids for empty windows).
+
+    Raises:
+        EventFormatError: bad dtypes or offsets (not starting at 0, not ending at ``N``, decreasing),
+            integer coordinates outside the sensor, timestamps decreasing inside a window.
+        ShapeError: ``offsets`` not of shape ``(B + 1,)``.
+        ValueError: ``num_bins < 1`` or an unknown ``mode``.
+
+    Example:
+        >>> ev = Events.from_numpy(x=[0, 1, 1], y=[0, 0, 0], t=[0, 10, 20], p=[1, -1, 1], height=1, width=2)
+        >>> events_to_voxel_grid_batch(ev, torch.tensor([0, 2, 3]), num_bins=2, normalize=False).shape
+        torch.Size([2, 2, 1, 2])
+    """
+    _check_options(num_bins, mode)
+    fb = flatten_windows(events, offsets, "events")
+    return _voxel_from_flat(fb, num_bins, normalize, mode)
+
+
+class VoxelGrid(nn.Module):
+    """E-RAFT's voxel grid as a module (see :func:`events_to_voxel_grid`).
+
+    Args:
+        num_bins: number of temporal bins ``C`` (E-RAFT: 15).
+        normalize: non-zero mean/std normalisation per window.
+        mode: ``"dsec"`` (trilinear, E-RAFT's DSEC loader) or ``"mvsec"`` (linear in time).
+
+    Shape:
+        - Input: one :class:`Events` window -> output ``(C, H, W)``; an :class:`Events` stream with
+          ``offsets`` ``(B + 1,)`` or a list of ``B`` windows -> output ``(B, C, H, W)``.
+        - Output: float32 on the events' device.
+
+    Example:
+        >>> ev = Events.from_numpy(x=[0, 1], y=[0, 0], t=[0, 10], p=[1, -1], height=1, width=2)
+        >>> VoxelGrid(num_bins=2)(ev).shape
+        torch.Size([2, 1, 2])
+    """
+
+    def __init__(self, num_bins: int = 15, normalize: bool = True, mode: VoxelMode = "dsec") -> None:
+        super().__init__()
+        _check_options(num_bins, mode)
+        self.num_bins = num_bins
+        self.normalize = normalize
+        self.mode = mode
+
+    def extra_repr(self) -> str:
+        """Configuration shown in ``repr``."""
+        return f"num_bins={self.num_bins}, normalize={self.normalize}, mode={self.mode!r}"
+
+    def forward(self, events: Events | Sequence[Events], offsets: torch.Tensor | None = None) -> torch.Tensor:
+        """Voxelise one window, or ``B`` windows (list, or stream + ``offsets``)."""
+        if isinstance(events, Events) and offsets is None:
+            return events_to_voxel_grid(events, self.num_bins, self.normalize, self.mode)
+        return events_to_voxel_grid_batch(events, offsets, self.num_bins, self.normalize, self.mode)
