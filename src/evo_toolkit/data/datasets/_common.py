@@ -1,0 +1,141 @@
+"""Helpers shared by the real-dataset loaders (DSEC, MVSEC, VECtor): voxel grids, event masks, poses.
+
+Private to ``evo_toolkit.data.datasets``; the pose interpolation belongs in ``trajectory/`` or
+``geometry/`` once those packages offer it.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+import torch
+
+from evo_toolkit.events import Events
+from evo_toolkit.utils.errors import DataFormatError
+
+VoxelMode = Literal["dsec", "mvsec"]
+
+
+def voxel_grid(events: Events, num_bins: int, normalize: bool, mode: VoxelMode = "dsec") -> torch.Tensor:
+    """``(num_bins, H, W)`` float32 voxel grid of ``events`` (``representations.events_to_voxel_grid``).
+
+    ``mode="dsec"`` is E-RAFT's DSEC grid (trilinear in x, y, t); ``mode="mvsec"`` is E-RAFT's MVSEC
+    grid (linear in t, integer pixels). Imported lazily, so codecs and event windows work without it.
+    """
+    from evo_toolkit.representations import events_to_voxel_grid
+
+    return events_to_voxel_grid(events, num_bins=num_bins, normalize=normalize, mode=mode)
+
+
+def event_mask(events: Events) -> torch.Tensor:
+    """``(H, W)`` bool: pixels holding >= 1 event.
+
+    Float coordinates are rounded to the nearest pixel; events that round outside the sensor are ignored.
+    """
+    h, w = events.height, events.width
+    mask = torch.zeros(h * w, dtype=torch.bool, device=events.device)
+    if len(events) == 0:
+        return mask.view(h, w)
+    if events.is_rectified:
+        x = torch.round(events.x).long()
+        y = torch.round(events.y).long()
+    else:
+        x, y = events.x.long(), events.y.long()
+    keep = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    mask[(y[keep] * w + x[keep])] = True
+    return mask.view(h, w)
+
+
+def apply_rectify_map(events: Events, rectify_map: np.ndarray | torch.Tensor, where: str) -> Events:
+    """Map raw integer events through ``rectify_map[y, x] = (x_rect, y_rect)``: float32 coordinates.
+
+    No event is dropped here: coordinates that land outside the sensor stay as they are and the
+    voxel grid drops the splat corners outside the sensor, as E-RAFT does.
+    """
+    m = torch.as_tensor(rectify_map)
+    h, w = int(m.shape[0]), int(m.shape[1])
+    if (events.height, events.width) != (h, w):
+        raise DataFormatError(f"{where}: rectify map is {(h, w)} but events are "
+                              f"{(events.height, events.width)}")
+    if events.is_rectified:
+        raise DataFormatError(f"{where}: events are already rectified (float coordinates)")
+    xy = m[events.y.long(), events.x.long()]
+    return Events(x=xy[:, 0].contiguous().to(torch.float32), y=xy[:, 1].contiguous().to(torch.float32),
+                  t=events.t, p=events.p, height=h, width=w, validate=False)
+
+
+def _quat_wxyz_from_matrix(r: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of one rotation matrix (Shepperd)."""
+    tr = np.trace(r)
+    diag = [tr, r[0, 0], r[1, 1], r[2, 2]]
+    c = int(np.argmax(diag))
+    if c == 0:
+        s = 2.0 * np.sqrt(max(1.0 + tr, 0.0))
+        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
+    elif c == 1:
+        s = 2.0 * np.sqrt(max(1.0 + r[0, 0] - r[1, 1] - r[2, 2], 0.0))
+        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
+    elif c == 2:
+        s = 2.0 * np.sqrt(max(1.0 - r[0, 0] + r[1, 1] - r[2, 2], 0.0))
+        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
+    else:
+        s = 2.0 * np.sqrt(max(1.0 - r[0, 0] - r[1, 1] + r[2, 2], 0.0))
+        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
+    q = np.asarray(q, np.float64)
+    return q / np.linalg.norm(q)
+
+
+def _matrix_from_quat_wxyz(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def interpolate_pose(timestamps_us: np.ndarray, poses: np.ndarray, t_us: int) -> np.ndarray | None:
+    """Pose at ``t_us`` from a sorted pose track: linear in translation, slerp in rotation (float64).
+
+    Args:
+        timestamps_us: ``(P,)`` int64 µs, sorted.
+        poses: ``(P, 4, 4)`` float64 ``T_world_cam``.
+        t_us: query time (µs).
+
+    Returns:
+        ``(4, 4)`` float64, or ``None`` when ``t_us`` is outside ``[timestamps_us[0], timestamps_us[-1]]``
+        (no extrapolation).
+    """
+    ts = timestamps_us
+    if ts.size == 0 or t_us < ts[0] or t_us > ts[-1]:
+        return None
+    j = int(np.searchsorted(ts, t_us, side="right"))
+    if j >= ts.size:
+        return poses[-1].copy()
+    i = j - 1
+    if ts[i] == t_us:
+        return poses[i].copy()
+    a = (t_us - ts[i]) / float(ts[j] - ts[i])
+    q0, q1 = _quat_wxyz_from_matrix(poses[i, :3, :3]), _quat_wxyz_from_matrix(poses[j, :3, :3])
+    dot = float(q0 @ q1)
+    if dot < 0:
+        q1, dot = -q1, -dot
+    if dot > 0.9995:
+        q = (1 - a) * q0 + a * q1
+    else:
+        th = np.arccos(min(dot, 1.0))
+        q = (np.sin((1 - a) * th) * q0 + np.sin(a * th) * q1) / np.sin(th)
+    out = np.eye(4)
+    out[:3, :3] = _matrix_from_quat_wxyz(q)
+    out[:3, 3] = (1 - a) * poses[i, :3, 3] + a * poses[j, :3, 3]
+    return out
+
+
+def relative_pose(T_world_a: np.ndarray, T_world_b: np.ndarray) -> np.ndarray:
+    """``T_a_b = inv(T_world_a) @ T_world_b`` (float64, rigid inverse)."""
+    inv = np.eye(4)
+    r = T_world_a[:3, :3]
+    inv[:3, :3] = r.T
+    inv[:3, 3] = -r.T @ T_world_a[:3, 3]
+    return inv @ T_world_b

@@ -1,0 +1,194 @@
+"""Writers of tiny datasets in the published on-disk formats (DSEC, MVSEC, VECtor), for tests.
+
+Each writer produces real-format files (exact dataset names and dtypes, Blosc/ZSTD for DSEC
+events, 16-bit RGB PNGs, CSVs with ``#`` headers, YAML calibration) **without** going through the
+evo_toolkit codecs where the format is simple enough to write by hand, so the readers are tested
+against an independent writer. Each returns a :class:`Written` record of what it wrote (the exact
+events, flows, poses, paths), so tests can check decoded values exactly.
+
+Import from tests as ``from data.fixtures import write_dsec_sequence`` (``tests/`` is on ``sys.path``
+under pytest's default import mode).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import cv2
+import h5py
+import hdf5plugin
+import numpy as np
+import yaml
+
+DSEC_T_OFFSET_US = 49_599_300_523  # > 2**32: catches uint32 + offset overflow (NumPy >= 2)
+
+
+@dataclass
+class Written:
+    """What a fixture writer wrote: ``paths`` by role, plus the exact data (numpy arrays)."""
+
+    root: Path
+    name: str
+    paths: dict[str, Path] = field(default_factory=dict)
+    data: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> Any:
+        return self.data[key]
+
+
+# ============================================================================================ helpers
+def _random_events(rng: np.random.Generator, n: int, t0_us: int, t1_us: int, height: int, width: int
+                   ) -> dict[str, np.ndarray]:
+    """Sorted random events with integer pixels, polarity in {-1, +1}, t in [t0_us, t1_us)."""
+    t = np.sort(rng.integers(t0_us, t1_us, size=n)).astype(np.int64)
+    return {"x": rng.integers(0, width, n).astype(np.int64), "y": rng.integers(0, height, n).astype(np.int64),
+            "t": t, "p": rng.choice(np.array([-1, 1]), n).astype(np.int64)}
+
+
+def write_dsec_events_h5(path: Path, ev: dict[str, np.ndarray], t_offset_us: int,
+                         compression: Literal["blosc-zstd"] | None = "blosc-zstd",
+                         root_level: bool = False) -> None:
+    """Write DSEC's events.h5 by hand: ``events/{p,t,x,y}`` (u1, u4, u2, u2), ``ms_to_idx`` u8, ``t_offset``.
+
+    ``root_level=True`` puts x/y/t/p at the file root instead of under ``events/`` (a layout DEVO's
+    VECtor slicer also accepts). No ``height``/``width`` attributes: DSEC files have none.
+    """
+    t_rel = ev["t"] - t_offset_us
+    if t_rel.size and (t_rel.min() < 0 or t_rel.max() > 2**32 - 1):
+        raise ValueError("events do not fit uint32 relative to t_offset")
+    kw = {"compression": hdf5plugin.Blosc(cname="zstd", clevel=5, shuffle=hdf5plugin.Blosc.SHUFFLE)} \
+        if compression else {}
+    n_ms = int(t_rel[-1]) // 1000 + 1 if t_rel.size else 1
+    ms_to_idx = np.searchsorted(t_rel, np.arange(n_ms, dtype=np.int64) * 1000, side="left").astype(np.uint64)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(path, "w") as f:
+        g = f if root_level else f.create_group("events")
+        chunk = {"chunks": (max(1, min(4096, t_rel.size)),)} if t_rel.size else {}
+        g.create_dataset("p", data=(ev["p"] > 0).astype(np.uint8), **chunk, **kw)
+        g.create_dataset("t", data=t_rel.astype(np.uint32), **chunk, **kw)
+        g.create_dataset("x", data=ev["x"].astype(np.uint16), **chunk, **kw)
+        g.create_dataset("y", data=ev["y"].astype(np.uint16), **chunk, **kw)
+        f.create_dataset("ms_to_idx", data=ms_to_idx, **kw)
+        f.create_dataset("t_offset", data=np.int64(t_offset_us))
+
+
+def write_png16_rgb(path: Path, img_rgb: np.ndarray) -> None:
+    """A 16-bit RGB PNG as imageio/FreeImage would write it (cv2 takes BGR, hence the flip)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), np.ascontiguousarray(img_rgb[..., ::-1])):
+        raise OSError(f"cv2 could not write {path}")
+
+
+# ============================================================================================ DSEC
+def dsec_rectify_map(height: int, width: int) -> np.ndarray:
+    """A smooth, non-trivial rectify map ``(H, W, 2)`` float32 (some pixels map slightly outside)."""
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float64)
+    xr = 1.02 * xx - 0.6 + 0.3 * np.sin(yy / 7.0)
+    yr = 0.98 * yy + 0.4 + 0.2 * np.cos(xx / 5.0)
+    return np.stack([xr, yr], axis=-1).astype(np.float32)
+
+
+def write_dsec_sequence(
+    root: Path | str,
+    name: str = "zurich_city_01_a",
+    split: Literal["train", "test"] = "train",
+    height: int = 24,
+    width: int = 32,
+    num_flows: int = 3,
+    events_per_ms: int = 2,
+    t_offset_us: int = DSEC_T_OFFSET_US,
+    layout: Literal["dsec", "eraft"] = "dsec",
+    with_calibration: bool = True,
+    compression: Literal["blosc-zstd"] | None = "blosc-zstd",
+    seed: int = 0,
+) -> Written:
+    """Write one DSEC(-Flow) sequence under ``<root>/<split>/<name>/``.
+
+    Events cover ``[t_offset, t_offset + (num_flows + 1.5) * 100 ms)``; flow row k spans
+    ``[t_offset + (k + 1) * 100 ms, + 100 ms)`` (image indices ``2 (k + 1)`` at 20 Hz name the PNGs and
+    are the test ``file_index``). Train: ``flow/forward/XXXXXX.png`` (values on the 1/128 grid, about
+    a quarter invalid) and ``flow/forward_timestamps.txt``. Test: ``test_forward_flow_timestamps.csv``
+    and ``image_timestamps.txt`` (E-RAFT's test layout).
+
+    Returns:
+        :class:`Written` with data ``events`` (dict x, y, t (absolute µs), p (±1)), ``rectify_map``,
+        ``from_us``, ``to_us``, ``file_index``, ``flow`` (K, 2, H, W), ``valid`` (K, H, W),
+        ``cam_to_cam``, ``image_timestamps``.
+    """
+    rng = np.random.default_rng(seed)
+    d = Path(root) / split / name
+    ev_dir = d / "events" / "left" if layout == "dsec" else d / "events_left"
+    dur_us = int((num_flows + 1.5) * 100_000)
+    ev = _random_events(rng, events_per_ms * dur_us // 1000, t_offset_us, t_offset_us + dur_us, height, width)
+    out = Written(Path(root), name)
+    out.paths["events"] = ev_dir / "events.h5"
+    write_dsec_events_h5(out.paths["events"], ev, t_offset_us, compression)
+    rmap = dsec_rectify_map(height, width)
+    out.paths["rectify_map"] = ev_dir / "rectify_map.h5"
+    with h5py.File(out.paths["rectify_map"], "w") as f:
+        f.create_dataset("rectify_map", data=rmap)
+    from_us = t_offset_us + 100_000 * np.arange(1, num_flows + 1, dtype=np.int64)
+    to_us = from_us + 100_000
+    file_index = 2 * np.arange(1, num_flows + 1, dtype=np.int64)
+    image_ts = t_offset_us + 50_000 * np.arange(0, 2 * num_flows + 3, dtype=np.int64)
+    out.data.update(events=ev, rectify_map=rmap, from_us=from_us, to_us=to_us, file_index=file_index,
+                    image_timestamps=image_ts)
+    if split == "train":
+        flows, valids = [], []
+        for k in range(num_flows):
+            code = rng.integers(2**15 - 40 * 128, 2**15 + 40 * 128, size=(height, width, 2)).astype(np.uint16)
+            valid = rng.random((height, width)) > 0.25
+            img = np.zeros((height, width, 3), np.uint16)
+            img[..., :2] = np.where(valid[..., None], code, 0)
+            img[..., 2] = valid
+            p = d / "flow" / "forward" / f"{int(file_index[k]):06d}.png"
+            write_png16_rgb(p, img)
+            flow = (code.astype(np.float64) - 2**15) / 128.0
+            flows.append(np.where(valid[None], flow.transpose(2, 0, 1), 0.0).astype(np.float32))
+            valids.append(valid)
+        out.data.update(flow=np.stack(flows), valid=np.stack(valids))
+        out.paths["flow_dir"] = d / "flow" / "forward"
+        out.paths["flow_timestamps"] = d / "flow" / "forward_timestamps.txt"
+        out.paths["flow_timestamps"].write_text(
+            "# from_timestamp_us, to_timestamp_us\n" + "".join(f"{a}, {b}\n" for a, b in zip(from_us, to_us)))
+        (d / "images").mkdir(parents=True, exist_ok=True)
+        (d / "images" / "timestamps.txt").write_text("".join(f"{t}\n" for t in image_ts))
+    else:
+        out.paths["flow_timestamps"] = d / "test_forward_flow_timestamps.csv"
+        out.paths["flow_timestamps"].write_text(
+            "# from_timestamp_us, to_timestamp_us, file_index\n"
+            + "".join(f"{a}, {b}, {c}\n" for a, b, c in zip(from_us, to_us, file_index)))
+        (d / "image_timestamps.txt").write_text("".join(f"{t}\n" for t in image_ts))
+    if with_calibration:
+        calib = {
+            "intrinsics": {
+                "cam0": {"camera_matrix": [30.1, 30.2, width / 2 - 0.4, height / 2 + 0.3],
+                         "distortion_coeffs": [-0.08, 0.11, 0.001, -0.0005],
+                         "distortion_model": "radtan", "resolution": [width, height]},
+                **{f"camRect{i}": {"camera_matrix": [29.5 + i, 29.5 + i, width / 2 + 0.1 * i,
+                                                     height / 2 - 0.2],
+                                   "resolution": [width, height]} for i in range(4)},
+            },
+            "extrinsics": {"R_rect0": np.eye(3).tolist(), "T_10": np.eye(4).tolist()},
+            "disparity_to_depth": {"cams_03": np.eye(4).tolist(), "cams_12": np.eye(4).tolist()},
+        }
+        out.paths["cam_to_cam"] = d / "calibration" / "cam_to_cam.yaml"
+        out.paths["cam_to_cam"].parent.mkdir(parents=True, exist_ok=True)
+        out.paths["cam_to_cam"].write_text(yaml.safe_dump(calib, default_flow_style=None, sort_keys=False))
+        out.data["cam_to_cam"] = calib
+    out.paths["sequence"] = d
+    return out
+
+
+def expected_dsec_window(written: Written, t0_us: int, t1_us: int,
+                         rectify: bool = True) -> dict[str, np.ndarray]:
+    """The events a correct reader returns for ``[t0_us, t1_us)``, computed straight from what was written."""
+    ev = written["events"]
+    keep = (ev["t"] >= t0_us) & (ev["t"] < t1_us)
+    out = {k: v[keep] for k, v in ev.items()}
+    if rectify:
+        xy = written["rectify_map"][out["y"], out["x"]]
+        out["x"], out["y"] = xy[:, 0], xy[:, 1]
+    return out
