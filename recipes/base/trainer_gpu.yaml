@@ -1,0 +1,10 @@
+# GPU trainer preset: all visible GPUs with DDP, bf16 mixed precision (E-RAFT/RAFT clip gradients at 1.0).
+trainer:
+  accelerator: gpu
+  devices: auto
+  strategy: auto          # Lightning picks DDP when several devices are visible
+  precision: bf16-mixed
+  log_every_n_steps: 50
+  gradient_clip_val: 1.0
+  default_root_dir: runs
+  benchmark: true

@@ -1,0 +1,42 @@
+# Pretrain the official-size E-RAFT (DSEC settings: 15 bins, 12 iterations) on simulated events, on GPUs.
+#   make pretrain-eraft DATA_ROOT=data/tartanair_v2_event
+# Defaults follow E-RAFT / RAFT training: AdamW, one-cycle (pct_start 0.05, linear), lr 2e-4, wd 1e-5,
+# gradient clipping 1.0, sequence loss gamma 0.8; ~250k steps as in the authors' retraining note (E-RAFT #10).
+seed_everything: 0
+trainer:
+  accelerator: gpu
+  devices: auto
+  precision: bf16-mixed
+  max_steps: 250000
+  val_check_interval: 5000
+  check_val_every_n_epoch: null
+  log_every_n_steps: 50
+  gradient_clip_val: 1.0
+  default_root_dir: runs/pretrain_eraft
+  logger:
+    class_path: lightning.pytorch.loggers.WandbLogger
+    init_args: {project: evo_toolkit, name: pretrain_eraft, save_dir: runs/pretrain_eraft, offline: true}
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {monitor: val/epe, mode: min, save_last: true, every_n_train_steps: 5000}
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+      init_args: {logging_interval: step}
+model:
+  class_path: evo_toolkit.lit.FlowModule
+  init_args:
+    backbone:
+      class_path: evo_toolkit.flow.ERAFT
+      init_args: {in_channels: 15, preset: standard, mixed_precision: true}
+    iters: 12
+    lr: 2.0e-4
+    weight_decay: 1.0e-5
+    scheduler: onecycle
+data:
+  class_path: evo_toolkit.data.FolderDataModule
+  init_args:
+    train_root: data/tartanair_v2_event/train
+    val_root: data/tartanair_v2_event/val
+    num_bins: 15
+    batch_size: 6
+    num_workers: 8
+    crop_size: [288, 384]

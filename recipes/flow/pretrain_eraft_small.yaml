@@ -1,0 +1,44 @@
+# Pretrain eraft-small on the built-in simulated events, on a CPU (minutes, not days).
+#   make pretrain-eraft-small                      (= evo-toolkit fit --config recipes/flow/pretrain_eraft_small.yaml)
+#   evo-toolkit fit --config recipes/flow/pretrain_eraft_small.yaml --trainer.max_epochs 20 --model.init_args.lr 2e-4
+# Resume a run: add --ckpt_path runs/.../checkpoints/last.ckpt
+seed_everything: 0
+trainer:
+  accelerator: cpu
+  devices: 1
+  max_epochs: 10
+  log_every_n_steps: 5
+  gradient_clip_val: 1.0
+  default_root_dir: runs/pretrain_eraft_small
+  logger:
+    class_path: lightning.pytorch.loggers.WandbLogger
+    init_args: {project: evo_toolkit, name: pretrain_eraft_small, save_dir: runs/pretrain_eraft_small, offline: true}
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {monitor: val/epe, mode: min, save_last: true, filename: "epoch{epoch:03d}-epe{val/epe:.3f}", auto_insert_metric_name: false}
+    - class_path: lightning.pytorch.callbacks.LearningRateMonitor
+      init_args: {logging_interval: step}
+model:
+  class_path: evo_toolkit.lit.FlowModule
+  init_args:
+    backbone:
+      class_path: evo_toolkit.flow.ERAFT
+      init_args: {in_channels: 15, preset: small}
+    iters: 6
+    val_iters: 6
+    lr: 4.0e-4
+    weight_decay: 1.0e-5
+    scheduler: onecycle
+data:
+  class_path: evo_toolkit.data.SimulatedDataModule
+  init_args:
+    root: outputs/data/sim_small
+    train_sequences: 3
+    val_sequences: 1
+    test_sequences: 1
+    duration_s: 1.0
+    height: 120
+    width: 160
+    num_bins: 15
+    batch_size: 2
+    num_workers: 0

@@ -1,0 +1,40 @@
+# Stage 1 of the thesis' fine-tuning: train the TartanVO pose head on ground-truth flow (CPU, built-in data).
+#   make finetune-stage1
+#   evo-toolkit fit --config recipes/pose/stage1_gt_flow.yaml --model.init_args.pose_head.init_args.weights tartanvo_1914.pkl
+# (start from TartanVO's released weights when you have them; the default starts from scratch).
+seed_everything: 0
+trainer:
+  accelerator: cpu
+  devices: 1
+  max_epochs: 10
+  log_every_n_steps: 5
+  gradient_clip_val: 1.0
+  default_root_dir: runs/stage1_gt_flow
+  logger:
+    class_path: lightning.pytorch.loggers.WandbLogger
+    init_args: {project: evo_toolkit, name: stage1_gt_flow, save_dir: runs/stage1_gt_flow, offline: true}
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {monitor: val/loss, mode: min, save_last: true}
+model:
+  class_path: evo_toolkit.lit.PoseModule
+  init_args:
+    pose_head:
+      class_path: evo_toolkit.pose.FlowPoseHead
+    flow_source: ground_truth
+    lr: 1.0e-4
+    weight_decay: 1.0e-5
+    scheduler: cosine
+data:
+  class_path: evo_toolkit.data.SimulatedDataModule
+  init_args:
+    root: outputs/data/sim_small
+    train_sequences: 3
+    val_sequences: 1
+    test_sequences: 1
+    duration_s: 1.0
+    height: 120
+    width: 160
+    num_bins: 15
+    batch_size: 4
+    num_workers: 0

@@ -1,0 +1,46 @@
+# Stage 2: freeze the pretrained flow network and train the pose head on its output (CPU, built-in data).
+#   make finetune-stage2 FLOW_CKPT=runs/pretrain_eraft_small/.../last.ckpt POSE_CKPT=runs/stage1_gt_flow/.../last.ckpt
+# The flow network is loaded from flow_checkpoint (FlowModule checkpoint or official E-RAFT file, strict keys),
+# the pose head from pose_checkpoint (stage-1 PoseModule checkpoint). --ckpt_path is only for resuming stage 2.
+seed_everything: 0
+trainer:
+  accelerator: cpu
+  devices: 1
+  max_epochs: 10
+  log_every_n_steps: 5
+  gradient_clip_val: 1.0
+  default_root_dir: runs/stage2_frozen_flow
+  logger:
+    class_path: lightning.pytorch.loggers.WandbLogger
+    init_args: {project: evo_toolkit, name: stage2_frozen_flow, save_dir: runs/stage2_frozen_flow, offline: true}
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args: {monitor: val/loss, mode: min, save_last: true}
+model:
+  class_path: evo_toolkit.lit.PoseModule
+  init_args:
+    pose_head:
+      class_path: evo_toolkit.pose.FlowPoseHead
+    flow_net:
+      class_path: evo_toolkit.flow.ERAFT
+      init_args: {in_channels: 15, preset: small}
+    flow_source: network
+    flow_checkpoint: null   # required: --model.init_args.flow_checkpoint PATH
+    pose_checkpoint: null   # stage-1 checkpoint: --model.init_args.pose_checkpoint PATH
+    flow_iters: 6
+    lr: 5.0e-5
+    weight_decay: 1.0e-5
+    scheduler: cosine
+data:
+  class_path: evo_toolkit.data.SimulatedDataModule
+  init_args:
+    root: outputs/data/sim_small
+    train_sequences: 3
+    val_sequences: 1
+    test_sequences: 1
+    duration_s: 1.0
+    height: 120
+    width: 160
+    num_bins: 15
+    batch_size: 4
+    num_workers: 0
