@@ -108,6 +108,144 @@ def _cmd_check_data(ns: argparse.Namespace) -> int:
     return 0 if report.ok else 1
 
 
+def _group_by_sequence(dataset) -> dict[str, list[dict]]:
+    groups: dict[str, list[dict]] = {}
+    for i in range(len(dataset)):
+        sample = dataset[i]
+        groups.setdefault(str(sample.get("sequence", "")), []).append(sample)
+    return groups
+
+
+def _print_metrics_table(rows: dict[str, dict[str, float]], scale_source: str) -> None:
+    cols = ["ate_sim3_m", "ate_se3_m", "mpe_pct", "normalized_ape_pct", "rpe_trans_m", "rpe_rot_deg", "path_length_m"]
+    print(f"translation scale: {scale_source}; MPE = thesis eq. 2.3-2.5 (delta 1 frame); "
+          "normalized_ape = mean APE (Sim(3)) / GT path length (HKU/DEVO 'MPE %/m')")
+    print(f"{'sequence':36s} " + " ".join(f"{c:>18s}" for c in cols))
+    for name, m in rows.items():
+        print(f"{name:36s} " + " ".join(f"{m[c]:18.4f}" for c in cols))
+
+
+def run_odometry_command(
+    data: str,
+    checkpoint: str | None,
+    output: str,
+    scale: str = "gt",
+    device: str = "cpu",
+    num_bins: int = 15,
+    camera: str = "lcam_front",
+    frame_rate_hz: float | None = None,
+    flow_iters: int | None = None,
+    progress: bool = True,
+) -> dict[str, dict[str, float]]:
+    """Run TartanEVO over every sequence under ``data``; write TUM trajectories, metrics and plots."""
+    import torch
+
+    from evo_toolkit.data.datasets.tartanair import TartanAirV2
+    from evo_toolkit.lit.odometry_module import trajectory_metrics, write_odometry_outputs
+    from evo_toolkit.odometry import load_tartanevo, run_odometry
+
+    from evo_toolkit.odometry import default_checkpoint
+
+    model, _ = load_tartanevo(checkpoint or default_checkpoint(), flow_iters=flow_iters)
+    model.to(torch.device(device))
+    dataset = TartanAirV2(data, camera=camera, num_bins=num_bins, require_flow=False, frame_rate_hz=frame_rate_hz)
+    scale_from_gt = scale == "gt"
+    results, metrics = [], {}
+    for name, samples in _group_by_sequence(dataset).items():
+        result = run_odometry(model, samples, scale_from_gt=scale_from_gt, progress=progress)
+        results.append(result)
+        if result.reference is not None:
+            metrics[name] = trajectory_metrics(result)
+    scale_source = "ground_truth" if scale_from_gt else "network"
+    out = Path(output)
+    write_odometry_outputs(results, {"scale_source": scale_source, "checkpoint": str(checkpoint),
+                                     "sequences": metrics}, out)
+    if metrics:
+        _print_metrics_table(metrics, scale_source)
+    print(f"written: {out} (TUM trajectories *_estimate.tum, metrics.json, *_trajectory.png)")
+    return metrics
+
+
+def _cmd_odometry(ns: argparse.Namespace) -> int:
+    run_odometry_command(ns.data, ns.checkpoint, ns.output, scale=ns.scale, device=ns.device,
+                         num_bins=ns.num_bins, camera=ns.camera, frame_rate_hz=ns.frame_rate_hz,
+                         flow_iters=ns.flow_iters)
+    return 0
+
+
+def _add_odometry(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("odometry", help="run TartanEVO over an event sequence: trajectory (TUM), metrics, plots")
+    p.add_argument("--data", required=True, help="a sequence folder, or a root holding several (TartanAir-v2 style)")
+    p.add_argument("--checkpoint", default=None,
+                   help="TartanEVO checkpoint (save_tartanevo file or stage-2 PoseModule .ckpt); "
+                        "default: the small checkpoint shipped with the package")
+    p.add_argument("--output", default="outputs/odometry")
+    p.add_argument("--scale", choices=["gt", "network"], default="gt",
+                   help="translation length from ground truth (TartanVO's protocol) or the network's own")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--num-bins", type=int, default=15)
+    p.add_argument("--camera", default="lcam_front")
+    p.add_argument("--frame-rate-hz", type=float, default=None, help="for TartanAir-v2 folders without timestamps")
+    p.add_argument("--flow-iters", type=int, default=None)
+    p.set_defaults(func=_cmd_odometry)
+
+
+def run_demo(
+    output: str,
+    height: int = 120,
+    width: int = 160,
+    duration_s: float = 2.0,
+    seed: int = 7,
+    checkpoint: str | None = None,
+    progress: bool = True,
+) -> dict[str, dict[str, float]]:
+    """The main job on built-in data: simulate a sequence, its statistics, TartanEVO odometry, metrics.
+
+    Writes under ``output``: ``data/<sequence>/`` (rendered frames, depth, flow, poses, events.h5),
+    ``stats/`` (stats.json + plots) and ``odometry/`` (TUM trajectories, metrics.json, trajectory plot).
+    A rerun reuses the simulated sequence.
+    """
+    from evo_toolkit.odometry import default_checkpoint
+    from evo_toolkit.simulation.sequence import SequenceSpec
+    from evo_toolkit.simulation.stats import dataset_stats
+    from evo_toolkit.simulation.writer import SimulatorSettings, write_sequence
+
+    out = Path(output)
+    spec = SequenceSpec(name="demo_room_slow_bright", seed=seed, height=height, width=width, duration_s=duration_s,
+                        speed="slow", lighting="bright")
+    print(f"[1/3] simulating {spec.name}: {height}x{width}, {duration_s} s, frames at {spec.render_rate_hz:g} Hz")
+    summary = write_sequence(spec, out / "data", SimulatorSettings(), progress=progress)
+    print(f"      {summary['num_events']:,} events (Cp={summary['simulator']['cp']:.3f}, "
+          f"Cn={summary['simulator']['cn']:.3f}), {summary['num_frames']} ground-truth frames"
+          + (" (reused)" if summary["skipped"] else ""))
+    print("[2/3] dataset statistics")
+    stats = dataset_stats(out / "data", output=out / "stats", progress=False)
+    for st in stats:
+        print(f"      {st.name}: {st.events_per_pixel_per_s:.2f} events/px/s, mean flow {st.flow_mean_px:.2f} px")
+    ckpt = checkpoint or default_checkpoint()
+    print(f"[3/3] TartanEVO odometry with {ckpt}")
+    metrics = run_odometry_command(str(out / "data"), str(ckpt), str(out / "odometry"), progress=progress)
+    print(f"demo outputs: {out}")
+    return metrics
+
+
+def _cmd_demo(ns: argparse.Namespace) -> int:
+    run_demo(ns.output, height=ns.height, width=ns.width, duration_s=ns.duration_s, seed=ns.seed,
+             checkpoint=ns.checkpoint)
+    return 0
+
+
+def _add_demo(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="the main job on built-in data: simulate -> stats -> TartanEVO odometry -> metrics")
+    p.add_argument("--output", default="outputs/demo")
+    p.add_argument("--height", type=int, default=120)
+    p.add_argument("--width", type=int, default=160)
+    p.add_argument("--duration-s", type=float, default=2.0)
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--checkpoint", default=None, help="default: the small checkpoint shipped with the package")
+    p.set_defaults(func=_cmd_demo)
+
+
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="write a simulated event dataset (TartanAir-v2-style folders + events.h5)")
     p.add_argument("--output", required=True, help="dataset root to write (finished sequences are reused)")
@@ -153,7 +291,13 @@ def _add_check_data(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_check_data)
 
 
-TOOL_PARSERS: list[Callable[[argparse._SubParsersAction], None]] = [_add_simulate, _add_stats, _add_check_data]
+TOOL_PARSERS: list[Callable[[argparse._SubParsersAction], None]] = [
+    _add_simulate,
+    _add_stats,
+    _add_check_data,
+    _add_odometry,
+    _add_demo,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:

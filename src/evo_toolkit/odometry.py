@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import torch
@@ -26,7 +27,16 @@ from evo_toolkit.pose import FlowPoseHead, PoseHeadOutput
 from evo_toolkit.trajectory import Trajectory, integrate
 from evo_toolkit.utils.checks import check_shape
 
-__all__ = ["OdometryOutput", "OdometryResult", "TartanEVO", "run_odometry", "sample_reference_trajectory"]
+__all__ = [
+    "OdometryOutput",
+    "OdometryResult",
+    "TartanEVO",
+    "default_checkpoint",
+    "load_tartanevo",
+    "run_odometry",
+    "sample_reference_trajectory",
+    "save_tartanevo",
+]
 
 
 @dataclass(frozen=True)
@@ -204,3 +214,119 @@ def run_odometry(
         scale_source="ground_truth" if scale_from_gt else "network",
         sequence=str(kept[0].get("sequence", "")),
     )
+
+
+# ------------------------------------------------------------------------------- checkpoints
+CHECKPOINT_FORMAT = "evo_toolkit-tartanevo"
+DEFAULT_CHECKPOINT_NAME = "tartanevo_small.pt"
+
+
+def default_checkpoint() -> Path:
+    """Path of the small TartanEVO checkpoint shipped in the package (``evo_toolkit/assets/``).
+
+    Raises:
+        FileNotFoundError: if the package was installed without it.
+    """
+    path = Path(__file__).resolve().parent / "assets" / DEFAULT_CHECKPOINT_NAME
+    if not path.is_file():
+        raise FileNotFoundError(f"the shipped checkpoint is missing: {path} (reinstall the package, or pass --checkpoint)")
+    return path
+
+
+def _eraft_from_state_dict(sd: Mapping[str, torch.Tensor]) -> nn.Module:
+    """Build the :class:`~evo_toolkit.flow.ERAFT` preset whose state_dict shapes match ``sd`` exactly."""
+    from evo_toolkit.flow import ERAFT, ERAFT_PRESETS
+    from evo_toolkit.utils.errors import CheckpointError
+
+    first = next((v for k, v in sd.items() if k.startswith("fnet.conv1.") and k.endswith("weight")), None)
+    if first is None:
+        raise CheckpointError("flow weights: no E-RAFT feature encoder (fnet.conv1.weight) found")
+    in_channels = int(first.shape[1])
+    for preset in ERAFT_PRESETS:
+        net = ERAFT(in_channels=in_channels, preset=preset)
+        own = net.state_dict()
+        if set(own) == set(sd) and all(own[k].shape == sd[k].shape for k in own):
+            net.load_state_dict(dict(sd), strict=True)
+            return net
+    raise CheckpointError(
+        f"flow weights: shapes match no E-RAFT preset ({sorted(ERAFT_PRESETS)}) with in_channels={in_channels}"
+    )
+
+
+def save_tartanevo(model: TartanEVO, path: str | Path, metadata: Mapping[str, Any] | None = None) -> Path:
+    """Save a TartanEVO network as one self-describing file (atomic write).
+
+    The file is ``{"format": "evo_toolkit-tartanevo", "flow_net": state_dict, "pose_head": state_dict,
+    "flow_iters": int, "metadata": {...}}``; :func:`load_tartanevo` rebuilds the E-RAFT preset from the
+    weight shapes, so no config file is needed.
+    """
+    import os
+    import tempfile
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    blob = {
+        "format": CHECKPOINT_FORMAT,
+        "flow_net": {k: v.detach().cpu() for k, v in model.flow_net.state_dict().items()},
+        "pose_head": {k: v.detach().cpu() for k, v in model.pose_head.state_dict().items()},
+        "flow_iters": int(model.flow_iters),
+        "metadata": dict(metadata or {}),
+    }
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(blob, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_tartanevo(path: str | Path, flow_iters: int | None = None) -> tuple[TartanEVO, dict[str, Any]]:
+    """Load TartanEVO from a :func:`save_tartanevo` file or a stage-2 PoseModule Lightning checkpoint.
+
+    Both weight sets load with ``strict=True``; the E-RAFT preset is recognised from the shapes.
+
+    Returns:
+        ``(model, metadata)`` — the model on the CPU in eval mode, and the file's metadata (for a
+        Lightning checkpoint: its epoch and global step).
+
+    Raises:
+        FileNotFoundError: if ``path`` does not exist.
+        CheckpointError: if the file holds neither format, or weights do not match.
+    """
+    from evo_toolkit.utils.errors import CheckpointError
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # corrupt / truncated / not a torch file
+        raise CheckpointError(f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})") from e
+    if isinstance(blob, dict) and blob.get("format") == CHECKPOINT_FORMAT:
+        flow_sd, pose_sd = blob["flow_net"], blob["pose_head"]
+        iters = int(blob.get("flow_iters", 12))
+        meta = dict(blob.get("metadata", {}))
+    elif isinstance(blob, dict) and "state_dict" in blob:
+        sd = blob["state_dict"]
+        flow_sd = {k[len("flow_net."):]: v for k, v in sd.items() if k.startswith("flow_net.")}
+        pose_sd = {k[len("pose_head."):]: v for k, v in sd.items() if k.startswith("pose_head.")}
+        if not flow_sd or not pose_sd:
+            raise CheckpointError(
+                f"{path}: a Lightning checkpoint without both flow_net.* and pose_head.* weights "
+                "(a stage-2 PoseModule checkpoint is needed; a stage-1 one has no flow network)"
+            )
+        iters = int(blob.get("hyper_parameters", {}).get("flow_iters", 12))
+        meta = {"epoch": blob.get("epoch"), "global_step": blob.get("global_step")}
+    else:
+        raise CheckpointError(f"{path}: not an {CHECKPOINT_FORMAT} file nor a Lightning checkpoint")
+    flow_net = _eraft_from_state_dict(flow_sd)
+    head = FlowPoseHead()
+    try:
+        head.load_state_dict(pose_sd, strict=True)
+    except RuntimeError as e:
+        raise CheckpointError(f"{path}: pose-head weights do not match FlowPoseHead ({e})") from e
+    model = TartanEVO(flow_net, head, flow_iters=flow_iters if flow_iters is not None else iters)
+    return model.eval(), meta
