@@ -1,0 +1,264 @@
+"""Optical-flow metrics as torchmetrics classes (DDP-safe sum and count states).
+
+Each class pools over all evaluated pixels of every ``update`` (``sum / count``, reduced with
+``dist_reduce_fx="sum"``), so splitting the data into batches or across processes gives the same value
+as one pass; never a mean of batch means. The functional twins in
+:mod:`evo_toolkit.metrics.functional.flow` hold the definitions and the pixel-set rules.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import torch
+from torchmetrics import Metric
+
+from evo_toolkit.metrics.functional.flow import (
+    angular_error_map,
+    endpoint_error_map,
+    flow_pixel_mask,
+    mvsec_valid_mask,
+)
+
+__all__ = ["AngularError", "EndPointError", "FlowOutlierPercentage", "MVSECOutlier", "NPixelAccuracy"]
+
+
+def _fmt(t: float) -> str:
+    return f"{float(t):g}"
+
+
+def _check_thresholds(thresholds: Sequence[float], name: str) -> tuple[float, ...]:
+    ts = tuple(float(t) for t in thresholds)
+    if not ts or any(not t > 0 for t in ts):
+        raise ValueError(f"{name} must be a non-empty sequence of positive thresholds (px), got {thresholds}")
+    return ts
+
+
+class _FlowMetric(Metric):
+    is_differentiable = False
+    full_state_update = False
+
+    def _sum_count_states(self, size: int | None = None) -> None:
+        shape = () if size is None else (size,)
+        self.add_state("total", default=torch.zeros(shape, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("count", default=torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
+
+
+class EndPointError(_FlowMetric):
+    """Average end-point error (AEE), pixels; twin of :func:`~evo_toolkit.metrics.functional.end_point_error`.
+
+    ``update(pred, gt, valid=None, event_mask=None)`` with flows ``(B, 2, H, W)`` and masks
+    ``(B, H, W)``; ``compute()`` returns a float64 scalar (NaN before any evaluated pixel).
+
+    Args:
+        reduction: ``"pixels"`` pools all evaluated pixels (DSEC); ``"samples"`` averages per-sample
+            means (MVSEC / ``event_flow``), skipping samples without evaluated pixels.
+        use_event_mask: if ``True``, ``update`` requires ``event_mask`` (so a protocol that evaluates
+            only pixels with events cannot silently run without it).
+
+    Attributes:
+        key: the log name, ``"epe"`` (``"epe_samples"`` for the per-sample reduction).
+
+    Example:
+        >>> m = EndPointError()
+        >>> m.update(torch.zeros(2, 2, 4, 4), torch.ones(2, 2, 4, 4))
+        >>> round(float(m.compute()), 6)
+        1.414214
+    """
+
+    higher_is_better = False
+
+    def __init__(
+        self, reduction: Literal["pixels", "samples"] = "pixels", use_event_mask: bool = False, **kwargs: Any
+    ) -> None:
+        super().__init__(**kwargs)
+        if reduction not in ("pixels", "samples"):
+            raise ValueError(f"reduction must be 'pixels' or 'samples', got {reduction!r}")
+        self.reduction = reduction
+        self.use_event_mask = bool(use_event_mask)
+        self.key = "epe" if reduction == "pixels" else "epe_samples"
+        self._sum_count_states()
+
+    def update(
+        self,
+        pred: torch.Tensor,
+        gt: torch.Tensor,
+        valid: torch.Tensor | None = None,
+        event_mask: torch.Tensor | None = None,
+    ) -> None:
+        """Add a batch; see the class docstring for shapes."""
+        if self.use_event_mask and event_mask is None:
+            raise ValueError(f"{type(self).__name__}(use_event_mask=True): update() needs event_mask")
+        epe = endpoint_error_map(pred.detach(), gt)
+        mask = flow_pixel_mask(gt, valid, event_mask)
+        if self.reduction == "pixels":
+            self.total += (epe * mask).sum(dtype=torch.float64)
+            self.count += mask.sum()
+        else:
+            n = mask.flatten(1).sum(dim=1)
+            per = (epe * mask).flatten(1).sum(dim=1, dtype=torch.float64) / n.clamp_min(1)
+            self.total += per[n > 0].sum()
+            self.count += (n > 0).sum()
+
+    def compute(self) -> torch.Tensor:
+        """The AEE in pixels."""
+        return self.total / self.count
+
+
+class NPixelAccuracy(_FlowMetric):
+    """Fractions of evaluated pixels with EPE strictly below each threshold (the seed's N-px accuracy).
+
+    ``update(pred, gt, valid=None, event_mask=None)``; ``compute()`` returns
+    ``{"acc_1px": ..., "acc_3px": ..., "acc_5px": ...}`` (fractions in ``[0, 1]``, higher is better).
+
+    Args:
+        thresholds: pixel thresholds.
+
+    Attributes:
+        keys: the result keys, in threshold order.
+    """
+
+    higher_is_better = True
+
+    def __init__(self, thresholds: Sequence[float] = (1, 3, 5), **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.thresholds = _check_thresholds(thresholds, "thresholds")
+        self.keys = tuple(f"acc_{_fmt(t)}px" for t in self.thresholds)
+        self._sum_count_states(len(self.thresholds))
+
+    def update(
+        self,
+        pred: torch.Tensor,
+        gt: torch.Tensor,
+        valid: torch.Tensor | None = None,
+        event_mask: torch.Tensor | None = None,
+    ) -> None:
+        """Add a batch."""
+        epe = endpoint_error_map(pred.detach(), gt)
+        mask = flow_pixel_mask(gt, valid, event_mask)
+        th = torch.tensor(self.thresholds, dtype=epe.dtype, device=epe.device)
+        hits = (epe[None] < th[:, None, None, None]) & mask[None]
+        self.total += hits.flatten(1).sum(dim=1).to(torch.float64)
+        self.count += mask.sum()
+
+    def compute(self) -> dict[str, torch.Tensor]:
+        """``{key: fraction}``."""
+        frac = self.total / self.count
+        return {k: frac[i] for i, k in enumerate(self.keys)}
+
+
+class FlowOutlierPercentage(_FlowMetric):
+    """DSEC's nPE: percent of evaluated pixels with EPE strictly above each threshold (lower is better).
+
+    ``compute()`` returns ``{"npe1": ..., "npe2": ..., "npe3": ...}`` in percent.
+
+    Args:
+        thresholds: pixel thresholds (DSEC reports 1, 2, 3).
+
+    Attributes:
+        keys: the result keys, in threshold order.
+    """
+
+    higher_is_better = False
+
+    def __init__(self, thresholds: Sequence[float] = (1, 2, 3), **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.thresholds = _check_thresholds(thresholds, "thresholds")
+        self.keys = tuple(f"npe{_fmt(t)}" for t in self.thresholds)
+        self._sum_count_states(len(self.thresholds))
+
+    def update(
+        self,
+        pred: torch.Tensor,
+        gt: torch.Tensor,
+        valid: torch.Tensor | None = None,
+        event_mask: torch.Tensor | None = None,
+    ) -> None:
+        """Add a batch."""
+        epe = endpoint_error_map(pred.detach(), gt)
+        mask = flow_pixel_mask(gt, valid, event_mask)
+        th = torch.tensor(self.thresholds, dtype=epe.dtype, device=epe.device)
+        hits = (epe[None] > th[:, None, None, None]) & mask[None]
+        self.total += hits.flatten(1).sum(dim=1).to(torch.float64)
+        self.count += mask.sum()
+
+    def compute(self) -> dict[str, torch.Tensor]:
+        """``{key: percent}``."""
+        pct = 100.0 * self.total / self.count
+        return {k: pct[i] for i, k in enumerate(self.keys)}
+
+
+class MVSECOutlier(_FlowMetric):
+    """MVSEC outlier percentage: EPE > 3 px and > 5% of the GT magnitude.
+
+    Twin of :func:`~evo_toolkit.metrics.functional.mvsec_outlier_percentage`. Pooled over all
+    evaluated pixels (``event_flow`` divides a batch sum by a per-sample count).
+
+    Args:
+        exclude_zero_gt: evaluate only pixels with non-zero GT flow (MVSEC convention).
+
+    Attributes:
+        key: ``"outlier_mvsec_pct"``.
+    """
+
+    higher_is_better = False
+
+    def __init__(self, exclude_zero_gt: bool = True, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.exclude_zero_gt = bool(exclude_zero_gt)
+        self.key = "outlier_mvsec_pct"
+        self._sum_count_states()
+
+    def update(
+        self,
+        pred: torch.Tensor,
+        gt: torch.Tensor,
+        valid: torch.Tensor | None = None,
+        event_mask: torch.Tensor | None = None,
+    ) -> None:
+        """Add a batch."""
+        epe = endpoint_error_map(pred.detach(), gt)
+        if self.exclude_zero_gt:
+            mask = mvsec_valid_mask(gt, valid, event_mask)
+        else:
+            mask = flow_pixel_mask(gt, valid, event_mask)
+        mag = torch.linalg.vector_norm(gt.to(epe.dtype), dim=1)
+        self.total += ((epe > 3.0) & (epe > 0.05 * mag) & mask).sum().to(torch.float64)
+        self.count += mask.sum()
+
+    def compute(self) -> torch.Tensor:
+        """The outlier percentage."""
+        return 100.0 * self.total / self.count
+
+
+class AngularError(_FlowMetric):
+    """Mean angular error (degrees) between ``(u, v, 1)`` and ``(u_gt, v_gt, 1)`` over evaluated pixels.
+
+    Attributes:
+        key: ``"ae_deg"``.
+    """
+
+    higher_is_better = False
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.key = "ae_deg"
+        self._sum_count_states()
+
+    def update(
+        self,
+        pred: torch.Tensor,
+        gt: torch.Tensor,
+        valid: torch.Tensor | None = None,
+        event_mask: torch.Tensor | None = None,
+    ) -> None:
+        """Add a batch."""
+        ae = angular_error_map(pred.detach(), gt)
+        mask = flow_pixel_mask(gt, valid, event_mask)
+        self.total += (ae * mask).sum(dtype=torch.float64)
+        self.count += mask.sum()
+
+    def compute(self) -> torch.Tensor:
+        """The mean angular error, degrees."""
+        return self.total / self.count
