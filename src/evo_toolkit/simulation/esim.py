@@ -438,9 +438,14 @@ class EventSimulator:
                 return off + t0
 
             if self.refractory_us == 0:
-                pix = torch.repeat_interleave(idx, counts)
-                starts = torch.cumsum(counts, 0) - counts
-                k = torch.arange(pix.numel(), device=pix.device) - torch.repeat_interleave(starts, counts) + 1
+                # expand (pixel, count) to one row per crossing, pixel-major, k = 1..n
+                # (searchsorted instead of repeat_interleave: the latter is slow for small inputs
+                # on multi-threaded CPU builds)
+                ends = torch.cumsum(counts, 0)
+                rows = torch.arange(int(ends[-1]), device=idx.device)
+                grp = torch.searchsorted(ends, rows, right=True)
+                pix = idx[grp]
+                k = rows - (ends - counts)[grp] + 1
                 ts = crossing_times(pix, k.to(torch.float64))
                 last_f.scatter_reduce_(0, pix, ts, reduce="amax")
                 pol = step_f[pix] > 0

@@ -100,6 +100,9 @@ class FolderFrames:
         for p in self.image_paths:
             if not p.is_file():
                 raise FileNotFoundError(f"{p}: missing frame (images must be numbered 0..N-1 without gaps)")
+        fps = float(fps_in)
+        if not math.isfinite(fps) or fps <= 0:
+            raise SimulatorInputError(f"fps_in: expected a frame rate > 0 Hz, got {fps_in}")
         ts_path = self.folder / ta.timestamps_name(camera)
         if ts_path.is_file():
             ts = ta.read_timestamps(ts_path)
@@ -107,9 +110,6 @@ class FolderFrames:
                 raise DataFormatError(f"{ts_path}: {len(ts)} timestamps for {n} images")
             self.timestamps_us = ts[:n].astype(np.int64)
         else:
-            fps = float(fps_in)
-            if not math.isfinite(fps) or fps <= 0:
-                raise SimulatorInputError(f"fps_in: expected a frame rate > 0 Hz, got {fps_in}")
             self.timestamps_us = np.array([round(i * 1_000_000 / fps) for i in range(n)], dtype=np.int64)
 
     def __len__(self) -> int:
