@@ -88,7 +88,7 @@ class TartanEVO(nn.Module):
         scale: torch.Tensor | float | None = None,
         flow_init: torch.Tensor | None = None,
     ) -> OdometryOutput:
-        from evo_toolkit.lit.flow_module import predict_flow
+        from evo_toolkit.flow.predict import predict_flow
 
         check_shape(voxel_t0, "B C H W", "voxel_t0")
         check_shape(voxel_t1, "B C H W", "voxel_t1")

@@ -19,43 +19,14 @@ import lightning as L
 import torch
 from torch import nn
 
-from evo_toolkit.flow import ERAFT, EVFlowNet
+from evo_toolkit.flow import EVFlowNet
 from evo_toolkit.flow.losses import MultiScaleFlowLoss, SequenceLoss
+from evo_toolkit.flow.predict import predict_flow
 from evo_toolkit.lit.logging import log_images
 from evo_toolkit.metrics import EndPointError, NPixelAccuracy
 from evo_toolkit.viz import flow_to_color
 
-__all__ = ["FlowModule", "predict_flow"]
-
-
-def predict_flow(
-    backbone: nn.Module, batch: dict[str, Any], iters: int | None = None, flow_init: torch.Tensor | None = None
-) -> tuple[list[torch.Tensor], torch.Tensor | None]:
-    """Run a flow backbone on a batch of samples.
-
-    Args:
-        backbone: :class:`~evo_toolkit.flow.ERAFT` (reads ``voxel_t0``, ``voxel_t1``) or
-            :class:`~evo_toolkit.flow.EVFlowNet` (reads ``histogram`` — 2-channel per-polarity counts
-            of the flow window — or, if absent, ``voxel_t1``; see ``in_channels``).
-        batch: collated sample dict.
-        iters: refinement iterations (E-RAFT only; ``None`` = the model's default).
-        flow_init: optional 1/8-resolution warm start (E-RAFT only).
-
-    Returns:
-        ``(predictions, flow_low)``: full-resolution flows ``(B, 2, H, W)`` (last = final estimate; for
-        EV-FlowNet the multi-scale outputs, coarse to fine) and the 1/8-resolution flow (``None`` for
-        EV-FlowNet).
-    """
-    if isinstance(backbone, ERAFT):
-        kwargs: dict[str, Any] = {"flow_init": flow_init}
-        if iters is not None:
-            kwargs["iters"] = iters
-        flow_low, preds = backbone(batch["voxel_t0"], batch["voxel_t1"], **kwargs)
-        return list(preds), flow_low
-    if isinstance(backbone, EVFlowNet):
-        x = batch["histogram"] if "histogram" in batch else batch["voxel_t1"]
-        return list(backbone(x)), None
-    raise TypeError(f"predict_flow: unsupported backbone {type(backbone).__name__} (ERAFT or EVFlowNet)")
+__all__ = ["FlowModule"]
 
 
 class FlowModule(L.LightningModule):

@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from evo_toolkit.lit.callbacks import freeze_module
-from evo_toolkit.lit.flow_module import predict_flow
+from evo_toolkit.flow.predict import predict_flow
 from evo_toolkit.lit.odometry_module import SequenceAccumulator, trajectory_metrics
 from evo_toolkit.pose import FlowPoseHead, UpToScaleLoss, matrix_to_motion, motion_to_matrix, normalize_motion
 from evo_toolkit.pose.postprocessing import postprocess_pose

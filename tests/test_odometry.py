@@ -1,0 +1,137 @@
+"""TartanEVO network, sequence runner and self-describing checkpoints."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from evo_toolkit.flow import ERAFT
+from evo_toolkit.odometry import (
+    TartanEVO,
+    load_tartanevo,
+    run_odometry,
+    sample_reference_trajectory,
+    save_tartanevo,
+)
+from evo_toolkit.pose import FlowPoseHead
+from evo_toolkit.utils.errors import CheckpointError, ShapeError
+
+H, W = 128, 128
+
+
+@pytest.fixture(scope="module")
+def model() -> TartanEVO:
+    torch.manual_seed(0)
+    return TartanEVO(ERAFT(preset="small"), FlowPoseHead(), flow_iters=2).eval()
+
+
+def _forward_step(z: float) -> torch.Tensor:
+    T = torch.eye(4, dtype=torch.float64)
+    T[2, 3] = z
+    return T
+
+
+def _samples(n: int = 3, dt_us: int = 50_000) -> list[dict]:
+    g = torch.Generator().manual_seed(3)
+    T = torch.eye(4, dtype=torch.float64)
+    out = []
+    for i in range(n):
+        step = _forward_step(0.1 * (i + 1))
+        T = T @ step
+        out.append(
+            {
+                "voxel_t0": torch.randn(15, H, W, generator=g),
+                "voxel_t1": torch.randn(15, H, W, generator=g),
+                "intrinsics": torch.tensor([64.0, 64.0, 64.0, 64.0]),
+                "timestamp_us": (i + 2) * dt_us,
+                "dt_us": dt_us,
+                "T_prev_curr": step,
+                "T_world_cam": T.clone(),
+                "sequence": "seq",
+                "index": i + 1,
+            }
+        )
+    return out
+
+
+class TestTartanEVO:
+    def test_cardinality(self, model):
+        v = torch.randn(2, 15, H, W)
+        out = model(v, v, torch.tensor([[64.0, 64.0, 64.0, 64.0]] * 2))
+        assert out.flow.shape == (2, 2, H, W)
+        assert len(out.flow_predictions) == 2 and out.flow_predictions[-1] is out.flow
+        assert out.flow_low.shape == (2, 2, H // 8, W // 8)
+        assert out.pose.T_prev_curr.shape == (2, 4, 4)
+
+    def test_scale_sets_translation_length(self, model):
+        v = torch.randn(1, 15, H, W)
+        out = model(v, v, torch.tensor([[64.0, 64.0, 64.0, 64.0]]), scale=0.37)
+        assert torch.linalg.vector_norm(out.pose.T_prev_curr[0, :3, 3]).item() == pytest.approx(0.37, rel=1e-4)
+
+    def test_exception(self, model):
+        v = torch.randn(1, 15, H, W)
+        with pytest.raises(ShapeError, match="intrinsics"):
+            model(v, v, torch.ones(1, 3))
+        with pytest.raises(ValueError, match="flow_iters"):
+            TartanEVO(ERAFT(preset="small"), flow_iters=0)
+
+
+class TestRunOdometry:
+    def test_trajectory_with_gt_scale(self, model):
+        samples = _samples()
+        res = run_odometry(model, samples, scale_from_gt=True, progress=False)
+        assert res.scale_source == "ground_truth" and res.sequence == "seq"
+        assert len(res.estimate) == len(samples) + 1 == len(res.reference)
+        assert res.estimate.timestamps_us.tolist() == [50_000, 100_000, 150_000, 200_000]
+        # anchored at the ground-truth start, step lengths equal the ground-truth ones
+        torch.testing.assert_close(res.estimate.poses[0], res.reference.poses[0])
+        steps = torch.linalg.vector_norm(res.T_prev_curr[:, :3, 3], dim=1)
+        torch.testing.assert_close(steps, torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64), rtol=1e-4, atol=1e-6)
+
+    def test_network_scale_without_gt(self, model):
+        samples = [{k: v for k, v in s.items() if k not in ("T_prev_curr", "T_world_cam")} for s in _samples(2)]
+        res = run_odometry(model, samples, scale_from_gt=False, progress=False)
+        assert res.reference is None and res.scale_source == "network"
+        torch.testing.assert_close(res.estimate.poses[0], torch.eye(4, dtype=torch.float64))
+        with pytest.raises(ValueError, match="scale_from_gt"):
+            run_odometry(model, samples, scale_from_gt=True, progress=False)
+
+    def test_reference_trajectory(self):
+        ref = sample_reference_trajectory(_samples())
+        assert ref.positions[:, 2].tolist() == pytest.approx([0.0, 0.1, 0.3, 0.6])
+
+    def test_empty(self, model):
+        with pytest.raises(ValueError, match="no samples"):
+            run_odometry(model, [], progress=False)
+
+
+class TestCheckpoint:
+    def test_round_trip(self, model, tmp_path):
+        path = save_tartanevo(model, tmp_path / "m.pt", metadata={"note": "test"})
+        loaded, meta = load_tartanevo(path)
+        assert meta == {"note": "test"} and loaded.flow_iters == 2
+        for a, b in zip(model.state_dict().values(), loaded.state_dict().values(), strict=True):
+            torch.testing.assert_close(a, b)
+        v = torch.randn(1, 15, H, W)
+        K = torch.tensor([[64.0, 64.0, 64.0, 64.0]])
+        with torch.no_grad():
+            torch.testing.assert_close(model(v, v, K).pose.raw, loaded(v, v, K).pose.raw)
+
+    def test_lightning_checkpoint(self, model, tmp_path):
+        sd = {f"flow_net.{k}": v for k, v in model.flow_net.state_dict().items()}
+        sd |= {f"pose_head.{k}": v for k, v in model.pose_head.state_dict().items()}
+        torch.save({"state_dict": sd, "epoch": 3, "global_step": 30, "hyper_parameters": {"flow_iters": 4}},
+                   tmp_path / "l.ckpt")
+        loaded, meta = load_tartanevo(tmp_path / "l.ckpt")
+        assert meta == {"epoch": 3, "global_step": 30} and loaded.flow_iters == 4
+
+    def test_errors(self, model, tmp_path):
+        with pytest.raises(FileNotFoundError):
+            load_tartanevo(tmp_path / "missing.pt")
+        (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+        with pytest.raises(CheckpointError, match="bad.pt"):
+            load_tartanevo(tmp_path / "bad.pt")
+        torch.save({"state_dict": {f"pose_head.{k}": v for k, v in model.pose_head.state_dict().items()}},
+                   tmp_path / "stage1.ckpt")
+        with pytest.raises(CheckpointError, match="stage-2"):
+            load_tartanevo(tmp_path / "stage1.ckpt")
