@@ -47,7 +47,7 @@ from evo_toolkit.events.types import Events
 from evo_toolkit.formats import tartanair as tfmt
 from evo_toolkit.simulation.esim import EventSimulator, sample_contrast_thresholds
 from evo_toolkit.simulation.sequence import SequenceRenderer, SequenceSpec
-from evo_toolkit.utils.errors import DataFormatError, EvoToolkitError
+from evo_toolkit.utils.errors import EvoToolkitError
 
 __all__ = [
     "CAMERA",
@@ -63,8 +63,7 @@ __all__ = [
 ]
 
 CAMERA = "lcam_front"
-META_FORMAT = "evo_toolkit-sim"
-META_VERSION = 1
+META_FORMAT = tfmt.META_FORMAT
 
 
 @dataclass(frozen=True)
@@ -162,22 +161,13 @@ def _atomic_torch_save(path: Path, obj: Any) -> None:
 
 
 def read_meta(sequence_dir: str | os.PathLike) -> dict[str, Any]:
-    """Read and check ``meta.json`` of a simulated sequence folder.
+    """Read and check ``meta.json`` of a simulated sequence folder (:func:`evo_toolkit.formats.tartanair.read_meta`).
 
     Raises:
         FileNotFoundError: if there is no ``meta.json``.
-        DataFormatError: if it is not valid JSON or not an ``evo_toolkit-sim`` file.
+        DataFormatError: if it is not valid JSON or a required field is missing or wrong.
     """
-    path = Path(sequence_dir) / "meta.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"no meta.json in {Path(sequence_dir)} (not a simulated sequence, or unfinished)")
-    try:
-        meta = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise DataFormatError(f"{path}: not valid JSON ({e})") from e
-    if not isinstance(meta, dict) or meta.get("format") != META_FORMAT:
-        raise DataFormatError(f"{path}: field 'format' must be {META_FORMAT!r}, got {meta.get('format')!r}")
-    return meta
+    return tfmt.read_meta(Path(sequence_dir) / "meta.json")
 
 
 def _write_ground_truth(renderer: SequenceRenderer, seq_dir: Path, progress: bool) -> None:
@@ -314,8 +304,6 @@ def write_sequence(
     events_path, count = _simulate_events(renderer, seq_dir, settings, cp, cn, spec.seed, device, progress)
     duration_s = (int(renderer.render_timestamps_us[-1]) - int(renderer.render_timestamps_us[0])) * 1e-6
     meta = {
-        "format": META_FORMAT,
-        "version": META_VERSION,
         "complete": True,
         "spec": spec.to_dict(),
         "settings": settings.to_dict(),
@@ -337,7 +325,8 @@ def write_sequence(
         "events_per_pixel_per_s": count / max(duration_s, 1e-9) / (spec.height * spec.width),
         "events_file": str(events_path.relative_to(seq_dir)),
     }
-    _atomic_json(meta_path, meta)
+    tfmt.write_meta(meta_path, meta)
+    meta = tfmt.read_meta(meta_path)
     shutil.rmtree(seq_dir / ".partial", ignore_errors=True)
     return {**meta, "path": str(seq_dir), "skipped": False}
 
