@@ -213,7 +213,9 @@ class TestMPE:
         assert mean_position_error(P, Q, delta=3, alignment="none") == pytest.approx(70.0, rel=1e-9)
         noisy = noisy_copy(rng, Q, sigma_t=0.02)
         # larger delta -> smaller relative error for white position noise
-        assert mean_position_error(noisy, Q, delta=10, all_pairs=True) < mean_position_error(noisy, Q, delta=1)
+        assert mean_position_error(noisy, Q, delta=10, all_pairs=True) < mean_position_error(
+            noisy, Q, delta=1
+        )
 
     def test_zero_motion_guard(self):
         Q = np.tile(np.eye(4), (4, 1, 1))
@@ -262,5 +264,7 @@ def test_trajectory_on_device(device, pair):
     P, Q = pair
     est = make_traj(P).to(device)
     ref = make_traj(Q).to(device)
-    assert absolute_trajectory_error(est, ref, "sim3") == pytest.approx(absolute_trajectory_error(P, Q, "sim3"))
+    assert absolute_trajectory_error(est, ref, "sim3") == pytest.approx(
+        absolute_trajectory_error(P, Q, "sim3")
+    )
     assert isinstance(est, Trajectory)
