@@ -192,3 +192,114 @@ def expected_dsec_window(written: Written, t0_us: int, t1_us: int,
         xy = written["rectify_map"][out["y"], out["x"]]
         out["x"], out["y"] = xy[:, 0], xy[:, 1]
     return out
+
+
+# ============================================================================================ MVSEC
+MVSEC_T_BASE_US = 1_504_645_177_000_000  # ROS time of the fixture recording start (2017-09-05)
+
+
+def _rot_axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    a = np.asarray(axis, np.float64) / np.linalg.norm(axis)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
+def smooth_pose(t_rel_s: float, v: tuple[float, float, float] = (0.4, -0.1, 0.25),
+                axis: tuple[float, float, float] = (0.2, 1.0, 0.3), omega: float = 0.5) -> np.ndarray:
+    """``T_world_cam`` at ``t_rel_s``: constant velocity and constant angular velocity about a fixed
+    axis (so linear/slerp interpolation between samples is exact)."""
+    T = np.eye(4)
+    T[:3, :3] = _rot_axis_angle(np.asarray(axis), omega * t_rel_s)
+    T[:3, 3] = np.asarray(v) * t_rel_s + np.array([1.0, 2.0, 0.5])
+    return T
+
+
+def write_mvsec_sequence(
+    root: Path | str,
+    name: str = "indoor_flying1",
+    num_images: int = 40,
+    height: int = 26,
+    width: int = 34,
+    image_rate_hz: float = 32.0,
+    gt_rate_hz: float = 20.0,
+    events_per_ms: int = 2,
+    with_gt: bool = True,
+    with_flow: bool = True,
+    with_calibration: bool = True,
+    seed: int = 0,
+) -> Written:
+    """Write an MVSEC sequence under ``<root>/<scene>/`` (``scene = name`` without the digits).
+
+    ``<name>_data.hdf5`` (``davis/left/{events, image_raw, image_raw_ts, image_raw_event_inds}``),
+    ``<name>_gt.hdf5`` (``davis/left/{pose, pose_ts, odometry, odometry_ts, depth_image_rect(_ts),
+    depth_image_raw(_ts)}``), ``<name>_gt_flow_dist.npz`` (EV-FlowNet keys) and
+    ``<scene>_calib/camchain-imucam-<scene>.yaml``. Timestamps: ROS seconds (float64) made from
+    integer µs, so ``rint(t * 1e6)`` recovers them exactly. GT flow frame ``k`` is constant
+    ``(0.5 + 0.1 k, -0.3 + 0.05 k)`` px except a 3x3 top-left block of zeros (no GT); poses follow
+    :func:`smooth_pose` of the time since the recording start.
+
+    Returns:
+        :class:`Written` with data ``events`` (x, y, t µs, p), ``image_ts``, ``gt_ts`` (µs),
+        ``flow_x``/``flow_y`` (D, H, W), ``poses`` (P, 4, 4), ``t_base_us``, ``intrinsics``.
+    """
+    rng = np.random.default_rng(seed)
+    scene = name.rstrip("0123456789")
+    d = Path(root) / scene
+    d.mkdir(parents=True, exist_ok=True)
+    t_base = MVSEC_T_BASE_US
+    image_ts = t_base + 20_000 + np.rint(np.arange(num_images) * 1e6 / image_rate_hz).astype(np.int64)
+    t_end = int(image_ts[-1]) + 80_000
+    ev = _random_events(rng, events_per_ms * (t_end - t_base) // 1000, t_base, t_end, height, width)
+    gt_ts = t_base + np.rint(np.arange(0, (t_end - t_base) / 1e6 * gt_rate_hz + 1) * 1e6 / gt_rate_hz
+                             ).astype(np.int64)
+    out = Written(Path(root), name)
+    out.paths["data"] = d / f"{name}_data.hdf5"
+    events_arr = np.stack([ev["x"], ev["y"], ev["t"] / 1e6, ev["p"]], axis=1).astype(np.float64)
+    images = rng.integers(0, 256, size=(num_images, height, width), dtype=np.uint8)
+    with h5py.File(out.paths["data"], "w") as f:
+        g = f.create_group("davis/left")
+        g.create_dataset("events", data=events_arr, chunks=(min(4096, len(events_arr)), 4))
+        g.create_dataset("image_raw", data=images, compression="lzf", chunks=(1, height, width))
+        g.create_dataset("image_raw_ts", data=image_ts / 1e6)
+        g.create_dataset("image_raw_event_inds", data=np.searchsorted(events_arr[:, 2], image_ts / 1e6) - 1)
+        g.create_dataset("imu", data=np.zeros((3, 6)))
+        g.create_dataset("imu_ts", data=image_ts[:3] / 1e6)
+    out.data.update(events=ev, image_ts=image_ts, images=images, gt_ts=gt_ts, t_base_us=t_base)
+    if with_gt:
+        poses = np.stack([smooth_pose((t - t_base) / 1e6) for t in gt_ts])
+        odom = poses.copy()
+        odom[:, :3, 3] += 0.01  # LOAM differs slightly from Cartographer
+        depth = rng.uniform(0.5, 5.0, size=(gt_ts.size, height, width)).astype(np.float32)
+        depth[:, :2, :] = np.nan
+        out.paths["gt"] = d / f"{name}_gt.hdf5"
+        with h5py.File(out.paths["gt"], "w") as f:
+            g = f.create_group("davis/left")
+            g.create_dataset("pose", data=poses)
+            g.create_dataset("pose_ts", data=gt_ts / 1e6)
+            g.create_dataset("odometry", data=odom)
+            g.create_dataset("odometry_ts", data=gt_ts / 1e6)
+            for kind in ("rect", "raw"):
+                g.create_dataset(f"depth_image_{kind}", data=depth)
+                g.create_dataset(f"depth_image_{kind}_ts", data=gt_ts / 1e6)
+        out.data.update(poses=poses, odometry=odom, depth=depth)
+    if with_flow:
+        k = np.arange(gt_ts.size, dtype=np.float64)[:, None, None]
+        fx = np.broadcast_to(0.5 + 0.1 * k, (gt_ts.size, height, width)).copy()
+        fy = np.broadcast_to(-0.3 + 0.05 * k, (gt_ts.size, height, width)).copy()
+        fx[:, :3, :3] = 0.0
+        fy[:, :3, :3] = 0.0
+        out.paths["flow"] = d / f"{name}_gt_flow_dist.npz"
+        np.savez(out.paths["flow"], timestamps=gt_ts / 1e6, x_flow_dist=fx, y_flow_dist=fy)
+        out.data.update(flow_x=fx, flow_y=fy)
+    intr = [226.38018519795807, 226.15002947047415, 173.6470807871759, 133.73271487507847]
+    out.data["intrinsics"] = np.asarray(intr, np.float32)
+    if with_calibration:
+        calib = {"cam0": {"camera_model": "pinhole", "intrinsics": intr,
+                          "distortion_model": "equidistant",
+                          "distortion_coeffs": [-0.048031442223833355, 0.011330957517194437,
+                                                -0.055378166304281135, 0.021500973881459395],
+                          "resolution": [width, height], "rostopic": "/davis/left/image_raw"}}
+        out.paths["calib"] = d / f"{scene}_calib" / f"camchain-imucam-{scene}.yaml"
+        out.paths["calib"].parent.mkdir(parents=True, exist_ok=True)
+        out.paths["calib"].write_text(yaml.safe_dump(calib, default_flow_style=None, sort_keys=False))
+    return out

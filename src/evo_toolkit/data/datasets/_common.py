@@ -121,7 +121,7 @@ def interpolate_pose(timestamps_us: np.ndarray, poses: np.ndarray, t_us: int) ->
     dot = float(q0 @ q1)
     if dot < 0:
         q1, dot = -q1, -dot
-    if dot > 0.9995:
+    if dot > 1.0 - 1e-12:  # (nearly) identical rotations: slerp is 0/0, lerp is exact enough
         q = (1 - a) * q0 + a * q1
     else:
         th = np.arccos(min(dot, 1.0))
