@@ -95,3 +95,23 @@ class TestFlowPoseHead:
             scale=0.5,
         )
         assert out.T_prev_curr.dtype == dtype and out.T_prev_curr.device.type == device.type
+
+
+def test_built_from_config() -> None:
+    # LightningCLI builds injected modules with jsonargparse from the typed __init__ signatures.
+    jsonargparse = pytest.importorskip("jsonargparse")
+    from evo_toolkit.pose import UpToScaleLoss
+
+    parser = jsonargparse.ArgumentParser(exit_on_error=False)
+    parser.add_class_arguments(FlowPoseHead, "head")
+    parser.add_class_arguments(UpToScaleLoss, "loss")
+    cfg = parser.parse_args(
+        ["--head.flow_norm=10", "--head.pose_std=[1,1,1,0.1,0.1,0.1]", "--loss.reduction=sum"]
+    )
+    instantiate = getattr(parser, "instantiate", None) or parser.instantiate_classes
+    built = instantiate(cfg)
+    assert isinstance(built.head, FlowPoseHead) and built.head.flow_norm == 10.0
+    assert built.head.pose_std.tolist() == pytest.approx([1, 1, 1, 0.1, 0.1, 0.1])
+    assert built.loss.reduction == "sum"
+    with pytest.raises(jsonargparse.ArgumentError):
+        parser.parse_args(["--loss.reduction=avg"])
