@@ -66,7 +66,9 @@ class TestTartanEVO:
     def test_scale_sets_translation_length(self, model):
         v = torch.randn(1, 15, H, W)
         out = model(v, v, torch.tensor([[64.0, 64.0, 64.0, 64.0]]), scale=0.37)
-        assert torch.linalg.vector_norm(out.pose.T_prev_curr[0, :3, 3]).item() == pytest.approx(0.37, rel=1e-4)
+        assert torch.linalg.vector_norm(out.pose.T_prev_curr[0, :3, 3]).item() == pytest.approx(
+            0.37, rel=1e-4
+        )
 
     def test_exception(self, model):
         v = torch.randn(1, 15, H, W)
@@ -86,10 +88,14 @@ class TestRunOdometry:
         # anchored at the ground-truth start, step lengths equal the ground-truth ones
         torch.testing.assert_close(res.estimate.poses[0], res.reference.poses[0])
         steps = torch.linalg.vector_norm(res.T_prev_curr[:, :3, 3], dim=1)
-        torch.testing.assert_close(steps, torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64), rtol=1e-4, atol=1e-6)
+        torch.testing.assert_close(
+            steps, torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64), rtol=1e-4, atol=1e-6
+        )
 
     def test_network_scale_without_gt(self, model):
-        samples = [{k: v for k, v in s.items() if k not in ("T_prev_curr", "T_world_cam")} for s in _samples(2)]
+        samples = [
+            {k: v for k, v in s.items() if k not in ("T_prev_curr", "T_world_cam")} for s in _samples(2)
+        ]
         res = run_odometry(model, samples, scale_from_gt=False, progress=False)
         assert res.reference is None and res.scale_source == "network"
         torch.testing.assert_close(res.estimate.poses[0], torch.eye(4, dtype=torch.float64))
@@ -120,8 +126,10 @@ class TestCheckpoint:
     def test_lightning_checkpoint(self, model, tmp_path):
         sd = {f"flow_net.{k}": v for k, v in model.flow_net.state_dict().items()}
         sd |= {f"pose_head.{k}": v for k, v in model.pose_head.state_dict().items()}
-        torch.save({"state_dict": sd, "epoch": 3, "global_step": 30, "hyper_parameters": {"flow_iters": 4}},
-                   tmp_path / "l.ckpt")
+        torch.save(
+            {"state_dict": sd, "epoch": 3, "global_step": 30, "hyper_parameters": {"flow_iters": 4}},
+            tmp_path / "l.ckpt",
+        )
         loaded, meta = load_tartanevo(tmp_path / "l.ckpt")
         assert meta == {"epoch": 3, "global_step": 30} and loaded.flow_iters == 4
 
@@ -131,7 +139,9 @@ class TestCheckpoint:
         (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
         with pytest.raises(CheckpointError, match="bad.pt"):
             load_tartanevo(tmp_path / "bad.pt")
-        torch.save({"state_dict": {f"pose_head.{k}": v for k, v in model.pose_head.state_dict().items()}},
-                   tmp_path / "stage1.ckpt")
+        torch.save(
+            {"state_dict": {f"pose_head.{k}": v for k, v in model.pose_head.state_dict().items()}},
+            tmp_path / "stage1.ckpt",
+        )
         with pytest.raises(CheckpointError, match="stage-2"):
             load_tartanevo(tmp_path / "stage1.ckpt")

@@ -77,13 +77,20 @@ def _cmd_simulate(ns: argparse.Namespace) -> int:
         prefix=ns.prefix,
     )
     rows = simulate_dataset(
-        specs, ns.output, settings, accelerator=ns.accelerator, devices=ns.devices, strategy=ns.strategy,
+        specs,
+        ns.output,
+        settings,
+        accelerator=ns.accelerator,
+        devices=ns.devices,
+        strategy=ns.strategy,
         num_nodes=ns.num_nodes,
     )
     for r in rows:
         state = "reused" if r["skipped"] else "written"
-        print(f"{r['name']}: {r['num_events']:,} events, {r['num_frames']} GT frames, "
-              f"{r['events_per_pixel_per_s']:.2f} ev/px/s, Cp={r['cp']:.3f} Cn={r['cn']:.3f} ({state})")
+        print(
+            f"{r['name']}: {r['num_events']:,} events, {r['num_frames']} GT frames, "
+            f"{r['events_per_pixel_per_s']:.2f} ev/px/s, Cp={r['cp']:.3f} Cn={r['cn']:.3f} ({state})"
+        )
     print(f"dataset: {ns.output} (index.json lists the sequences)")
     return 0
 
@@ -117,9 +124,19 @@ def _group_by_sequence(dataset) -> dict[str, list[dict]]:
 
 
 def _print_metrics_table(rows: dict[str, dict[str, float]], scale_source: str) -> None:
-    cols = ["ate_sim3_m", "ate_se3_m", "mpe_pct", "normalized_ape_pct", "rpe_trans_m", "rpe_rot_deg", "path_length_m"]
-    print(f"translation scale: {scale_source}; MPE = thesis eq. 2.3-2.5 (delta 1 frame); "
-          "normalized_ape = mean APE (Sim(3)) / GT path length (HKU/DEVO 'MPE %/m')")
+    cols = [
+        "ate_sim3_m",
+        "ate_se3_m",
+        "mpe_pct",
+        "normalized_ape_pct",
+        "rpe_trans_m",
+        "rpe_rot_deg",
+        "path_length_m",
+    ]
+    print(
+        f"translation scale: {scale_source}; MPE = thesis eq. 2.3-2.5 (delta 1 frame); "
+        "normalized_ape = mean APE (Sim(3)) / GT path length (HKU/DEVO 'MPE %/m')"
+    )
     print(f"{'sequence':36s} " + " ".join(f"{c:>18s}" for c in cols))
     for name, m in rows.items():
         print(f"{name:36s} " + " ".join(f"{m[c]:18.4f}" for c in cols))
@@ -142,13 +159,13 @@ def run_odometry_command(
 
     from evo_toolkit.data.datasets.tartanair import TartanAirV2
     from evo_toolkit.lit.odometry_module import trajectory_metrics, write_odometry_outputs
-    from evo_toolkit.odometry import load_tartanevo, run_odometry
-
-    from evo_toolkit.odometry import default_checkpoint
+    from evo_toolkit.odometry import default_checkpoint, load_tartanevo, run_odometry
 
     model, _ = load_tartanevo(checkpoint or default_checkpoint(), flow_iters=flow_iters)
     model.to(torch.device(device))
-    dataset = TartanAirV2(data, camera=camera, num_bins=num_bins, require_flow=False, frame_rate_hz=frame_rate_hz)
+    dataset = TartanAirV2(
+        data, camera=camera, num_bins=num_bins, require_flow=False, frame_rate_hz=frame_rate_hz
+    )
     scale_from_gt = scale == "gt"
     results, metrics = [], {}
     for name, samples in _group_by_sequence(dataset).items():
@@ -158,8 +175,9 @@ def run_odometry_command(
             metrics[name] = trajectory_metrics(result)
     scale_source = "ground_truth" if scale_from_gt else "network"
     out = Path(output)
-    write_odometry_outputs(results, {"scale_source": scale_source, "checkpoint": str(checkpoint),
-                                     "sequences": metrics}, out)
+    write_odometry_outputs(
+        results, {"scale_source": scale_source, "checkpoint": str(checkpoint), "sequences": metrics}, out
+    )
     if metrics:
         _print_metrics_table(metrics, scale_source)
     print(f"written: {out} (TUM trajectories *_estimate.tum, metrics.json, *_trajectory.png)")
@@ -167,25 +185,46 @@ def run_odometry_command(
 
 
 def _cmd_odometry(ns: argparse.Namespace) -> int:
-    run_odometry_command(ns.data, ns.checkpoint, ns.output, scale=ns.scale, device=ns.device,
-                         num_bins=ns.num_bins, camera=ns.camera, frame_rate_hz=ns.frame_rate_hz,
-                         flow_iters=ns.flow_iters)
+    run_odometry_command(
+        ns.data,
+        ns.checkpoint,
+        ns.output,
+        scale=ns.scale,
+        device=ns.device,
+        num_bins=ns.num_bins,
+        camera=ns.camera,
+        frame_rate_hz=ns.frame_rate_hz,
+        flow_iters=ns.flow_iters,
+    )
     return 0
 
 
 def _add_odometry(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("odometry", help="run TartanEVO over an event sequence: trajectory (TUM), metrics, plots")
-    p.add_argument("--data", required=True, help="a sequence folder, or a root holding several (TartanAir-v2 style)")
-    p.add_argument("--checkpoint", default=None,
-                   help="TartanEVO checkpoint (save_tartanevo file or stage-2 PoseModule .ckpt); "
-                        "default: the small checkpoint shipped with the package")
+    p = sub.add_parser(
+        "odometry", help="run TartanEVO over an event sequence: trajectory (TUM), metrics, plots"
+    )
+    p.add_argument(
+        "--data", required=True, help="a sequence folder, or a root holding several (TartanAir-v2 style)"
+    )
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="TartanEVO checkpoint (save_tartanevo file or stage-2 PoseModule .ckpt); "
+        "default: the small checkpoint shipped with the package",
+    )
     p.add_argument("--output", default="outputs/odometry")
-    p.add_argument("--scale", choices=["gt", "network"], default="gt",
-                   help="translation length from ground truth (TartanVO's protocol) or the network's own")
+    p.add_argument(
+        "--scale",
+        choices=["gt", "network"],
+        default="gt",
+        help="translation length from ground truth (TartanVO's protocol) or the network's own",
+    )
     p.add_argument("--device", default="cpu")
     p.add_argument("--num-bins", type=int, default=15)
     p.add_argument("--camera", default="lcam_front")
-    p.add_argument("--frame-rate-hz", type=float, default=None, help="for TartanAir-v2 folders without timestamps")
+    p.add_argument(
+        "--frame-rate-hz", type=float, default=None, help="for TartanAir-v2 folders without timestamps"
+    )
     p.add_argument("--flow-iters", type=int, default=None)
     p.set_defaults(func=_cmd_odometry)
 
@@ -211,17 +250,32 @@ def run_demo(
     from evo_toolkit.simulation.writer import SimulatorSettings, write_sequence
 
     out = Path(output)
-    spec = SequenceSpec(name="demo_room_slow_bright", seed=seed, height=height, width=width, duration_s=duration_s,
-                        speed="slow", lighting="bright")
-    print(f"[1/3] simulating {spec.name}: {height}x{width}, {duration_s} s, frames at {spec.render_rate_hz:g} Hz")
+    spec = SequenceSpec(
+        name="demo_room_slow_bright",
+        seed=seed,
+        height=height,
+        width=width,
+        duration_s=duration_s,
+        speed="slow",
+        lighting="bright",
+    )
+    print(
+        f"[1/3] simulating {spec.name}: {height}x{width}, {duration_s} s, "
+        f"frames at {spec.render_rate_hz:g} Hz"
+    )
     summary = write_sequence(spec, out / "data", SimulatorSettings(), progress=progress)
-    print(f"      {summary['num_events']:,} events (Cp={summary['simulator']['cp']:.3f}, "
-          f"Cn={summary['simulator']['cn']:.3f}), {summary['num_frames']} ground-truth frames"
-          + (" (reused)" if summary["skipped"] else ""))
+    print(
+        f"      {summary['num_events']:,} events (Cp={summary['simulator']['cp']:.3f}, "
+        f"Cn={summary['simulator']['cn']:.3f}), {summary['num_frames']} ground-truth frames"
+        + (" (reused)" if summary["skipped"] else "")
+    )
     print("[2/3] dataset statistics")
     stats = dataset_stats(out / "data", output=out / "stats", progress=False)
     for st in stats:
-        print(f"      {st.name}: {st.events_per_pixel_per_s:.2f} events/px/s, mean flow {st.flow_mean_px:.2f} px")
+        print(
+            f"      {st.name}: {st.events_per_pixel_per_s:.2f} events/px/s, "
+            f"mean flow {st.flow_mean_px:.2f} px"
+        )
     ckpt = checkpoint or default_checkpoint()
     print(f"[3/3] TartanEVO odometry with {ckpt}")
     metrics = run_odometry_command(str(out / "data"), str(ckpt), str(out / "odometry"), progress=progress)
@@ -230,38 +284,57 @@ def run_demo(
 
 
 def _cmd_demo(ns: argparse.Namespace) -> int:
-    run_demo(ns.output, height=ns.height, width=ns.width, duration_s=ns.duration_s, seed=ns.seed,
-             checkpoint=ns.checkpoint)
+    run_demo(
+        ns.output,
+        height=ns.height,
+        width=ns.width,
+        duration_s=ns.duration_s,
+        seed=ns.seed,
+        checkpoint=ns.checkpoint,
+    )
     return 0
 
 
 def _add_demo(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job on built-in data: simulate -> stats -> TartanEVO odometry -> metrics")
+    p = sub.add_parser(
+        "demo", help="the main job on built-in data: simulate -> stats -> TartanEVO odometry -> metrics"
+    )
     p.add_argument("--output", default="outputs/demo")
     p.add_argument("--height", type=int, default=120)
     p.add_argument("--width", type=int, default=160)
     p.add_argument("--duration-s", type=float, default=2.0)
     p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--checkpoint", default=None, help="default: the small checkpoint shipped with the package")
+    p.add_argument(
+        "--checkpoint", default=None, help="default: the small checkpoint shipped with the package"
+    )
     p.set_defaults(func=_cmd_demo)
 
 
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("simulate", help="write a simulated event dataset (TartanAir-v2-style folders + events.h5)")
+    p = sub.add_parser(
+        "simulate", help="write a simulated event dataset (TartanAir-v2-style folders + events.h5)"
+    )
     p.add_argument("--output", required=True, help="dataset root to write (finished sequences are reused)")
     p.add_argument("--num-sequences", type=int, default=4)
     p.add_argument("--duration-s", type=float, default=2.0)
     p.add_argument("--height", type=int, default=480)
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--fov-deg", type=float, default=90.0)
-    p.add_argument("--render-rate-hz", type=float, default=1000.0, help="simulator frame sampling (thesis: 1 kHz)")
+    p.add_argument(
+        "--render-rate-hz", type=float, default=1000.0, help="simulator frame sampling (thesis: 1 kHz)"
+    )
     p.add_argument("--gt-rate-hz", type=float, default=20.0, help="ground-truth rate (flow, depth, poses)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--prefix", default="seq")
-    p.add_argument("--speeds", nargs="+", default=["slow", "fast", "aggressive"],
-                   choices=["slow", "fast", "aggressive"])
-    p.add_argument("--lightings", nargs="+", default=["bright", "dim", "low_light", "flicker", "hdr"],
-                   choices=["bright", "dim", "low_light", "flicker", "hdr"])
+    p.add_argument(
+        "--speeds", nargs="+", default=["slow", "fast", "aggressive"], choices=["slow", "fast", "aggressive"]
+    )
+    p.add_argument(
+        "--lightings",
+        nargs="+",
+        default=["bright", "dim", "low_light", "flicker", "hdr"],
+        choices=["bright", "dim", "low_light", "flicker", "hdr"],
+    )
     p.add_argument("--contrast-range", type=float, nargs=2, default=[0.15, 1.0], metavar=("LOW", "HIGH"))
     p.add_argument("--refractory-us", type=int, default=1000)
     p.add_argument("--log-eps", type=float, default=1e-3)
@@ -278,7 +351,9 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_stats(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("stats", help="dataset statistics: events/px/s, event rate, flow magnitude (JSON + plots)")
+    p = sub.add_parser(
+        "stats", help="dataset statistics: events/px/s, event rate, flow magnitude (JSON + plots)"
+    )
     p.add_argument("root", help="dataset root (searched for events_<camera>/events.h5)")
     p.add_argument("--output", default=None, help="where stats.json and plots go (default ROOT/stats)")
     p.add_argument("--camera", default="lcam_front")
@@ -286,7 +361,9 @@ def _add_stats(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_check_data(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("check-data", help="say which datasets and files a data root holds, and what is missing")
+    p = sub.add_parser(
+        "check-data", help="say which datasets and files a data root holds, and what is missing"
+    )
     p.add_argument("root")
     p.set_defaults(func=_cmd_check_data)
 
@@ -313,8 +390,11 @@ def build_parser() -> argparse.ArgumentParser:
     for add in TOOL_PARSERS:
         add(sub)
     for name in LIGHTNING_COMMANDS:
-        sub.add_parser(name, help=f"LightningCLI {name} (recipes: --config FILE; see `evo-toolkit {name} --help`)",
-                       add_help=False)
+        sub.add_parser(
+            name,
+            help=f"LightningCLI {name} (recipes: --config FILE; see `evo-toolkit {name} --help`)",
+            add_help=False,
+        )
     return parser
 
 

@@ -72,7 +72,9 @@ class TartanEVO(nn.Module):
         - Output: :class:`OdometryOutput`
     """
 
-    def __init__(self, flow_net: nn.Module, pose_head: FlowPoseHead | None = None, flow_iters: int = 12) -> None:
+    def __init__(
+        self, flow_net: nn.Module, pose_head: FlowPoseHead | None = None, flow_iters: int = 12
+    ) -> None:
         super().__init__()
         if flow_iters < 1:
             raise ValueError(f"TartanEVO: flow_iters must be >= 1, got {flow_iters}")
@@ -88,13 +90,17 @@ class TartanEVO(nn.Module):
         scale: torch.Tensor | float | None = None,
         flow_init: torch.Tensor | None = None,
     ) -> OdometryOutput:
+        """Run the network on a batch."""
         from evo_toolkit.flow.predict import predict_flow
 
         check_shape(voxel_t0, "B C H W", "voxel_t0")
         check_shape(voxel_t1, "B C H W", "voxel_t1")
         check_shape(intrinsics, "B 4", "intrinsics")
         preds, flow_low = predict_flow(
-            self.flow_net, {"voxel_t0": voxel_t0, "voxel_t1": voxel_t1}, iters=self.flow_iters, flow_init=flow_init
+            self.flow_net,
+            {"voxel_t0": voxel_t0, "voxel_t1": voxel_t1},
+            iters=self.flow_iters,
+            flow_init=flow_init,
         )
         flow = preds[-1]
         pose = self.pose_head(flow, intrinsics.to(flow.dtype), scale=scale)
@@ -132,7 +138,9 @@ def sample_reference_trajectory(samples: Iterable[Mapping[str, Any]]) -> Traject
     first = samples[0]
     T1 = torch.as_tensor(first["T_world_cam"], dtype=torch.float64).reshape(4, 4)
     T_first = T1 @ torch.linalg.inv(torch.as_tensor(first["T_prev_curr"], dtype=torch.float64).reshape(4, 4))
-    poses = [T_first] + [torch.as_tensor(s["T_world_cam"], dtype=torch.float64).reshape(4, 4) for s in samples]
+    poses = [T_first] + [
+        torch.as_tensor(s["T_world_cam"], dtype=torch.float64).reshape(4, 4) for s in samples
+    ]
     return Trajectory(_timestamps(samples), torch.stack(poses))
 
 
@@ -191,7 +199,8 @@ def run_odometry(
             if scale_from_gt:
                 if "T_prev_curr" not in sample:
                     raise ValueError(
-                        f"run_odometry: scale_from_gt=True but sample {sample.get('index', '?')} has no T_prev_curr"
+                        "run_odometry: scale_from_gt=True but sample "
+                        f"{sample.get('index', '?')} has no T_prev_curr"
                     )
                 t_gt = torch.as_tensor(sample["T_prev_curr"], dtype=torch.float64)[:3, 3]
                 scale = torch.linalg.vector_norm(t_gt).reshape(1).to(device)
@@ -229,7 +238,9 @@ def default_checkpoint() -> Path:
     """
     path = Path(__file__).resolve().parent / "assets" / DEFAULT_CHECKPOINT_NAME
     if not path.is_file():
-        raise FileNotFoundError(f"the shipped checkpoint is missing: {path} (reinstall the package, or pass --checkpoint)")
+        raise FileNotFoundError(
+            f"the shipped checkpoint is missing: {path} (reinstall the package, or pass --checkpoint)"
+        )
     return path
 
 
@@ -249,7 +260,8 @@ def _eraft_from_state_dict(sd: Mapping[str, torch.Tensor]) -> nn.Module:
             net.load_state_dict(dict(sd), strict=True)
             return net
     raise CheckpointError(
-        f"flow weights: shapes match no E-RAFT preset ({sorted(ERAFT_PRESETS)}) with in_channels={in_channels}"
+        f"flow weights: shapes match no E-RAFT preset ({sorted(ERAFT_PRESETS)}) "
+        f"with in_channels={in_channels}"
     )
 
 
@@ -304,15 +316,17 @@ def load_tartanevo(path: str | Path, flow_iters: int | None = None) -> tuple[Tar
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # corrupt / truncated / not a torch file
-        raise CheckpointError(f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})") from e
+        raise CheckpointError(
+            f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})"
+        ) from e
     if isinstance(blob, dict) and blob.get("format") == CHECKPOINT_FORMAT:
         flow_sd, pose_sd = blob["flow_net"], blob["pose_head"]
         iters = int(blob.get("flow_iters", 12))
         meta = dict(blob.get("metadata", {}))
     elif isinstance(blob, dict) and "state_dict" in blob:
         sd = blob["state_dict"]
-        flow_sd = {k[len("flow_net."):]: v for k, v in sd.items() if k.startswith("flow_net.")}
-        pose_sd = {k[len("pose_head."):]: v for k, v in sd.items() if k.startswith("pose_head.")}
+        flow_sd = {k[len("flow_net.") :]: v for k, v in sd.items() if k.startswith("flow_net.")}
+        pose_sd = {k[len("pose_head.") :]: v for k, v in sd.items() if k.startswith("pose_head.")}
         if not flow_sd or not pose_sd:
             raise CheckpointError(
                 f"{path}: a Lightning checkpoint without both flow_net.* and pose_head.* weights "

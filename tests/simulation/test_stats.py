@@ -19,8 +19,14 @@ H, W = 6, 8
 def _make_sequence(root, name="s0", flow_value=(3.0, 4.0)):
     seq = root / name
     # 5 events: pixel (1, 2) x3, pixel (7, 5) x2; 0.5 s span; 3 positive
-    ev = Events.from_numpy([1, 1, 7, 1, 7], [2, 2, 5, 2, 5], [0, 100_000, 200_000, 300_000, 500_000],
-                           [1, -1, 1, 1, -1], height=H, width=W)
+    ev = Events.from_numpy(
+        [1, 1, 7, 1, 7],
+        [2, 2, 5, 2, 5],
+        [0, 100_000, 200_000, 300_000, 500_000],
+        [1, -1, 1, 1, -1],
+        height=H,
+        width=W,
+    )
     write_events(seq / "events_lcam_front" / "events.h5", ev)
     flow = np.zeros((2, H, W), np.float32)
     flow[0], flow[1] = flow_value
@@ -35,7 +41,11 @@ class TestSequenceStats:
         st = sequence_stats(_make_sequence(tmp_path), rate_bin_us=100_000)
         assert (st.height, st.width, st.num_events, st.num_positive) == (H, W, 5, 3)
         assert st.duration_s == pytest.approx(0.5)
-        assert st.events_per_pixel[2, 1] == 3 and st.events_per_pixel[5, 7] == 2 and st.events_per_pixel.sum() == 5
+        assert (
+            st.events_per_pixel[2, 1] == 3
+            and st.events_per_pixel[5, 7] == 2
+            and st.events_per_pixel.sum() == 5
+        )
         assert st.events_per_pixel_per_s == pytest.approx(5 / 0.5 / (H * W))
         assert st.event_rate_hz.tolist() == pytest.approx([10.0, 10.0, 10.0, 10.0, 0.0, 10.0])
         # |(3, 4)| = 5 px over the (H-1)*W valid pixels
@@ -57,8 +67,11 @@ class TestSequenceStats:
         with pytest.raises(ValueError, match="rate_bin_us"):
             sequence_stats(_make_sequence(tmp_path), rate_bin_us=0)
         seq = _make_sequence(tmp_path, "s1")
-        tfmt.write_flow_png(seq / "flow_lcam_front" / tfmt.flow_name(1, 2), np.zeros((2, 3, 3), np.float32),
-                            np.ones((3, 3), bool))
+        tfmt.write_flow_png(
+            seq / "flow_lcam_front" / tfmt.flow_name(1, 2),
+            np.zeros((2, 3, 3), np.float32),
+            np.ones((3, 3), bool),
+        )
         with pytest.raises(DataFormatError, match="000001_000002_flow.png"):
             sequence_stats(seq)
 

@@ -165,12 +165,15 @@ class SimulatedDataModule(_FlowDataModuleBase):
         )
 
     def prepare_data(self) -> None:
+        """Write the missing sequences of every split (once per node)."""
         if not self.hparams.generate:
             return
         from evo_toolkit.simulation.writer import SimulatorSettings, write_sequence
 
         low, high = self.hparams.contrast_range
-        settings = SimulatorSettings(contrast_low=low, contrast_high=high, refractory_us=self.hparams.refractory_us)
+        settings = SimulatorSettings(
+            contrast_low=low, contrast_high=high, refractory_us=self.hparams.refractory_us
+        )
         for split, n in self.split_sizes.items():
             if n <= 0:
                 continue
@@ -178,13 +181,14 @@ class SimulatedDataModule(_FlowDataModuleBase):
                 write_sequence(spec, self.root / split, settings, progress=self.hparams.progress)
 
     def setup(self, stage: str | None = None) -> None:
+        """Build the datasets of the splits that have data."""
         for split, n in self.split_sizes.items():
             if n > 0 and split not in self.datasets:
                 self.datasets[split] = self._make(self.root / split, train=split == "train")
 
 
 class FolderDataModule(_FlowDataModuleBase):
-    """TartanAir-v2-style trajectory folders on disk (real TartanAir-v2 or simulated by ``evo-toolkit simulate``).
+    """TartanAir-v2-style trajectory folders (real TartanAir-v2, or written by ``evo-toolkit simulate``).
 
     Args:
         train_root, val_root, test_root: dataset roots per split (``None``: split absent).
@@ -210,6 +214,7 @@ class FolderDataModule(_FlowDataModuleBase):
         self.roots = {"train": train_root, "val": val_root, "test": test_root}
 
     def setup(self, stage: str | None = None) -> None:
+        """Build the datasets of the splits that have data."""
         for split, root in self.roots.items():
             if root is not None and split not in self.datasets:
                 path = Path(root)

@@ -14,7 +14,10 @@ __all__ = ["predict_flow"]
 
 
 def predict_flow(
-    backbone: nn.Module, batch: dict[str, Any], iters: int | None = None, flow_init: torch.Tensor | None = None
+    backbone: nn.Module,
+    batch: dict[str, Any],
+    iters: int | None = None,
+    flow_init: torch.Tensor | None = None,
 ) -> tuple[list[torch.Tensor], torch.Tensor | None]:
     """Run a flow backbone on a batch of samples.
 

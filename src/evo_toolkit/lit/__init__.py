@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from evo_toolkit.flow.predict import predict_flow
 from evo_toolkit.lit.callbacks import FreezeFlow, freeze_module
 from evo_toolkit.lit.flow_module import FlowModule
-from evo_toolkit.flow.predict import predict_flow
 from evo_toolkit.lit.odometry_module import OdometryModule, SequenceAccumulator, trajectory_metrics
 from evo_toolkit.lit.pose_module import PoseModule, load_flow_weights, load_submodule_weights
 

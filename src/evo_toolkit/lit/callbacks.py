@@ -41,6 +41,7 @@ class FreezeFlow(BaseFinetuning):
         return getattr(pl_module, self.attribute, None)
 
     def freeze_before_training(self, pl_module: L.LightningModule) -> None:
+        """Freeze the target before the optimiser is built."""
         target = self._target(pl_module)
         if target is not None:
             freeze_module(target)
@@ -49,6 +50,7 @@ class FreezeFlow(BaseFinetuning):
         """Nothing is ever unfrozen."""
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        """Put the frozen network back in eval mode."""
         target = self._target(pl_module)
         if target is not None:
             freeze_module(target)

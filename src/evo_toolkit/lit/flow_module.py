@@ -95,6 +95,7 @@ class FlowModule(L.LightningModule):
         m["acc"].update(pred.detach().float(), batch["flow"], batch["flow_valid"])
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        """One optimisation step; returns the loss."""
         preds, _ = predict_flow(self.backbone, batch, iters=self.iters)
         loss = self._loss(preds, batch)
         bs = batch["flow"].shape[0]
@@ -113,9 +114,11 @@ class FlowModule(L.LightningModule):
             self._maybe_log_images(preds[-1], batch)
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        """Validate one batch."""
         self._eval_step("val", batch, batch_idx)
 
     def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        """Test one batch."""
         self._eval_step("test", batch, batch_idx)
 
     def _epoch_end(self, stage: str) -> None:
@@ -125,12 +128,15 @@ class FlowModule(L.LightningModule):
         acc.reset()
 
     def on_validation_epoch_end(self) -> None:
+        """Log the epoch-level metrics."""
         self._epoch_end("val")
 
     def on_test_epoch_end(self) -> None:
+        """Log the epoch-level metrics (and write outputs where configured)."""
         self._epoch_end("test")
 
     def predict_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        """Predictions for one batch."""
         preds, _ = predict_flow(self.backbone, batch, iters=self.val_iters)
         return {"flow": preds[-1]}
 
@@ -151,6 +157,7 @@ class FlowModule(L.LightningModule):
 
     # ----------------------------------------------------------------------------- optimiser
     def configure_optimizers(self) -> Any:
+        """AdamW with the configured schedule."""
         opt = torch.optim.AdamW(
             (p for p in self.parameters() if p.requires_grad),
             lr=self.hparams.lr,

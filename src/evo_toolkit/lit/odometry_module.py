@@ -1,4 +1,4 @@
-"""``OdometryModule``: evaluates TartanEVO on sequences (trajectory metrics), and the per-sequence accumulator.
+"""``OdometryModule``: TartanEVO evaluation on sequences (trajectory metrics), per-sequence accumulation.
 
 Trajectory metrics need whole, time-ordered sequences, so evaluation loaders must not shuffle, and
 trajectory metrics are computed on a single device (with several devices, Lightning's distributed
@@ -61,6 +61,7 @@ class SequenceAccumulator:
         self.reset()
 
     def reset(self) -> None:
+        """Forget everything stored."""
         self._rows: dict[str, list[tuple[int, dict[str, Any], torch.Tensor]]] = defaultdict(list)
 
     def update(self, batch: dict[str, Any], T_prev_curr_est: torch.Tensor) -> None:
@@ -79,7 +80,9 @@ class SequenceAccumulator:
             for k in ("T_prev_curr", "T_world_cam"):
                 if k in batch:
                     meta[k] = batch[k][b].detach().double().cpu()
-            self._rows[names[b]].append((int(batch["index"][b]), meta, T_prev_curr_est[b].detach().double().cpu()))
+            self._rows[names[b]].append(
+                (int(batch["index"][b]), meta, T_prev_curr_est[b].detach().double().cpu())
+            )
 
     def results(self, scale_source: str) -> list[OdometryResult]:
         """One :class:`OdometryResult` per sequence, samples sorted by index."""
@@ -91,12 +94,16 @@ class SequenceAccumulator:
             reference = sample_reference_trajectory(metas)
             t0 = metas[0].get("t0_us", metas[0]["timestamp_us"] - metas[0]["dt_us"])
             ts = torch.tensor([t0] + [m["timestamp_us"] for m in metas], dtype=torch.int64)
-            estimate = integrate(motions, reference.poses[0] if reference is not None else None, timestamps_us=ts)
+            estimate = integrate(
+                motions, reference.poses[0] if reference is not None else None, timestamps_us=ts
+            )
             out.append(OdometryResult(estimate, reference, motions, scale_source, name))  # type: ignore[arg-type]
         return out
 
 
-def write_odometry_outputs(results: list[OdometryResult], metrics: dict[str, dict[str, float]], out_dir: Path) -> None:
+def write_odometry_outputs(
+    results: list[OdometryResult], metrics: dict[str, dict[str, float]], out_dir: Path
+) -> None:
     """Write TUM trajectories, plots and ``metrics.json`` of an evaluation under ``out_dir``."""
     from evo_toolkit.trajectory.io import write_tum
     from evo_toolkit.viz import plot_trajectories
@@ -160,29 +167,41 @@ class OdometryModule(L.LightningModule):
         return out.pose.T_prev_curr
 
     def on_test_epoch_start(self) -> None:
+        """Reset the per-sequence accumulator."""
         self.accumulator.reset()
 
     def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        """Test one batch."""
         self.accumulator.update(batch, self._step(batch))
 
     def on_test_epoch_end(self) -> None:
+        """Log the epoch-level metrics (and write outputs where configured)."""
         scale_source = "ground_truth" if self.hparams.scale_from_gt else "network"
         if self.trainer.world_size > 1:
-            warnings.warn("OdometryModule: trajectory metrics need one device; run evaluation with devices=1",
-                          stacklevel=1)
+            warnings.warn(
+                "OdometryModule: trajectory metrics need one device; run evaluation with devices=1",
+                stacklevel=1,
+            )
             return
         self.results = self.accumulator.results(scale_source)
-        self.sequence_metrics = {r.sequence: trajectory_metrics(r, self.hparams.mpe_delta)
-                                 for r in self.results if r.reference is not None}
+        self.sequence_metrics = {
+            r.sequence: trajectory_metrics(r, self.hparams.mpe_delta)
+            for r in self.results
+            if r.reference is not None
+        }
         if self.sequence_metrics:
             keys = next(iter(self.sequence_metrics.values())).keys()
-            means = {k: sum(m[k] for m in self.sequence_metrics.values()) / len(self.sequence_metrics) for k in keys}
+            means = {
+                k: sum(m[k] for m in self.sequence_metrics.values()) / len(self.sequence_metrics)
+                for k in keys
+            }
             self.log_dict({f"test/{k}": v for k, v in means.items() if k != "path_length_m"})
         if self.hparams.output_dir:
             doc = {"scale_source": scale_source, "sequences": self.sequence_metrics}
             write_odometry_outputs(self.results, doc, Path(self.hparams.output_dir))
 
     def predict_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
+        """Predictions for one batch."""
         return {"T_prev_curr": self._step(batch), "index": batch["index"]}
 
 

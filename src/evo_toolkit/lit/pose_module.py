@@ -25,8 +25,8 @@ import lightning as L
 import torch
 from torch import nn
 
-from evo_toolkit.lit.callbacks import freeze_module
 from evo_toolkit.flow.predict import predict_flow
+from evo_toolkit.lit.callbacks import freeze_module
 from evo_toolkit.lit.odometry_module import SequenceAccumulator, trajectory_metrics
 from evo_toolkit.pose import FlowPoseHead, UpToScaleLoss, matrix_to_motion, motion_to_matrix, normalize_motion
 from evo_toolkit.pose.postprocessing import postprocess_pose
@@ -49,7 +49,7 @@ def load_submodule_weights(module: nn.Module, path: str | os.PathLike, prefix: s
     sd = ckpt.get("state_dict", ckpt) if isinstance(ckpt, dict) else None
     if not isinstance(sd, dict):
         raise CheckpointError(f"{p}: neither a Lightning checkpoint nor a state dict")
-    sub = {k[len(prefix):]: v for k, v in sd.items() if k.startswith(prefix)}
+    sub = {k[len(prefix) :]: v for k, v in sd.items() if k.startswith(prefix)}
     if not sub:
         raise CheckpointError(f"{p}: no keys with prefix {prefix!r} (found e.g. {sorted(sd)[:3]})")
     own = set(module.state_dict())
@@ -65,8 +65,11 @@ def load_submodule_weights(module: nn.Module, path: str | os.PathLike, prefix: s
 
 
 def load_flow_weights(flow_net: nn.Module, path: str | os.PathLike) -> nn.Module:
-    """Load flow weights from a FlowModule checkpoint (``backbone.*``), a PoseModule/TartanEVO checkpoint
-    (``flow_net.*``) or an official E-RAFT file (``{"model": state_dict}``), strictly."""
+    """Load flow weights strictly into ``flow_net``.
+
+    Accepts a FlowModule checkpoint (``backbone.*``), a PoseModule/TartanEVO checkpoint (``flow_net.*``)
+    or an official E-RAFT file (``{"model": state_dict}``).
+    """
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"flow checkpoint not found: {p}")
@@ -135,6 +138,7 @@ class PoseModule(L.LightningModule):
 
     # ----------------------------------------------------------------------------------- helpers
     def on_train_epoch_start(self) -> None:
+        """Put the frozen network back in eval mode."""
         # Lightning calls .train() on the whole module each epoch: put the frozen network back in eval.
         if self.flow_net is not None:
             freeze_module(self.flow_net)
@@ -164,10 +168,12 @@ class PoseModule(L.LightningModule):
         return torch.rad2deg(torch.arccos(cos)), torch.rad2deg(rot)
 
     def forward(self, batch: dict[str, Any]):
+        """Run the network on a batch."""
         return self.pose_head(self._flow(batch), batch["intrinsics"])
 
     # --------------------------------------------------------------------------------------- steps
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
+        """One optimisation step; returns the loss."""
         raw, target, gt_motion = self._forward(batch)
         loss = self.loss(raw, target)
         bs = raw.shape[0]
@@ -178,9 +184,11 @@ class PoseModule(L.LightningModule):
         return loss
 
     def on_validation_epoch_start(self) -> None:
+        """Reset the per-sequence accumulator."""
         self.accumulator.reset()
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
+        """Validate one batch."""
         raw, target, gt_motion = self._forward(batch)
         bs = raw.shape[0]
         t_err, r_err = self._errors(raw, gt_motion)
@@ -193,18 +201,24 @@ class PoseModule(L.LightningModule):
             self.accumulator.update(batch, motion_to_matrix(motion.double()))
 
     def on_validation_epoch_end(self) -> None:
+        """Log the epoch-level metrics."""
         if self.trainer.sanity_checking or self.trainer.world_size > 1:
             return
-        metrics = [trajectory_metrics(r, self.hparams.mpe_delta)
-                   for r in self.accumulator.results("ground_truth") if r.reference is not None]
+        metrics = [
+            trajectory_metrics(r, self.hparams.mpe_delta)
+            for r in self.accumulator.results("ground_truth")
+            if r.reference is not None
+        ]
         if metrics:
             for k in ("ate_sim3_m", "mpe_pct", "rpe_trans_m", "rpe_rot_deg"):
                 self.log(f"val/{k}", sum(m[k] for m in metrics) / len(metrics))
 
     # ---------------------------------------------------------------------------------- optimiser
     def configure_optimizers(self) -> Any:
-        opt = torch.optim.AdamW(self.pose_head.parameters(), lr=self.hparams.lr,
-                                weight_decay=self.hparams.weight_decay)
+        """AdamW with the configured schedule."""
+        opt = torch.optim.AdamW(
+            self.pose_head.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay
+        )
         if self.hparams.scheduler == "constant":
             return opt
         total = max(int(self.trainer.estimated_stepping_batches), 1)

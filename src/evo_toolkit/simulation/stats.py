@@ -63,10 +63,12 @@ class SequenceStats:
 
     @property
     def positive_fraction(self) -> float:
+        """Fraction of events with p = +1 (NaN without events)."""
         return self.num_positive / self.num_events if self.num_events else float("nan")
 
     @property
     def flow_mean_px(self) -> float:
+        """Mean flow magnitude over valid pixels in px (NaN without flow)."""
         return self.flow_sum / self.flow_count if self.flow_count else float("nan")
 
     def summary(self) -> dict[str, Any]:
@@ -160,8 +162,12 @@ def sequence_stats(
     return stats
 
 
-def dataset_stats(root: str | os.PathLike, camera: str = "lcam_front", output: str | os.PathLike | None = None,
-                  progress: bool = True) -> list[SequenceStats]:
+def dataset_stats(
+    root: str | os.PathLike,
+    camera: str = "lcam_front",
+    output: str | os.PathLike | None = None,
+    progress: bool = True,
+) -> list[SequenceStats]:
     """Statistics of every sequence folder under ``root`` (those with an event file), optionally written.
 
     With ``output``, writes ``stats.json`` (per-sequence summaries and the dataset totals),
@@ -191,7 +197,9 @@ def dataset_stats(root: str | os.PathLike, camera: str = "lcam_front", output: s
                 "num_sequences": len(all_stats),
                 "num_events": total_events,
                 "events_per_pixel_per_s": total_events / total_px_s if total_px_s else float("nan"),
-                "flow_mean_px": sum(s.flow_sum for s in all_stats) / flow_count if flow_count else float("nan"),
+                "flow_mean_px": sum(s.flow_sum for s in all_stats) / flow_count
+                if flow_count
+                else float("nan"),
                 "flow_bin_edges_px": [float(e) for e in FLOW_BIN_EDGES_PX[:-1]] + ["inf"],
                 "flow_hist": [int(v) for v in sum(s.flow_hist for s in all_stats)],
             },

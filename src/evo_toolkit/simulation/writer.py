@@ -107,7 +107,9 @@ class SimulatorSettings:
                 f"{self.contrast_low}, {self.contrast_high}"
             )
         if self.frames_per_segment < 1:
-            raise ValueError(f"SimulatorSettings.frames_per_segment must be >= 1, got {self.frames_per_segment}")
+            raise ValueError(
+                f"SimulatorSettings.frames_per_segment must be >= 1, got {self.frames_per_segment}"
+            )
         if self.refractory_us < 0:
             raise ValueError(f"SimulatorSettings.refractory_us must be >= 0, got {self.refractory_us}")
 
@@ -119,10 +121,12 @@ class SimulatorSettings:
         return float(cp), float(cn)
 
     def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict of the settings."""
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> SimulatorSettings:
+        """Settings from :meth:`to_dict` output (unknown keys raise)."""
         names = {f.name for f in fields(cls)}
         unknown = set(d) - names
         if unknown:
@@ -161,7 +165,7 @@ def _atomic_torch_save(path: Path, obj: Any) -> None:
 
 
 def read_meta(sequence_dir: str | os.PathLike) -> dict[str, Any]:
-    """Read and check ``meta.json`` of a simulated sequence folder (:func:`evo_toolkit.formats.tartanair.read_meta`).
+    """Read and check the ``meta.json`` of a simulated sequence (``formats.tartanair.read_meta``).
 
     Raises:
         FileNotFoundError: if there is no ``meta.json``.
@@ -180,7 +184,9 @@ def _write_ground_truth(renderer: SequenceRenderer, seq_dir: Path, progress: boo
         flow_p = seq_dir / f"flow_{CAMERA}" / tfmt.flow_name(i, i + 1)
         need_flow = i < n - 1 and not flow_p.is_file()
         if img_p.is_file() and depth_p.is_file() and not need_flow:
-            poses.append(torch.as_tensor(renderer.pose(int(renderer.gt_timestamps_us[i])), dtype=torch.float64))
+            poses.append(
+                torch.as_tensor(renderer.pose(int(renderer.gt_timestamps_us[i])), dtype=torch.float64)
+            )
             continue
         gt = renderer.ground_truth(i)
         poses.append(torch.as_tensor(gt["T_world_cam"], dtype=torch.float64))
@@ -230,8 +236,14 @@ def _simulate_events(
         first = renderer.render_image(int(ts[0]))
         sim.reset(_to_frame(torch.as_tensor(first)).to(device), int(ts[0]))
         next_frame, segment = 1, 0
-    bar = tqdm(total=len(ts), initial=next_frame, desc=f"{seq_dir.name}: events", unit="frame",
-               disable=not progress, leave=False)
+    bar = tqdm(
+        total=len(ts),
+        initial=next_frame,
+        desc=f"{seq_dir.name}: events",
+        unit="frame",
+        disable=not progress,
+        leave=False,
+    )
     while next_frame < len(ts):
         stop = min(next_frame + seg_len, len(ts))
         chunk_ts = ts[next_frame:stop]
@@ -240,7 +252,9 @@ def _simulate_events(
         seg_events = Events.concat(pieces) if pieces else Events.empty(height, width)
         write_events(partial / f"events_{segment:05d}.h5", seg_events.to("cpu"), compression=None)
         next_frame, segment = stop, segment + 1
-        _atomic_torch_save(state_path, {"simulator": sim.state_dict(), "next_frame": next_frame, "segment": segment})
+        _atomic_torch_save(
+            state_path, {"simulator": sim.state_dict(), "next_frame": next_frame, "segment": segment}
+        )
         bar.update(len(chunk_ts))
     bar.close()
     out = seq_dir / f"events_{CAMERA}" / "events.h5"
@@ -395,16 +409,23 @@ class SequenceSpecDataset(Dataset):
 class SimulationTask(L.LightningModule):
     """``predict_step`` = write one sequence folder, on the device Lightning gives this rank."""
 
-    def __init__(self, output_root: str, settings: dict[str, Any] | None = None, progress: bool = True) -> None:
+    def __init__(
+        self, output_root: str, settings: dict[str, Any] | None = None, progress: bool = True
+    ) -> None:
         super().__init__()
         self.output_root = str(output_root)
         self.settings = SimulatorSettings.from_dict(settings or {})
         self.progress = progress
 
     def predict_step(self, batch: dict[str, Any], batch_idx: int = 0) -> dict[str, Any]:
+        """Predictions for one batch."""
         spec = SequenceSpec.from_dict(batch)
-        summary = write_sequence(spec, self.output_root, self.settings, device=self.device, progress=self.progress)
-        return {k: summary[k] for k in ("path", "num_events", "num_frames", "skipped", "events_per_pixel_per_s")} | {
+        summary = write_sequence(
+            spec, self.output_root, self.settings, device=self.device, progress=self.progress
+        )
+        return {
+            k: summary[k] for k in ("path", "num_events", "num_frames", "skipped", "events_per_pixel_per_s")
+        } | {
             "name": spec.name,
             "cp": summary["simulator"]["cp"],
             "cn": summary["simulator"]["cn"],
@@ -418,12 +439,16 @@ class DatasetIndexWriter(BasePredictionWriter):
         super().__init__(write_interval="batch")
         self.output_root = Path(output_root)
 
-    def write_on_batch_end(self, trainer, pl_module, prediction, batch_indices, batch, batch_idx, dataloader_idx):
+    def write_on_batch_end(
+        self, trainer, pl_module, prediction, batch_indices, batch, batch_idx, dataloader_idx
+    ):
+        """Append the finished sequence's summary to this rank's index file."""
         self.output_root.mkdir(parents=True, exist_ok=True)
         with open(self.output_root / f".index_rank{trainer.global_rank}.jsonl", "a") as fh:
             fh.write(json.dumps(prediction, sort_keys=True) + "\n")
 
     def on_predict_epoch_end(self, trainer, pl_module) -> None:
+        """Merge every rank's summaries into ``index.json`` (rank 0, after a barrier)."""
         trainer.strategy.barrier()
         if trainer.global_rank != 0:
             return
@@ -473,4 +498,3 @@ def simulate_dataset(
     )
     preds = trainer.predict(task, dataloaders=loader, return_predictions=True)
     return list(preds or [])
-
