@@ -218,3 +218,56 @@ class TestTartanAirV2:
         (seq / "meta.json").write_text('{"format": "other"}')
         with pytest.raises(DataFormatError, match="'format'"):
             TartanAirV2(tmp_path)
+
+
+class TestIntegration:
+    def test_dataloader_with_augment_and_collate(self, sim_root):
+        from torch.utils.data import DataLoader
+
+        from evo_toolkit.data.augment import Compose, RandomCrop, RandomHorizontalFlip
+        from evo_toolkit.data.collate import collate_samples
+
+        aug = Compose([RandomCrop((4, 6)), RandomHorizontalFlip(0.5)])
+        ds = TartanAirV2(sim_root, num_bins=3, transform=aug)
+        batches = list(DataLoader(ds, batch_size=4, shuffle=False, collate_fn=collate_samples))
+        b = batches[0]
+        assert b["voxel_t1"].shape == (4, 3, 4, 6) and b["flow"].shape == (4, 2, 4, 6)
+        assert b["T_prev_curr"].shape == (4, 4, 4) and b["intrinsics"].shape == (4, 4)
+        assert b["sequence"] == ["seq_a"] * 3 + ["seq_b"] and b["index"].tolist() == [1, 2, 3, 1]
+        assert sum(len(x["sequence"]) for x in batches) == len(ds)
+
+    @pytest.mark.slow
+    def test_spawn_workers(self, sim_root):
+        import multiprocessing as mp
+
+        from torch.utils.data import DataLoader
+
+        from evo_toolkit.data.collate import collate_samples
+
+        ds = TartanAirV2(sim_root, num_bins=2)
+        ref = [ds[i]["voxel_t1"] for i in range(len(ds))]  # opens the h5 handles in this process first
+        loader = DataLoader(ds, batch_size=1, num_workers=2, collate_fn=collate_samples,
+                            multiprocessing_context=mp.get_context("spawn"))
+        got = [b["voxel_t1"][0] for b in loader]
+        assert all(torch.equal(a, b) for a, b in zip(ref, got)) and len(got) == len(ref)
+
+    def test_reads_simulation_writer_output(self, tmp_path):
+        seq_mod = pytest.importorskip("evo_toolkit.simulation.sequence")
+        from evo_toolkit.simulation.writer import SimulatorSettings, write_sequence
+
+        spec = seq_mod.SequenceSpec(name="tiny", seed=3, height=24, width=32, duration_s=0.25,
+                                    speed="fast", render_rate_hz=400.0, gt_rate_hz=20.0)
+        write_sequence(spec, tmp_path, SimulatorSettings(compression=None, frames_per_segment=100),
+                       progress=False)
+        ds = TartanAirV2(tmp_path, num_bins=5)
+        assert len(ds) >= 2
+        s = ds[0]
+        n = ds.sequences[0].timestamps_us.size
+        assert s["voxel_t1"].shape == (5, 24, 32) and s["flow"].shape == (2, 24, 32)
+        assert s["dt_us"] == 50_000 and s["sequence"] == "tiny" and n == len(ds) + 2
+        assert s["intrinsics"].tolist() == pytest.approx(
+            [float(v) for v in seq_mod.SequenceRenderer(spec).camera.as_vector()])
+        renderer = seq_mod.SequenceRenderer(spec)
+        T0 = np.asarray(renderer.pose(int(ds.sequences[0].timestamps_us[1])), dtype=np.float64)
+        T1 = np.asarray(renderer.pose(int(ds.sequences[0].timestamps_us[2])), dtype=np.float64)
+        np.testing.assert_allclose(s["T_prev_curr"].numpy(), np.linalg.inv(T0) @ T1, atol=1e-9)
