@@ -128,3 +128,51 @@ class TestFlowMetrics:
         assert EndPointError().key == "epe"
         assert MVSECOutlier().key == "outlier_mvsec_pct"
         assert AngularError().key == "ae_deg"
+
+
+def test_two_ranks_merge_equals_one_pass(batches):
+    pred, gt, valid, ev = _cat(batches)
+    for cls in (EndPointError, NPixelAccuracy, FlowOutlierPercentage, MVSECOutlier, AngularError):
+        one, r0, r1 = cls(), cls(), cls()
+        one.update(pred, gt, valid, ev)
+        r0.update(*batches[0])
+        for b in batches[1:]:
+            r1.update(*b)
+        r0.merge_state(r1)
+        a, b = one.compute(), r0.compute()
+        if isinstance(a, dict):
+            for k in a:
+                assert float(b[k]) == pytest.approx(float(a[k]), rel=1e-6)
+        else:
+            assert float(b) == pytest.approx(float(a), rel=1e-6)
+
+
+def _ddp_worker(rank, world, port, path):
+    import torch.distributed as dist
+
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world)
+    g = torch.Generator().manual_seed(0)
+    pred = torch.randn(4, 2, 5, 6, generator=g)
+    gt = torch.randn(4, 2, 5, 6, generator=g)
+    valid = torch.rand(4, 5, 6, generator=g) > 0.4
+    m = EndPointError()
+    m.update(pred[rank::world], gt[rank::world], valid[rank::world])
+    value = float(m.compute())
+    if rank == 0:
+        torch.save({"ddp": value, "one": float(end_point_error(pred, gt, valid))}, path)
+    dist.destroy_process_group()
+
+
+@pytest.mark.slow
+def test_ddp_gloo_two_processes(tmp_path):
+    import socket
+
+    import torch.multiprocessing as mp
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    path = tmp_path / "out.pt"
+    mp.spawn(_ddp_worker, args=(2, port, str(path)), nprocs=2, join=True)
+    out = torch.load(path, map_location="cpu", weights_only=True)
+    assert out["ddp"] == pytest.approx(out["one"], rel=1e-6)
