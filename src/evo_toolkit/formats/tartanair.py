@@ -59,6 +59,7 @@ from evo_toolkit.formats._io import (
 )
 from evo_toolkit.formats.png16 import read_png16, write_png16
 from evo_toolkit.geometry.frames import cam_to_ned, ned_to_cam
+from evo_toolkit.geometry.se3 import matrix_to_quaternion_wxyz, quaternion_wxyz_to_matrix
 from evo_toolkit.utils.errors import DataFormatError, EventFormatError
 
 __all__ = [
@@ -416,58 +417,20 @@ def write_image(path: PathLike, img: Any) -> Path:
 
 # ----------------------------------------------------------------------------------------------- poses
 def quaternion_xyzw_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(..., 3, 3)`` float64 from unit quaternions ``(..., 4)`` in **xyzw** order.
+    """Rotation matrices ``(..., 3, 3)`` float64 from quaternions ``(..., 4)`` in **xyzw** order.
 
-    This is the file order of TartanAir (scipy's ``as_quat``); the code base otherwise uses wxyz.
-    Quaternions are normalised first.
+    This is the file order of TartanAir (scipy's ``as_quat``); the code base otherwise uses wxyz, so
+    this only rolls the components and calls :func:`evo_toolkit.geometry.se3.quaternion_wxyz_to_matrix`
+    (quaternions are normalised first).
     """
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    r = np.empty(q.shape[:-1] + (3, 3), dtype=np.float64)
-    r[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    r[..., 0, 1] = 2 * (x * y - z * w)
-    r[..., 0, 2] = 2 * (x * z + y * w)
-    r[..., 1, 0] = 2 * (x * y + z * w)
-    r[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    r[..., 1, 2] = 2 * (y * z - x * w)
-    r[..., 2, 0] = 2 * (x * z - y * w)
-    r[..., 2, 1] = 2 * (y * z + x * w)
-    r[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return r
+    q = torch.as_tensor(np.asarray(q, dtype=np.float64))
+    return quaternion_wxyz_to_matrix(q[..., [3, 0, 1, 2]]).numpy()
 
 
 def matrix_to_quaternion_xyzw(r: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(..., 4)`` (xyzw, ``w >= 0``) of rotation matrices ``(..., 3, 3)``.
-
-    Shepperd's method: the largest of ``w, x, y, z`` is recovered from the diagonal and the others
-    from the off-diagonal sums/differences, which is stable for every rotation.
-    """
-    r = np.asarray(r, dtype=np.float64)
-    m = r.reshape(-1, 3, 3)
-    out = np.empty((m.shape[0], 4), dtype=np.float64)
-    tr = np.trace(m, axis1=1, axis2=2)
-    diag = np.stack([tr, m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
-    choice = np.argmax(diag, axis=1)
-    for k in range(m.shape[0]):
-        a = m[k]
-        c = choice[k]
-        if c == 0:
-            s = 2.0 * math.sqrt(max(1.0 + tr[k], 0.0))
-            w, x, y, z = 0.25 * s, (a[2, 1] - a[1, 2]) / s, (a[0, 2] - a[2, 0]) / s, (a[1, 0] - a[0, 1]) / s
-        elif c == 1:
-            s = 2.0 * math.sqrt(max(1.0 + a[0, 0] - a[1, 1] - a[2, 2], 0.0))
-            w, x, y, z = (a[2, 1] - a[1, 2]) / s, 0.25 * s, (a[0, 1] + a[1, 0]) / s, (a[0, 2] + a[2, 0]) / s
-        elif c == 2:
-            s = 2.0 * math.sqrt(max(1.0 - a[0, 0] + a[1, 1] - a[2, 2], 0.0))
-            w, x, y, z = (a[0, 2] - a[2, 0]) / s, (a[0, 1] + a[1, 0]) / s, 0.25 * s, (a[1, 2] + a[2, 1]) / s
-        else:
-            s = 2.0 * math.sqrt(max(1.0 - a[0, 0] - a[1, 1] + a[2, 2], 0.0))
-            w, x, y, z = (a[1, 0] - a[0, 1]) / s, (a[0, 2] + a[2, 0]) / s, (a[1, 2] + a[2, 1]) / s, 0.25 * s
-        q = np.array([x, y, z, w])
-        q /= np.linalg.norm(q)
-        out[k] = -q if q[3] < 0 else q
-    return out.reshape(r.shape[:-2] + (4,))
+    """Unit quaternions ``(..., 4)``, **xyzw** order, ``w >= 0``, of rotation matrices ``(..., 3, 3)``."""
+    q = matrix_to_quaternion_wxyz(torch.as_tensor(np.asarray(r, dtype=np.float64)))
+    return q[..., [1, 2, 3, 0]].numpy()
 
 
 def _load_table(path: PathLike, ncols: int, what: str, dtype: type = np.float64) -> np.ndarray:

@@ -58,6 +58,7 @@ from torch.utils.data import Dataset
 from evo_toolkit.events import Events
 from evo_toolkit.events.h5 import EventReader
 from evo_toolkit.formats import tartanair as tfmt
+from evo_toolkit.geometry.se3 import relative_pose
 from evo_toolkit.utils.errors import DataFormatError
 
 __all__ = ["TartanAirV2", "TartanAirSequence", "find_sequences"]
@@ -132,14 +133,6 @@ def _pairs_with_previous_window(ts: np.ndarray) -> tuple[int, ...]:
     t0, t1 = ts[:-1], ts[1:]
     ok = (t0 - (t1 - t0)) >= ts[0]
     return tuple(int(i) for i in np.nonzero(ok)[0])
-
-
-def _rigid_inverse(T: np.ndarray) -> np.ndarray:
-    out = np.eye(4, dtype=np.float64)
-    r = T[:3, :3]
-    out[:3, :3] = r.T
-    out[:3, 3] = -r.T @ T[:3, 3]
-    return out
 
 
 def _event_mask(events: Events) -> torch.Tensor:
@@ -389,9 +382,9 @@ class TartanAirV2(Dataset):
             sample["flow"] = torch.from_numpy(flow)
             sample["flow_valid"] = torch.from_numpy(valid)
         if self.has_poses and seq.poses is not None:
-            T0, T1 = seq.poses[i], seq.poses[i + 1]
-            sample["T_prev_curr"] = torch.from_numpy(_rigid_inverse(T0) @ T1)
-            sample["T_world_cam"] = torch.from_numpy(T1.copy())
+            T0, T1 = torch.from_numpy(seq.poses[i]), torch.from_numpy(seq.poses[i + 1].copy())
+            sample["T_prev_curr"] = relative_pose(T0, T1)
+            sample["T_world_cam"] = T1
         sample.update(
             intrinsics=torch.tensor(seq.intrinsics, dtype=torch.float32),
             dt_us=dt,
