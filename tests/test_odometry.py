@@ -13,7 +13,7 @@ from evo_toolkit.odometry import (
     sample_reference_trajectory,
     save_tartanevo,
 )
-from evo_toolkit.pose import FlowPoseHead
+from evo_toolkit.pose import FlowPoseHead, TartanVOPoseNet
 from evo_toolkit.utils.errors import CheckpointError, ShapeError
 
 H, W = 128, 128
@@ -22,7 +22,7 @@ H, W = 128, 128
 @pytest.fixture(scope="module")
 def model() -> TartanEVO:
     torch.manual_seed(0)
-    return TartanEVO(ERAFT(preset="small"), FlowPoseHead(), flow_iters=2).eval()
+    return TartanEVO(ERAFT(preset="small"), FlowPoseHead(TartanVOPoseNet("small")), flow_iters=2).eval()
 
 
 def _forward_step(z: float) -> torch.Tensor:
@@ -132,6 +132,11 @@ class TestCheckpoint:
         )
         loaded, meta = load_tartanevo(tmp_path / "l.ckpt")
         assert meta == {"epoch": 3, "global_step": 30} and loaded.flow_iters == 4
+
+    def test_standard_pose_net(self, tmp_path):
+        model = TartanEVO(ERAFT(preset="small"), FlowPoseHead(), flow_iters=1)
+        loaded, _ = load_tartanevo(save_tartanevo(model, tmp_path / "std.pt"))
+        assert loaded.pose_head.pose_net.preset == "standard"
 
     def test_errors(self, model, tmp_path):
         with pytest.raises(FileNotFoundError):

@@ -265,6 +265,22 @@ def _eraft_from_state_dict(sd: Mapping[str, torch.Tensor]) -> nn.Module:
     )
 
 
+def _pose_head_from_state_dict(sd: Mapping[str, torch.Tensor], where: str) -> FlowPoseHead:
+    """Build the :class:`~evo_toolkit.pose.FlowPoseHead` whose pose-net preset matches ``sd`` exactly."""
+    from evo_toolkit.pose.tartanvo import POSE_NET_PRESETS, TartanVOPoseNet
+    from evo_toolkit.utils.errors import CheckpointError
+
+    for preset in POSE_NET_PRESETS:
+        head = FlowPoseHead(TartanVOPoseNet(preset))
+        own = head.state_dict()
+        if set(own) == set(sd) and all(own[k].shape == sd[k].shape for k in own):
+            head.load_state_dict(dict(sd), strict=True)
+            return head
+    raise CheckpointError(
+        f"{where}: pose-head weights match no TartanVOPoseNet preset ({sorted(POSE_NET_PRESETS)})"
+    )
+
+
 def save_tartanevo(model: TartanEVO, path: str | Path, metadata: Mapping[str, Any] | None = None) -> Path:
     """Save a TartanEVO network as one self-describing file (atomic write).
 
@@ -337,10 +353,6 @@ def load_tartanevo(path: str | Path, flow_iters: int | None = None) -> tuple[Tar
     else:
         raise CheckpointError(f"{path}: not an {CHECKPOINT_FORMAT} file nor a Lightning checkpoint")
     flow_net = _eraft_from_state_dict(flow_sd)
-    head = FlowPoseHead()
-    try:
-        head.load_state_dict(pose_sd, strict=True)
-    except RuntimeError as e:
-        raise CheckpointError(f"{path}: pose-head weights do not match FlowPoseHead ({e})") from e
+    head = _pose_head_from_state_dict(pose_sd, str(path))
     model = TartanEVO(flow_net, head, flow_iters=flow_iters if flow_iters is not None else iters)
     return model.eval(), meta

@@ -130,3 +130,17 @@ class TestTartanVOPoseNet:
         net = TartanVOPoseNet().to(device)
         out = net(torch.randn(2, 4, 112, 160).to(device))
         assert out.device.type == device.type
+
+
+class TestSmallPreset:
+    def test_cardinality_and_size(self):
+        net = TartanVOPoseNet("small")
+        assert net(torch.zeros(2, 4, 112, 160)).shape == (2, 6)
+        assert sum(p.numel() for p in net.parameters()) == 1_922_838
+        # same key layout as the official network, only fewer blocks per stage
+        std_keys = set(TartanVOPoseNet().state_dict())
+        assert set(net.state_dict()) <= std_keys
+
+    def test_exception(self):
+        with pytest.raises(ValueError, match="preset"):
+            TartanVOPoseNet("tiny")

@@ -21,16 +21,23 @@ divided by ``pose_std`` (see :mod:`evo_toolkit.pose.postprocessing`).
 
 Differences from the official code (none change the numbers or the state_dict): activations and the
 residual addition are not in-place, and the input shape is validated with a clear error.
+
+Presets: ``"standard"`` is the official network. ``"small"`` (our addition, no official weights) keeps
+the layout, key names and input/output but has fewer blocks (2, 2, 3, 3, 2) and narrower stages
+(16 -> 32, 64, 64, 128, 128; heads 768 -> 64 -> 16 -> 3): 1,922,838 parameters instead of 15,135,142,
+for CPU training, the shipped demo checkpoint and fast tests.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import torch
 from torch import nn
 
 from evo_toolkit.utils.checks import check_shape
 
-__all__ = ["TARTANVO_INPUT_HW", "BasicBlock", "TartanVOPoseNet"]
+__all__ = ["POSE_NET_PRESETS", "TARTANVO_INPUT_HW", "BasicBlock", "TartanVOPoseNet"]
 
 #: Input size (height, width) of the pose network: a 448x640 crop downscaled by 4.
 TARTANVO_INPUT_HW: tuple[int, int] = (112, 160)
@@ -41,6 +48,17 @@ _STAGE_CHANNELS: tuple[int, ...] = (64, 128, 128, 256, 256)
 _FIRST_CHANNELS = 32
 _IN_CHANNELS = 4
 _FINAL_HW = (2, 3)
+
+#: Widths per preset: (first conv channels, blocks per stage, channels per stage, head hidden sizes).
+POSE_NET_PRESETS: dict[str, dict[str, tuple[int, ...] | int]] = {
+    "standard": {
+        "first": _FIRST_CHANNELS,
+        "blocks": _STAGE_BLOCKS,
+        "channels": _STAGE_CHANNELS,
+        "head": (128, 32),
+    },
+    "small": {"first": 16, "blocks": (2, 2, 3, 3, 2), "channels": (32, 64, 64, 128, 128), "head": (64, 16)},
+}
 
 
 def _conv_relu(in_ch: int, out_ch: int, stride: int) -> nn.Sequential:
@@ -95,6 +113,9 @@ class TartanVOPoseNet(nn.Module):
     The fully connected heads hard-code the final 2x3 feature map (``256 * 6`` inputs), so only the
     native input size 112x160 is accepted.
 
+    Args:
+        preset: ``"standard"`` (the official network) or ``"small"`` (narrower, see the module docstring).
+
     Shape:
         - Input: :math:`(B, 4, 112, 160)`
         - Output: :math:`(B, 6)` raw ``[t_x, t_y, t_z, r_x, r_y, r_z]`` (NED body frame, divided by
@@ -106,22 +127,29 @@ class TartanVOPoseNet(nn.Module):
         torch.Size([1, 6])
     """
 
-    def __init__(self) -> None:
+    def __init__(self, preset: Literal["standard", "small"] = "standard") -> None:
         super().__init__()
+        if preset not in POSE_NET_PRESETS:
+            raise ValueError(
+                f"TartanVOPoseNet: preset must be one of {sorted(POSE_NET_PRESETS)}, got {preset!r}"
+            )
+        cfg = POSE_NET_PRESETS[preset]
+        self.preset = preset
+        first, h1, h2 = int(cfg["first"]), *cfg["head"]
         self.firstconv = nn.Sequential(
-            _conv_relu(_IN_CHANNELS, _FIRST_CHANNELS, 2),
-            _conv_relu(_FIRST_CHANNELS, _FIRST_CHANNELS, 1),
-            _conv_relu(_FIRST_CHANNELS, _FIRST_CHANNELS, 1),
+            _conv_relu(_IN_CHANNELS, first, 2),
+            _conv_relu(first, first, 1),
+            _conv_relu(first, first, 1),
         )
-        in_ch = _FIRST_CHANNELS
-        for i, (blocks, ch) in enumerate(zip(_STAGE_BLOCKS, _STAGE_CHANNELS), start=1):
+        in_ch = first
+        for i, (blocks, ch) in enumerate(zip(cfg["blocks"], cfg["channels"]), start=1):
             stage = [BasicBlock(in_ch, ch, stride=2)]
             stage += [BasicBlock(ch, ch, stride=1) for _ in range(blocks - 1)]
             self.add_module(f"layer{i}", nn.Sequential(*stage))
             in_ch = ch
         fc_in = in_ch * _FINAL_HW[0] * _FINAL_HW[1]
-        self.voflow_trans = nn.Sequential(_linear_relu(fc_in, 128), _linear_relu(128, 32), nn.Linear(32, 3))
-        self.voflow_rot = nn.Sequential(_linear_relu(fc_in, 128), _linear_relu(128, 32), nn.Linear(32, 3))
+        self.voflow_trans = nn.Sequential(_linear_relu(fc_in, h1), _linear_relu(h1, h2), nn.Linear(h2, 3))
+        self.voflow_rot = nn.Sequential(_linear_relu(fc_in, h1), _linear_relu(h1, h2), nn.Linear(h2, 3))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Regress the raw motion from the TartanVO input.
