@@ -1,7 +1,9 @@
 # Stage 1 of the thesis' fine-tuning: train the TartanVO pose head on ground-truth flow (CPU, built-in data).
 #   make finetune-stage1
-#   evo-toolkit fit --config recipes/pose/stage1_gt_flow.yaml --model.init_args.pose_head.init_args.weights tartanvo_1914.pkl
-# (start from TartanVO's released weights when you have them; the default starts from scratch).
+# Start from TartanVO's released weights (standard pose net) with
+#   evo-toolkit fit --config recipes/pose/stage1_gt_flow.yaml --model.init_args.pose_head.init_args.pose_net null \
+#     --model.init_args.pose_head.init_args.weights tartanvo_1914.pkl
+# (the default CPU preset starts a small pose net from scratch).
 seed_everything: 0
 trainer:
   accelerator: cpu
@@ -21,6 +23,10 @@ model:
   init_args:
     pose_head:
       class_path: evo_toolkit.pose.FlowPoseHead
+      init_args:
+        pose_net:   # CPU preset; drop init_args (standard net) to load TartanVO's released weights
+          class_path: evo_toolkit.pose.TartanVOPoseNet
+          init_args: {preset: small}
     flow_source: ground_truth
     lr: 1.0e-4
     weight_decay: 1.0e-5

@@ -21,6 +21,10 @@ model:
   init_args:
     pose_head:
       class_path: evo_toolkit.pose.FlowPoseHead
+      init_args:
+        pose_net:   # CPU preset; drop init_args (standard net) to load TartanVO's released weights
+          class_path: evo_toolkit.pose.TartanVOPoseNet
+          init_args: {preset: small}
     flow_net:
       class_path: evo_toolkit.flow.ERAFT
       init_args: {in_channels: 15, preset: small}
