@@ -231,6 +231,7 @@ class EventSimulator:
         self.height = 0
         self.width = 0
         self._t_us = 0
+        self._t_prev_us = 0  # start of the interval of the last step (sort key origin)
         self._ref: torch.Tensor | None = None
         self._last_log: torch.Tensor | None = None
         self._last_event_us: torch.Tensor | None = None
@@ -415,25 +416,30 @@ class EventSimulator:
         diff = l1e - ref
         up = diff >= 0
         c = torch.where(up, self._cp_t, self._cn_t)
-        n = torch.floor(diff.abs() / c)
-        step = torch.where(up, c, -c)
-        flat_n = n.reshape(-1)
-        idx = torch.nonzero(flat_n > 0).squeeze(1)
-        counts = flat_n[idx].to(torch.int64)
+        flat_n = diff.abs_().div_(c).floor_().reshape(-1)  # n = floor(|L1 - ref| / C), in place
+        idx = torch.nonzero(flat_n > 0).squeeze(1)  # pixels with >= 1 crossing (row-major)
 
         pix_parts: list[torch.Tensor] = []
         t_parts: list[torch.Tensor] = []
         p_parts: list[torch.Tensor] = []
+        ref_f = ref.reshape(-1)
         if idx.numel():
-            ref_f, step_f = ref.reshape(-1), step.reshape(-1)
-            l0_f, den_f = l0.reshape(-1), (l1e - l0).reshape(-1)
+            # everything below works on the crossing pixels only ("_s": subset, indexed by position j)
+            counts = flat_n[idx].to(torch.int64)
+            up_s = up.reshape(-1)[idx]
+            c_s = c.reshape(-1)[idx] if c.dim() else c.expand(idx.numel())
+            step_s = torch.where(up_s, c_s, -c_s)
+            ref_s = ref_f[idx]
+            l0_s = l0.reshape(-1)[idx]
+            den_s = l1e.reshape(-1)[idx] - l0_s
             last_f = self._last_event_us.reshape(-1)
 
-            def crossing_times(pix: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
-                level = ref_f[pix] + k * step_f[pix]
-                den = den_f[pix]
-                safe = torch.where(den == 0, torch.ones_like(den), den)
-                r = torch.where(den == 0, torch.ones_like(den), (level - l0_f[pix]) / safe)
+            def crossing_times(j: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+                level = ref_s[j] + k * step_s[j]
+                den = den_s[j]
+                zero = den == 0
+                safe = torch.where(zero, torch.ones_like(den), den)
+                r = torch.where(zero, torch.ones_like(den), (level - l0_s[j]) / safe)
                 off = torch.round(r * dt).clamp(1, dt).to(torch.int64)
                 return off + t0
 
@@ -444,40 +450,40 @@ class EventSimulator:
                 ends = torch.cumsum(counts, 0)
                 rows = torch.arange(int(ends[-1]), device=idx.device)
                 grp = torch.searchsorted(ends, rows, right=True)
-                pix = idx[grp]
                 k = rows - (ends - counts)[grp] + 1
-                ts = crossing_times(pix, k.to(torch.float64))
+                ts = crossing_times(grp, k.to(torch.float64))
+                pix = idx[grp]
                 last_f.scatter_reduce_(0, pix, ts, reduce="amax")
-                pol = step_f[pix] > 0
                 pix_parts.append(pix)
                 t_parts.append(ts)
-                p_parts.append(torch.where(pol, 1, -1).to(torch.int8))
+                p_parts.append(torch.where(up_s[grp], 1, -1).to(torch.int8))
             else:
-                sub, sub_n = idx, counts
+                sub = torch.arange(idx.numel(), device=idx.device)
+                sub_n = counts
                 kmax = int(counts.max())
-                cand_pix, cand_t = [], []
+                cand_j, cand_t = [], []
                 for k in range(1, kmax + 1):
                     keep = sub_n >= k
                     sub, sub_n = sub[keep], sub_n[keep]
                     ts = crossing_times(sub, torch.full_like(sub, k, dtype=torch.float64))
-                    ok = (ts - last_f[sub]) >= self.refractory_us
+                    ok = (ts - last_f[idx[sub]]) >= self.refractory_us
                     emitted = sub[ok]
-                    last_f[emitted] = ts[ok]  # unique indices within one k
-                    cand_pix.append(emitted)
+                    last_f[idx[emitted]] = ts[ok]  # unique indices within one k
+                    cand_j.append(emitted)
                     cand_t.append(ts[ok])
-                pix = torch.cat(cand_pix)
+                j = torch.cat(cand_j)
                 ts = torch.cat(cand_t)
-                order = torch.sort(pix, stable=True).indices  # k-major -> pixel-major, k ascending
-                pix, ts = pix[order], ts[order]
-                pix_parts.append(pix)
+                order = torch.sort(j, stable=True).indices  # k-major -> pixel-major, k ascending
+                j, ts = j[order], ts[order]
+                pix_parts.append(idx[j])
                 t_parts.append(ts)
-                p_parts.append(torch.where(step_f[pix] > 0, 1, -1).to(torch.int8))
+                p_parts.append(torch.where(up_s[j], 1, -1).to(torch.int8))
+            ref_f[idx] = ref_s + counts.to(torch.float64) * step_s  # reference -> last crossed level
 
-        new_ref = ref + n * step
         if leak:
-            new_ref = new_ref - delta
-        self._ref = new_ref
+            ref.sub_(delta)
         self._last_log = l1.clone()
+        self._t_prev_us = t0
         self._t_us = t1
 
         dev = l1.device
@@ -525,8 +531,12 @@ class EventSimulator:
         pix = torch.cat(pix_parts) if len(pix_parts) > 1 else pix_parts[0]
         ts = torch.cat(t_parts) if len(t_parts) > 1 else t_parts[0]
         pol = torch.cat(p_parts) if len(p_parts) > 1 else p_parts[0]
-        ts, order = torch.sort(ts, stable=True)
-        pix, pol = pix[order], pol[order]
+        # stable sort on the offset from t0 in the narrowest integer type (radix-friendly, faster)
+        span = self._t_us - self._t_prev_us
+        off = ts - self._t_prev_us
+        key = off.to(torch.int16) if span < 2**15 else off.to(torch.int32) if span < 2**31 else off
+        order = torch.sort(key, stable=True).indices
+        ts, pix, pol = ts[order], pix[order], pol[order]
         x = (pix % self.width).to(cd)
         y = torch.div(pix, self.width, rounding_mode="floor").to(cd)
         return Events(x=x, y=y, t=ts, p=pol, height=self.height, width=self.width, validate=False)
