@@ -303,3 +303,95 @@ def write_mvsec_sequence(
         out.paths["calib"].parent.mkdir(parents=True, exist_ok=True)
         out.paths["calib"].write_text(yaml.safe_dump(calib, default_flow_style=None, sort_keys=False))
     return out
+
+
+# ============================================================================================ VECtor
+VECTOR_T_BASE_US = 1_643_091_524_000_000
+
+
+def vector_extrinsics() -> tuple[np.ndarray, np.ndarray]:
+    """``(T_cam0_body, T_cam0_cam2)`` used by :func:`write_vector_sequence`."""
+    T_cam0_body = np.eye(4)
+    T_cam0_body[:3, :3] = _rot_axis_angle(np.array([1.0, 0.2, -0.4]), 0.7)
+    T_cam0_body[:3, 3] = [0.05, -0.02, 0.11]
+    T_cam0_cam2 = np.eye(4)
+    T_cam0_cam2[:3, :3] = _rot_axis_angle(np.array([0.0, 1.0, 0.1]), 0.03)
+    T_cam0_cam2[:3, 3] = [-0.06, 0.001, 0.002]
+    return T_cam0_body, T_cam0_cam2
+
+
+def write_vector_sequence(
+    root: Path | str,
+    name: str = "corner_slow",
+    num_frames: int = 20,
+    height: int = 24,
+    width: int = 32,
+    frame_rate_hz: float = 30.0,
+    gt_rate_hz: float = 120.0,
+    events_per_ms: int = 2,
+    root_level_events: bool = False,
+    seed: int = 0,
+) -> Written:
+    """Write a VECtor sequence as DEVO reads it, plus ``<root>/0_calib/`` (see ``formats/vector.py``).
+
+    Events: DSEC-style h5 (Blosc) with a large ``t_offset``; frames: ``timestamp.txt`` with 2 header
+    lines and (start, end = start + 10 ms) seconds; GT: 2 header lines, ``t px py pz qx qy qz qw``
+    (xyzw) of ``T_world_body = smooth_pose(t - t_base)``.
+
+    Returns:
+        :class:`Written` with data ``events`` (absolute µs), ``frame_ts`` (µs, column means),
+        ``gt_ts``, ``T_world_body``, ``T_cam0_body``, ``T_cam0_cam2``, ``K``, ``dist``, ``t_base_us``.
+    """
+    from evo_toolkit.formats.tartanair import matrix_to_quaternion_xyzw
+
+    rng = np.random.default_rng(seed)
+    r = Path(root)
+    d = r / name
+    t_base = VECTOR_T_BASE_US
+    starts = t_base + 30_000 + np.rint(np.arange(num_frames) * 1e6 / frame_rate_hz).astype(np.int64)
+    frame_ts = starts + 5_000
+    t_end = int(frame_ts[-1]) + 50_000
+    ev = _random_events(rng, events_per_ms * (t_end - t_base) // 1000, t_base, t_end, height, width)
+    out = Written(r, name)
+    out.paths["events"] = d / f"{name}1.synced.left_event.hdf5"
+    write_dsec_events_h5(out.paths["events"], ev, t_base - 1000, root_level=root_level_events)
+    cam_dir = d / f"{name}1.synced.left_camera"
+    cam_dir.mkdir(parents=True, exist_ok=True)
+    out.paths["frame_timestamps"] = cam_dir / "timestamp.txt"
+    out.paths["frame_timestamps"].write_text(
+        "# timestamps of the left camera\n# exposure_start[s] exposure_end[s]\n"
+        + "".join(f"{s / 1e6:.6f} {(s + 10_000) / 1e6:.6f}\n" for s in starts))
+    n_gt = int(np.ceil((t_end - t_base) / 1e6 * gt_rate_hz))
+    gt_ts = t_base + np.rint(np.arange(n_gt) * 1e6 / gt_rate_hz).astype(np.int64)
+    T_wb = np.stack([smooth_pose((t - t_base) / 1e6) for t in gt_ts])
+    q = matrix_to_quaternion_xyzw(T_wb[:, :3, :3])
+    out.paths["gt"] = d / f"{name}1.synced.gt.txt"
+    out.paths["gt"].write_text(
+        "# VECtor ground truth\n# timestamp[s] px py pz qx qy qz qw\n"
+        + "".join(f"{t / 1e6:.6f} " + " ".join(f"{v:.12f}" for v in (*T[:3, 3], *qq)) + "\n"
+                  for t, T, qq in zip(gt_ts, T_wb, q)))
+    calib = r / "0_calib"
+    calib.mkdir(parents=True, exist_ok=True)
+    K = np.array([[25.0, 0, width / 2 - 0.5], [0, 25.5, height / 2 + 0.25], [0, 0, 1]])
+    dist = np.array([-0.12, 0.05, 0.0008, -0.0004, 0.0])
+    out.paths["intrinsics"] = calib / "left_event_camera_intrinsic_results.yaml"
+    out.paths["intrinsics"].write_text(yaml.safe_dump({
+        "image_width": width, "image_height": height, "camera_name": "left_event_camera",
+        "camera_matrix": {"rows": 3, "cols": 3, "data": K.ravel().tolist()},
+        "distortion_model": "plumb_bob",
+        "distortion_coefficients": {"rows": 1, "cols": 5, "data": dist.tolist()},
+        "rectification_matrix": {"rows": 3, "cols": 3, "data": np.eye(3).ravel().tolist()},
+        "projection_matrix": {"rows": 3, "cols": 4,
+                              "data": np.hstack([K, np.zeros((3, 1))]).ravel().tolist()},
+    }, default_flow_style=None, sort_keys=False))
+    T_cam0_body, T_cam0_cam2 = vector_extrinsics()
+    out.paths["mocap_extrinsic"] = calib / "camera_mocap_extrinsic_results1.yaml"
+    out.paths["mocap_extrinsic"].write_text(yaml.safe_dump({"cam0": {"T_cam_body": T_cam0_body.tolist()}},
+                                                           default_flow_style=None))
+    out.paths["joint_extrinsic"] = calib / "small_scale_joint_camera_extrinsic_results.yaml"
+    out.paths["joint_extrinsic"].write_text(yaml.safe_dump(
+        {"cam2": {"T_cam0_cam2": T_cam0_cam2.tolist()},
+         "cam3": {"T_cam0_cam3": np.eye(4).tolist()}}, default_flow_style=None))
+    out.data.update(events=ev, frame_ts=frame_ts, gt_ts=gt_ts, T_world_body=T_wb, T_cam0_body=T_cam0_body,
+                    T_cam0_cam2=T_cam0_cam2, K=K, dist=dist, t_base_us=t_base)
+    return out
