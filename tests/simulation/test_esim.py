@@ -167,9 +167,7 @@ class TestEventSimulator:
     def test_large_absolute_timestamps_exact(self, rng: torch.Generator) -> None:
         frames, ts = random_sequence(rng, t=6)
         base = simulate(frames, ts, 0.2, 0.25)
-        offset = (
-            1_700_000_000_000_000  # µs since the epoch (float32 would lose it)
-        )
+        offset = 1_700_000_000_000_000  # µs since the epoch (float32 would lose it)
         shifted = simulate(frames, ts + offset, 0.2, 0.25)
         assert_same_events(base.shift_time(offset), shifted)
 
@@ -207,6 +205,8 @@ class TestEventSimulator:
             sim.reset(frames[0], int(ts[0]))
             runs.append(Events.concat([sim.step(frames[i], int(ts[i])) for i in range(1, 5)]))
         assert_same_events(runs[0], runs[1])
+        sim.reset(torch.zeros(3, 4), 0)  # a new sequence may have another size
+        assert (sim.height, sim.width) == (3, 4) and len(sim.step(torch.ones(3, 4), 10)) > 0
 
 
 class TestAgainstReference:

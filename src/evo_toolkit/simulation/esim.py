@@ -13,7 +13,8 @@ events", CVPR 2020, whose ``esim_torch`` made the TartanAir events of the thesis
   crossings as esim_py's frame-to-frame rule.
 * **Refractory period** ``refractory_us``: a crossing at ``t`` is emitted only if the pixel has not
   emitted before or ``t - t_last >= refractory_us`` (esim_py's ``>=``; esim_torch uses ``>``). A
-  dropped crossing still moves the reference (dropped, not postponed), as in both references.
+  dropped crossing still moves the reference (dropped, not postponed), as in both references. The
+  test uses the emitted integer-µs timestamps; ``t_last`` carries over between steps.
 
 Differences from the references, on purpose (see ``/work/shared/spec/simulator.md``):
 
@@ -320,13 +321,13 @@ class EventSimulator:
             SimulatorInputError: bad dtype, range or timestamp type.
         """
         img = _to_tensor(first_image, "first_image")
-        self._check_2d(img, "first_image")
+        self._check_2d(img, "first_image", match=False)
         self.reset_log(log_intensity(img, self.log_eps), t_us)
 
     def reset_log(self, log_image: torch.Tensor, t_us: int) -> None:
         """:meth:`reset` from a ``(H, W)`` floating log-intensity image (already ``ln(I + log_eps)``)."""
         log_image = _to_tensor(log_image, "log_image")
-        self._check_2d(log_image, "log_image")
+        self._check_2d(log_image, "log_image", match=False)
         if not log_image.is_floating_point():
             raise SimulatorInputError(f"log_image: expected a floating tensor, got {log_image.dtype}")
         t = _as_time_us(t_us)
@@ -392,10 +393,14 @@ class EventSimulator:
             )
         return self._advance(log_image.to(torch.float64), t1)
 
-    def _check_2d(self, img: torch.Tensor, name: str) -> None:
+    def _check_2d(self, img: torch.Tensor, name: str, match: bool = True) -> None:
         if img.dim() != 2:
             raise ShapeError(f"{name}: expected shape (H, W), got {tuple(img.shape)}")
-        if self._initialized and (int(img.shape[0]), int(img.shape[1])) != (self.height, self.width):
+        if (
+            match
+            and self._initialized
+            and (int(img.shape[0]), int(img.shape[1])) != (self.height, self.width)
+        ):
             raise ShapeError(
                 f"{name}: expected shape ({self.height}, {self.width}) as the first frame, "
                 f"got {tuple(img.shape)}"
