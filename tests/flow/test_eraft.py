@@ -178,7 +178,7 @@ class TestERAFT:
 
     def test_lookup_impls_agree(self, small_model: ERAFT, rng: torch.Generator) -> None:
         v0, v1 = _pair(rng)
-        ref = ERAFT.small(corr_impl="grid_sample").eval()
+        ref = ERAFT.small(corr_impl="gather").eval()
         ref.load_state_dict(small_model.state_dict())
         with torch.no_grad():
             _, a = small_model(v0, v1, iters=3)

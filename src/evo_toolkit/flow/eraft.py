@@ -11,8 +11,8 @@ Differences from the authors' code, none of which changes outputs for the offici
 * Float64 inputs run in float64 (the reference forces the correlation to float32); float32 and
   mixed precision behave as the reference.
 * Under ``mixed_precision`` the upsampling mask is cast to the flow dtype before the softmax.
-* The correlation lookup defaults to an equivalent gather-based implementation (``corr_impl="gather"``);
-  ``corr_impl="grid_sample"`` is the reference formulation. They agree to float rounding.
+* An alternative gather-based correlation lookup is available (``corr_impl="gather"``); the default
+  ``"grid_sample"`` is the reference formulation. They agree to float rounding (~1e-5 px).
 * ``torch.autocast(device_type=<input device>)`` replaces the CUDA-only autocast, so mixed precision also
   runs on CPU (bfloat16).
 """
@@ -114,7 +114,7 @@ class ERAFT(nn.Module):
         warm_start: marks the model as used with warm starts (the sequence runner then feeds
             :func:`~evo_toolkit.flow.raft.forward_interpolate` of the previous low-res flow as
             ``flow_init``). The network is identical either way (as the authors' ``warm_start`` subtype).
-        corr_impl: correlation lookup implementation (``"gather"`` or the reference ``"grid_sample"``).
+        corr_impl: correlation lookup implementation: ``"grid_sample"`` (reference, default) or ``"gather"``.
 
     Shape:
         - voxel_old: :math:`(B, C, H, W)`, events in [t0 - dt, t0)
@@ -148,7 +148,7 @@ class ERAFT(nn.Module):
         head_dim: int | None = None,
         mixed_precision: bool = False,
         warm_start: bool = False,
-        corr_impl: Literal["gather", "grid_sample"] = "gather",
+        corr_impl: Literal["grid_sample", "gather"] = "grid_sample",
     ) -> None:
         super().__init__()
         if preset not in ERAFT_PRESETS:

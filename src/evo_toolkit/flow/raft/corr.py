@@ -7,11 +7,12 @@ bilinearly sampled from every level.
 
 Two lookup implementations give the same values (to float rounding):
 
-* ``"grid_sample"``: the reference formulation, ``F.grid_sample(align_corners=True)`` with zero padding
-  on each level, one sample (four reads) per window cell.
+* ``"grid_sample"`` (default): the reference formulation, ``F.grid_sample(align_corners=True)`` with
+  zero padding on each level, one sample (four reads) per window cell.
 * ``"gather"``: all window cells of one query share the same sub-pixel fraction, so this path gathers the
   integer ``(2r+2) x (2r+2)`` patch once and interpolates it separably (zero outside the map, as zero
-  padding). This is the default.
+  padding). Fewer reads, but more small kernels: on CPU (torch 2.13, 1 thread) it measured ~1.2-1.5x
+  *slower* than ``grid_sample`` (``benchmarks/bench_flow.py``), so it is not the default.
 
 Window ordering follows the reference: output channel ``level * (2r+1)**2 + i * (2r+1) + j`` holds the
 sample at ``(x + i - r, y + j - r)``, i.e. the *first* window index offsets x (the reference builds the
@@ -168,7 +169,7 @@ def _lookup_level_gather(corr: torch.Tensor, centers: torch.Tensor, radius: int)
 
 
 def corr_lookup(
-    pyramid: list[torch.Tensor], coords: torch.Tensor, radius: int = 4, impl: LookupImpl = "gather"
+    pyramid: list[torch.Tensor], coords: torch.Tensor, radius: int = 4, impl: LookupImpl = "grid_sample"
 ) -> torch.Tensor:
     """Sample a ``(2r+1)^2`` window around ``coords`` from every pyramid level.
 
@@ -176,7 +177,7 @@ def corr_lookup(
         pyramid: output of :func:`build_corr_pyramid` for a (B, D, H, W) feature map.
         coords: (B, 2, H, W) current correspondences in level-0 pixels (x, y).
         radius: window radius r (4 in E-RAFT).
-        impl: ``"gather"`` (default, faster) or ``"grid_sample"`` (the reference formulation).
+        impl: ``"grid_sample"`` (default, the reference formulation) or ``"gather"``.
 
     Returns:
         (B, L * (2r+1)^2, H, W) correlation features, in the pyramid's dtype.
@@ -216,7 +217,7 @@ class CorrBlock:
         fmap2: torch.Tensor,
         num_levels: int = 4,
         radius: int = 4,
-        impl: LookupImpl = "gather",
+        impl: LookupImpl = "grid_sample",
     ) -> None:
         self.num_levels = num_levels
         self.radius = radius
