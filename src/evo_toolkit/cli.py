@@ -310,6 +310,37 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_demo)
 
 
+def _cmd_evaluate(ns: argparse.Namespace) -> int:
+    from evo_toolkit.evaluation import run_evaluation
+
+    overrides = list(ns.set or [])
+    if ns.output_dir:
+        overrides.append(f"output_dir={ns.output_dir}")
+    results = run_evaluation(ns.recipe, overrides)
+    for method, table in results.items():
+        print(f"== {method}")
+        cols = list(next(iter(table.values())).keys())
+        print(f"{'sequence':28s} " + " ".join(f"{c:>14s}" for c in cols))
+        for seq, row in table.items():
+            print(f"{seq:28s} " + " ".join(f"{row.get(c, float('nan')):14.4f}" for c in cols))
+    return 0
+
+
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "evaluate", help="run an evaluation recipe: tables (Markdown/CSV/JSON), trajectories, plots"
+    )
+    p.add_argument("recipe", help="recipes/eval/<name>.yaml")
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a recipe field, e.g. --set dataset.init_args.root=/data/mvsec (repeatable)",
+    )
+    p.add_argument("--output-dir", default=None, help="shortcut for --set output_dir=...")
+    p.set_defaults(func=_cmd_evaluate)
+
+
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simulate", help="write a simulated event dataset (TartanAir-v2-style folders + events.h5)"
@@ -374,6 +405,7 @@ TOOL_PARSERS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_check_data,
     _add_odometry,
     _add_demo,
+    _add_evaluate,
 ]
 
 

@@ -24,13 +24,16 @@ from evo_toolkit.trajectory import integrate
 __all__ = ["OdometryModule", "SequenceAccumulator", "trajectory_metrics"]
 
 
-def trajectory_metrics(result: OdometryResult, mpe_delta: int = 1) -> dict[str, float]:
+def trajectory_metrics(
+    result: OdometryResult, mpe_delta: int = 1, alignment: str = "sim3"
+) -> dict[str, float]:
     """The thesis' trajectory metrics of one run (needs ground truth).
 
     Keys (protocol in the name): ``ate_sim3_m`` and ``ate_se3_m`` (evo APE translation RMSE after
-    Umeyama alignment), ``mpe_pct`` (the thesis' MPE, eq. 2.3-2.5, Δ=``mpe_delta`` frames, consecutive
-    pairs), ``normalized_ape_pct`` (HKU/DEVO "MPE %/m": mean APE after Sim(3) / GT path length),
-    ``rpe_trans_m`` / ``rpe_rot_deg`` (evo RPE RMSE, Δ=1 frame), ``path_length_m``.
+    Umeyama Sim(3) / SE(3) alignment on all poses), ``mpe_pct`` (the thesis' MPE, eq. 2.3-2.5,
+    Δ = ``mpe_delta`` frames, consecutive pairs, after ``alignment``), ``normalized_ape_pct`` (HKU/DEVO
+    "MPE %/m": mean APE after Sim(3) / GT path length), ``rpe_trans_m`` / ``rpe_rot_deg`` (evo RPE RMSE,
+    Δ = 1 frame, after ``alignment``), ``path_length_m``.
     """
     from evo_toolkit.metrics.functional import (
         absolute_trajectory_error,
@@ -42,12 +45,12 @@ def trajectory_metrics(result: OdometryResult, mpe_delta: int = 1) -> dict[str, 
     if result.reference is None:
         raise ValueError(f"trajectory_metrics: sequence {result.sequence!r} has no ground truth")
     est, ref = result.estimate.poses, result.reference.poses
-    rpe = relative_pose_error(est, ref, delta=1, unit="frames")
+    rpe = relative_pose_error(est, ref, delta=1, unit="frames", alignment=alignment)
     return {
         "ate_sim3_m": float(absolute_trajectory_error(est, ref, alignment="sim3")),
         "ate_se3_m": float(absolute_trajectory_error(est, ref, alignment="se3")),
-        "mpe_pct": float(mean_position_error(est, ref, delta=mpe_delta)),
-        "normalized_ape_pct": float(normalized_ape(est, ref)),
+        "mpe_pct": float(mean_position_error(est, ref, delta=mpe_delta, alignment=alignment)),
+        "normalized_ape_pct": float(normalized_ape(est, ref, alignment="sim3")),
         "rpe_trans_m": float(rpe["trans"]["rmse"]),
         "rpe_rot_deg": float(rpe["rot"]["rmse"]),
         "path_length_m": float(result.reference.path_length_m()),

@@ -1,0 +1,13 @@
+# Odometry on MVSEC indoor_flying1-4 (DEVO's split; GT davis/left/pose), windows of one grayscale frame.
+protocol: mvsec_vo
+output_dir: runs/eval/vo_mvsec
+device: cpu
+sequences: [indoor_flying1, indoor_flying2, indoor_flying3, indoor_flying4]
+sequence_arg: sequence
+dataset:
+  class_path: evo_toolkit.data.datasets.mvsec.MVSECOdometry
+  init_args: {root: data/mvsec, dt_frames: 1, num_bins: 15}
+methods:
+  - name: TartanEVO (shipped eraft-small)
+    kind: odometry
+    checkpoint: null

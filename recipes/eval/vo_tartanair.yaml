@@ -1,0 +1,12 @@
+# Odometry on TartanAir-v2-style event trajectories (real TartanAir-v2 Event data, or `evo-toolkit simulate`
+# output): ATE after Sim(3), the thesis' MPE, normalised APE, RPE; per-step scale from GT (TartanVO's protocol).
+protocol: tartanair_vo
+output_dir: runs/eval/vo_tartanair
+device: cpu
+dataset:
+  class_path: evo_toolkit.data.datasets.tartanair.TartanAirV2
+  init_args: {root: data/tartanair_v2_event/test, num_bins: 15, require_flow: false}
+methods:
+  - name: TartanEVO (shipped eraft-small)
+    kind: odometry
+    checkpoint: null

@@ -1,0 +1,415 @@
+"""Cross-dataset evaluation: run an evaluation recipe, write the thesis' tables (Markdown + CSV) and plots.
+
+An evaluation recipe (``recipes/eval/*.yaml``) names a protocol (:mod:`evo_toolkit.data.protocols`), a
+dataset (``class_path``/``init_args``, optionally one instance per entry of ``sequences``), the methods
+to compare and an output folder (see ``recipes/eval/flow_mvsec.yaml`` for a commented example:
+``protocol``, ``output_dir``, ``device``, ``sequences`` + ``sequence_arg`` (the init argument that
+receives each entry), ``dataset`` (``class_path``/``init_args``) and the list of methods, each with a
+``name``, a ``kind`` and a ``checkpoint``).
+
+``kind: flow`` evaluates a flow backbone (FlowModule checkpoint, official E-RAFT file, or a TartanEVO
+checkpoint's flow network) with the protocol's pixel mask and crop: AEE and the 1/3/5 px accuracies
+(Tables 3.2/3.3 of the thesis), DSEC's 1/2/3 px outliers and AE, MVSEC's outlier rule. ``kind:
+odometry`` runs TartanEVO (``checkpoint: null`` = the shipped small checkpoint) and reports ATE
+(Sim(3)), the thesis' MPE, the normalised APE and RPE per trajectory (Tables 3.4-3.8). Everything goes
+under ``output_dir``: ``results.md``, ``results.csv``, ``results.json``, the resolved recipe
+(``recipe.yaml``), and per-sequence trajectories and plots for odometry.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import io
+import json
+import os
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+from torch.utils.data import DataLoader, Dataset
+from tqdm.auto import tqdm
+
+from evo_toolkit.data.collate import collate_samples
+from evo_toolkit.data.protocols import EvalProtocol, get_protocol
+
+__all__ = [
+    "apply_overrides",
+    "evaluate_flow",
+    "evaluate_odometry",
+    "load_flow_backbone",
+    "load_recipe",
+    "run_evaluation",
+    "write_dsec_submission",
+    "write_tables",
+]
+
+
+# ----------------------------------------------------------------------------------------- recipes
+def apply_overrides(recipe: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Return a copy of ``recipe`` with ``key.sub=value`` overrides applied (values parsed as YAML).
+
+    Raises:
+        ValueError: for an override without ``=``.
+    """
+    out = copy.deepcopy(recipe)
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(
+                f"override {item!r}: expected KEY=VALUE (e.g. dataset.init_args.root=/data/mvsec)"
+            )
+        key, value = item.split("=", 1)
+        node = out
+        parts = key.strip().split(".")
+        for p in parts[:-1]:
+            if not isinstance(node.get(p), dict):
+                node[p] = {}
+            node = node[p]
+        node[parts[-1]] = yaml.safe_load(value)
+    return out
+
+
+def load_recipe(path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[str, Any]:
+    """Read an evaluation recipe and check its fields.
+
+    Raises:
+        FileNotFoundError: missing file.
+        ValueError: a missing or malformed field (named in the message).
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"evaluation recipe not found: {p}")
+    try:
+        recipe = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ValueError(f"{p}: not valid YAML ({e})") from e
+    if not isinstance(recipe, dict):
+        raise ValueError(f"{p}: expected a mapping at the top level")
+    recipe = apply_overrides(recipe, overrides)
+    for key in ("protocol", "dataset", "methods", "output_dir"):
+        if key not in recipe:
+            raise ValueError(f"{p}: missing field {key!r}")
+    get_protocol(recipe["protocol"])  # raises with the registered names
+    ds = recipe["dataset"]
+    if not isinstance(ds, dict) or "class_path" not in ds:
+        raise ValueError(f"{p}: field 'dataset' needs class_path (and init_args)")
+    methods = recipe["methods"]
+    if not isinstance(methods, list) or not methods:
+        raise ValueError(f"{p}: field 'methods' must be a non-empty list")
+    for i, m in enumerate(methods):
+        if not isinstance(m, dict) or m.get("kind") not in ("flow", "odometry") or "name" not in m:
+            raise ValueError(f"{p}: methods[{i}] needs a name and kind 'flow' or 'odometry', got {m!r}")
+    return recipe
+
+
+def _build_datasets(recipe: dict[str, Any]) -> list[Dataset]:
+    from lightning.pytorch.cli import instantiate_class
+
+    ds = recipe["dataset"]
+    init = dict(ds.get("init_args") or {})
+    seqs = recipe.get("sequences")
+    if not seqs:
+        return [instantiate_class((), {"class_path": ds["class_path"], "init_args": init})]
+    arg = recipe.get("sequence_arg", "sequences")
+    out = []
+    for s in seqs:
+        value = [s] if arg == "sequences" else s
+        out.append(instantiate_class((), {"class_path": ds["class_path"], "init_args": {**init, arg: value}}))
+    return out
+
+
+# ------------------------------------------------------------------------------------------- flow
+def load_flow_backbone(
+    path: str | os.PathLike | None, backbone: dict[str, Any] | None = None
+) -> torch.nn.Module:
+    """A flow backbone from a checkpoint.
+
+    Args:
+        path: FlowModule Lightning checkpoint (``backbone.*``), official E-RAFT file (``{"model": ...}``),
+            PoseModule/TartanEVO checkpoint (``flow_net.*``) or a :func:`~evo_toolkit.odometry.save_tartanevo`
+            file. ``None``: the flow network of the shipped TartanEVO checkpoint.
+        backbone: ``class_path``/``init_args`` of the network (default: the E-RAFT preset recognised
+            from the weight shapes).
+    """
+    from evo_toolkit.lit.pose_module import load_flow_weights
+    from evo_toolkit.odometry import CHECKPOINT_FORMAT, _eraft_from_state_dict, default_checkpoint
+
+    p = Path(path) if path is not None else default_checkpoint()
+    if not p.is_file():
+        raise FileNotFoundError(f"flow checkpoint not found: {p}")
+    if backbone is not None:
+        from lightning.pytorch.cli import instantiate_class
+
+        net = instantiate_class((), backbone)
+        return load_flow_weights(net, p).eval()
+    blob = torch.load(p, map_location="cpu", weights_only=True)
+    if isinstance(blob, dict) and blob.get("format") == CHECKPOINT_FORMAT:
+        sd = blob["flow_net"]
+    elif isinstance(blob, dict) and "model" in blob and "state_dict" not in blob:
+        sd = {k.removeprefix("module."): v for k, v in blob["model"].items()}
+    else:
+        full = blob.get("state_dict", blob) if isinstance(blob, dict) else {}
+        prefix = "backbone." if any(k.startswith("backbone.") for k in full) else "flow_net."
+        sd = {k[len(prefix) :]: v for k, v in full.items() if k.startswith(prefix)}
+    return _eraft_from_state_dict(sd).eval()
+
+
+def _center_crop(x: torch.Tensor, crop: tuple[int, int] | None) -> torch.Tensor:
+    if crop is None:
+        return x
+    h, w = x.shape[-2:]
+    ch, cw = crop
+    if ch > h or cw > w:
+        raise ValueError(f"protocol crop {crop} is larger than the data ({h}, {w})")
+    top, left = (h - ch) // 2, (w - cw) // 2
+    return x[..., top : top + ch, left : left + cw]
+
+
+@torch.no_grad()
+def write_dsec_submission(
+    backbone: torch.nn.Module,
+    datasets: Sequence[Dataset],
+    out_dir: Path,
+    device: torch.device | str = "cpu",
+    iters: int | None = None,
+    progress: bool = True,
+) -> int:
+    """Predict every DSEC-Flow test sample and write the benchmark's submission PNGs.
+
+    Files go to ``out_dir/<sequence>/<file_index:06d>.png``
+    (:func:`evo_toolkit.formats.dsec.write_submission`); zip ``out_dir`` for the server.
+    Returns the number of files written.
+    """
+    from evo_toolkit.flow.predict import predict_flow
+    from evo_toolkit.formats.dsec import write_submission
+
+    device = torch.device(device)
+    backbone = backbone.to(device).eval()
+    count = 0
+    for ds in datasets:
+        loader = DataLoader(ds, batch_size=1, shuffle=False, collate_fn=collate_samples)
+        for batch in tqdm(loader, desc="DSEC submission", disable=not progress, leave=False):
+            if "file_index" not in batch:
+                raise KeyError(f"{type(ds).__name__}: test samples need 'file_index' (DSECFlow split='test')")
+            batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
+            flow = predict_flow(backbone, batch, iters=iters)[0][-1][0].float().cpu()
+            write_submission(out_dir, batch["sequence"][0], int(batch["file_index"][0]), flow)
+            count += 1
+    return count
+
+
+@torch.no_grad()
+def evaluate_flow(
+    backbone: torch.nn.Module,
+    datasets: Sequence[Dataset],
+    protocol: EvalProtocol,
+    device: torch.device | str = "cpu",
+    batch_size: int = 1,
+    iters: int | None = None,
+    progress: bool = True,
+) -> dict[str, dict[str, float]]:
+    """Flow metrics per sequence under ``protocol`` (and ``"mean"``: the mean over sequences).
+
+    Per-sequence numbers pool the evaluated pixels (DSEC's definition: AEE over all valid pixels),
+    except for MVSEC protocols, whose AEE and outlier % are per-sample means averaged over samples
+    (EV-FlowNet's convention). Keys: ``epe``, ``acc_1px``/``acc_3px``/``acc_5px`` (fraction < n px,
+    the thesis' columns), ``npe1``/``npe2``/``npe3`` (% > n px, DSEC's), ``ae_deg``, ``outlier_pct``
+    (MVSEC rule: > 3 px and > 5 % of the GT magnitude), ``num_samples``.
+    """
+    from evo_toolkit.flow.predict import predict_flow
+    from evo_toolkit.metrics.functional import (
+        angular_error,
+        end_point_error,
+        mvsec_outlier_percentage,
+        mvsec_valid_mask,
+        n_pixel_accuracy,
+        outlier_percentage,
+    )
+
+    device = torch.device(device)
+    backbone = backbone.to(device).eval()
+    per_sample_mean = protocol.dataset == "mvsec"
+    sums: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
+    weights: dict[str, float] = defaultdict(float)
+    for ds in datasets:
+        loader = DataLoader(ds, batch_size=batch_size, shuffle=False, collate_fn=collate_samples)
+        for batch in tqdm(loader, desc=f"flow {protocol.name}", disable=not progress, leave=False):
+            if "flow" not in batch:
+                raise KeyError(f"{type(ds).__name__}: samples have no ground-truth flow (test split?)")
+            batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
+            pred = predict_flow(backbone, batch, iters=iters)[0][-1].float()
+            gt = batch["flow"].float()
+            valid = batch["flow_valid"].bool()
+            if protocol.mask == "events":
+                if "event_mask" not in batch:
+                    raise KeyError(
+                        f"protocol {protocol.name} counts pixels with events: samples need event_mask"
+                    )
+                valid = valid & batch["event_mask"].bool()
+                if protocol.dataset == "mvsec":  # EV-FlowNet also drops zero ground truth
+                    valid = mvsec_valid_mask(gt, valid, batch["event_mask"].bool())
+            elif protocol.mask == "all":
+                valid = torch.ones_like(valid)
+            pred, gt, valid = (_center_crop(t, protocol.crop) for t in (pred, gt, valid))
+            for b in range(pred.shape[0]):
+                name = batch["sequence"][b] if "sequence" in batch else "all"
+                p, g, v = pred[b : b + 1], gt[b : b + 1], valid[b : b + 1]
+                n = float(v.sum())
+                if n == 0:
+                    continue
+                w = 1.0 if per_sample_mean else n
+                vals = {
+                    "epe": float(end_point_error(p, g, v)),
+                    "ae_deg": float(angular_error(p, g, v)),
+                    "outlier_pct": float(mvsec_outlier_percentage(p, g, v)),
+                }
+                for t in (1, 3, 5):
+                    vals[f"acc_{t}px"] = float(n_pixel_accuracy(p, g, v, t))
+                for t in (1, 2, 3):
+                    vals[f"npe{t}"] = float(outlier_percentage(p, g, v, t))
+                for k, val in vals.items():
+                    sums[name][k] += w * val
+                weights[name] += w
+                sums[name]["num_samples"] += 1
+    if not weights:
+        raise ValueError(f"evaluate_flow: no sample with evaluated pixels under protocol {protocol.name}")
+    table = {}
+    for name in sorted(weights):
+        row = {k: v / weights[name] for k, v in sums[name].items() if k != "num_samples"}
+        row["num_samples"] = sums[name]["num_samples"]
+        table[name] = row
+    table["mean"] = _mean_row(table)
+    return table
+
+
+def _mean_row(table: dict[str, dict[str, float]]) -> dict[str, float]:
+    rows = list(table.values())
+    keys = [k for k in rows[0] if k not in ("num_samples", "path_length_m")]
+    mean = {k: sum(r[k] for r in rows) / len(rows) for k in keys}
+    if "num_samples" in rows[0]:
+        mean["num_samples"] = sum(r["num_samples"] for r in rows)
+    return mean
+
+
+# --------------------------------------------------------------------------------------- odometry
+def evaluate_odometry(
+    checkpoint: str | os.PathLike | None,
+    datasets: Sequence[Dataset],
+    protocol: EvalProtocol,
+    output_dir: Path,
+    device: torch.device | str = "cpu",
+    progress: bool = True,
+    mpe_delta: int = 1,
+) -> dict[str, dict[str, float]]:
+    """TartanEVO trajectory metrics per sequence under ``protocol``; writes TUM files and plots."""
+    from evo_toolkit.lit.odometry_module import trajectory_metrics, write_odometry_outputs
+    from evo_toolkit.odometry import default_checkpoint, load_tartanevo, run_odometry
+
+    if protocol.task != "odometry":
+        raise ValueError(f"protocol {protocol.name} is a {protocol.task} protocol, not odometry")
+    model, _ = load_tartanevo(checkpoint if checkpoint is not None else default_checkpoint())
+    model.to(torch.device(device))
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for ds in datasets:
+        for i in range(len(ds)):
+            s = ds[i]
+            groups[str(s.get("sequence", type(ds).__name__))].append(s)
+    results, table = [], {}
+    for name, samples in groups.items():
+        res = run_odometry(model, samples, scale_from_gt=protocol.scale_from_gt, progress=progress)
+        results.append(res)
+        if res.reference is None:
+            raise KeyError(f"sequence {name}: no ground-truth poses, so no trajectory metrics")
+        table[name] = trajectory_metrics(res, mpe_delta=mpe_delta, alignment=protocol.alignment)
+    write_odometry_outputs(results, {"protocol": protocol.to_dict(), "sequences": table}, output_dir)
+    table = dict(sorted(table.items()))
+    table["mean"] = _mean_row(table)
+    return table
+
+
+# ----------------------------------------------------------------------------------------- output
+def write_tables(
+    results: dict[str, dict[str, dict[str, float]]], protocol: EvalProtocol, out_dir: Path
+) -> None:
+    """Write ``results.md`` (one table per method), ``results.csv`` (long format) and ``results.json``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    md = [f"# Evaluation: protocol `{protocol.name}`", "", protocol.notes, ""]
+    rows_csv = []
+    for method, table in results.items():
+        cols = list(next(iter(table.values())).keys())
+        md += [f"## {method}", "", "| sequence | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+        for seq, row in table.items():
+            cells = [f"{row[c]:.4f}" if c in row else "" for c in cols]
+            label = f"**{seq}**" if seq == "mean" else seq
+            md.append(f"| {label} | " + " | ".join(cells) + " |")
+            rows_csv += [
+                {"method": method, "sequence": seq, "metric": c, "value": row[c]} for c in cols if c in row
+            ]
+        md.append("")
+    _atomic_text(out_dir / "results.md", "\n".join(md) + "\n")
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["method", "sequence", "metric", "value"])
+    w.writeheader()
+    w.writerows(rows_csv)
+    _atomic_text(out_dir / "results.csv", buf.getvalue())
+    _atomic_text(
+        out_dir / "results.json", json.dumps({"protocol": protocol.to_dict(), "results": results}, indent=2)
+    )
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def run_evaluation(
+    recipe_path: str | os.PathLike, overrides: Sequence[str] = (), progress: bool = True
+) -> dict[str, dict[str, dict[str, float]]]:
+    """Run an evaluation recipe end to end (see the module docstring); returns ``{method: table}``."""
+    recipe = load_recipe(recipe_path, overrides)
+    protocol = get_protocol(recipe["protocol"])
+    out_dir = Path(recipe["output_dir"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _atomic_text(out_dir / "recipe.yaml", yaml.safe_dump(recipe, sort_keys=False))
+    datasets = _build_datasets(recipe)
+    device = recipe.get("device", "cpu")
+    results: dict[str, dict[str, dict[str, float]]] = {}
+    for m in recipe["methods"]:
+        if m["kind"] == "flow":
+            if protocol.task != "flow":
+                raise ValueError(f"method {m['name']!r}: kind 'flow' under odometry protocol {protocol.name}")
+            net = load_flow_backbone(m.get("checkpoint"), m.get("backbone"))
+            if recipe.get("submission"):
+                sub = out_dir / "submission" / m["name"].replace(" ", "_").replace("/", "_")
+                n = write_dsec_submission(
+                    net, datasets, sub, device=device, iters=m.get("iters"), progress=progress
+                )
+                print(f"{m['name']}: {n} submission files in {sub} (test GT is withheld: zip and upload)")
+                continue
+            results[m["name"]] = evaluate_flow(
+                net,
+                datasets,
+                protocol,
+                device=device,
+                batch_size=int(recipe.get("batch_size", 1)),
+                iters=m.get("iters"),
+                progress=progress,
+            )
+        else:
+            sub = out_dir / m["name"].replace(" ", "_").replace("/", "_")
+            results[m["name"]] = evaluate_odometry(
+                m.get("checkpoint"),
+                datasets,
+                protocol,
+                sub,
+                device=device,
+                progress=progress,
+                mpe_delta=int(recipe.get("mpe_delta", 1)),
+            )
+    if results:
+        write_tables(results, protocol, out_dir)
+    return results
