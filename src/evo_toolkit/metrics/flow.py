@@ -15,6 +15,7 @@ import torch
 from torchmetrics import Metric
 
 from evo_toolkit.metrics.functional.flow import (
+    _norm_dim1,
     angular_error_map,
     endpoint_error_map,
     flow_pixel_mask,
@@ -223,7 +224,7 @@ class MVSECOutlier(_FlowMetric):
             mask = mvsec_valid_mask(gt, valid, event_mask)
         else:
             mask = flow_pixel_mask(gt, valid, event_mask)
-        mag = torch.linalg.vector_norm(gt.to(epe.dtype), dim=1)
+        mag = _norm_dim1(gt.to(epe.dtype))
         self.total += ((epe > 3.0) & (epe > 0.05 * mag) & mask).sum().to(torch.float64)
         self.count += mask.sum()
 

@@ -36,6 +36,19 @@ __all__ = [
 ]
 
 
+def _norm_dim1(x: torch.Tensor) -> torch.Tensor:
+    """Euclidean norm over dim 1 of ``(B, C, H, W)``.
+
+    ``torch.linalg.vector_norm(x, dim=1)`` is ~40x slower than an elementwise formula on CPU for
+    strided reductions, but its gradient is 0 (not NaN) at 0; use it only when a gradient is needed.
+    """
+    if x.requires_grad:
+        return torch.linalg.vector_norm(x, dim=1)
+    if x.shape[1] == 2:
+        return torch.hypot(x[:, 0], x[:, 1])
+    return (x * x).sum(dim=1).sqrt()
+
+
 def endpoint_error_map(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     """Per-pixel end-point error ``|f_pred - f_gt|_2``, ``(B, H, W)`` in pixels.
 
@@ -48,7 +61,7 @@ def endpoint_error_map(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
         raise ShapeError(
             f"pred and gt must have the same shape, got {tuple(pred.shape)} and {tuple(gt.shape)}"
         )
-    return torch.linalg.vector_norm(pred - gt.to(pred.dtype), dim=1)
+    return _norm_dim1(pred - gt.to(pred.dtype))
 
 
 def flow_pixel_mask(
@@ -62,7 +75,7 @@ def flow_pixel_mask(
         ShapeError: if a mask is not ``(B, H, W)`` matching ``gt`` ``(B, 2, H, W)``.
     """
     B, _, H, W = gt.shape
-    mask = torch.ones(B, H, W, dtype=torch.bool, device=gt.device)
+    mask: torch.Tensor | None = None
     for name, m in (("valid", valid), ("event_mask", event_mask)):
         if m is None:
             continue
@@ -71,8 +84,9 @@ def flow_pixel_mask(
             raise ShapeError(
                 f"{name}: expected shape {(B, H, W)} to match gt {tuple(gt.shape)}, got {tuple(m.shape)}"
             )
-        mask = mask & (m.to(gt.device) != 0)
-    return mask
+        mb = m.to(gt.device) if m.dtype == torch.bool else m.to(gt.device) != 0
+        mask = mb if mask is None else mask & mb
+    return torch.ones(B, H, W, dtype=torch.bool, device=gt.device) if mask is None else mask
 
 
 def mvsec_valid_mask(
@@ -188,7 +202,7 @@ def mvsec_outlier_percentage(
         mask = mvsec_valid_mask(gt, valid, event_mask)
     else:
         mask = flow_pixel_mask(gt, valid, event_mask)
-    mag = torch.linalg.vector_norm(gt.to(epe.dtype), dim=1)
+    mag = _norm_dim1(gt.to(epe.dtype))
     out = (epe > 3.0) & (epe > 0.05 * mag) & mask
     return 100.0 * out.sum().to(epe.dtype) / mask.sum().to(epe.dtype)
 
@@ -206,7 +220,7 @@ def angular_error_map(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
     # a = (u, v, 1), b = (ug, vg, 1): a x b = (v - vg, ug - u, u vg - v ug)
     cross = torch.stack((v - vg, ug - u, u * vg - v * ug), dim=1)
     dot = 1.0 + u * ug + v * vg
-    return torch.rad2deg(torch.atan2(torch.linalg.vector_norm(cross, dim=1), dot))
+    return torch.rad2deg(torch.atan2(_norm_dim1(cross), dot))
 
 
 def angular_error(
