@@ -251,6 +251,7 @@ class TestIntegration:
         got = [b["voxel_t1"][0] for b in loader]
         assert all(torch.equal(a, b) for a, b in zip(ref, got)) and len(got) == len(ref)
 
+    @pytest.mark.slow  # renders and simulates a sequence (~30 s on a loaded CPU)
     def test_reads_simulation_writer_output(self, tmp_path):
         seq_mod = pytest.importorskip("evo_toolkit.simulation.sequence")
         from evo_toolkit.simulation.writer import SimulatorSettings, write_sequence
