@@ -244,5 +244,6 @@ class TestERAFT:
         cfg = parser.parse_args(
             ['--model={"class_path": "evo_toolkit.flow.ERAFT", "init_args": {"preset": "small", "iters": 4}}']
         )
-        model = parser.instantiate_classes(cfg).model
+        instantiate = getattr(parser, "instantiate", None) or parser.instantiate_classes
+        model = instantiate(cfg).model
         assert isinstance(model, ERAFT) and model.preset == "small" and model.iters == 4

@@ -76,8 +76,7 @@ def forward_interpolate(flow: torch.Tensor) -> torch.Tensor:
         flow: (B, 2, H, W) flow in pixels (e.g. the 1/8-resolution output of the previous pair).
 
     Returns:
-        (B, 2, H, W) splatted flow, same dtype and device, no gradient path is cut (differentiable in
-        the values).
+        (B, 2, H, W) splatted flow, same dtype and device (differentiable with respect to the values).
     """
     check_shape(flow, "B 2 H W", "flow")
     b, _, h, w = flow.shape
