@@ -229,7 +229,7 @@ class _RestrictedUnpickler(pickle.Unpickler):
 
 
 class _RestrictedPickleModule:
-    """Minimal pickle-module interface for ``torch.load(pickle_module=...)``."""
+    """Minimal pickle-module interface, passed as ``pickle_module`` when reading a whole pickled module."""
 
     Unpickler = _RestrictedUnpickler
     UnpicklingError = pickle.UnpicklingError
