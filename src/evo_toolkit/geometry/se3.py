@@ -55,6 +55,19 @@ def _follow_grad(out: torch.Tensor, *inputs: torch.Tensor) -> torch.Tensor:
     return out.detach()
 
 
+def _broadcast_shapes(*shapes: tuple[int, ...] | torch.Size) -> tuple[int, ...]:
+    """Broadcast shapes in plain Python (``torch.broadcast_shapes`` imports sympy on first use, ~1 s)."""
+    ndim = max((len(s) for s in shapes), default=0)
+    out = [1] * ndim
+    for s in shapes:
+        for i, d in enumerate(s, start=ndim - len(s)):
+            if d != 1:
+                if out[i] not in (1, d):
+                    raise ValueError(f"shapes {[tuple(x) for x in shapes]} do not broadcast")
+                out[i] = d
+    return tuple(out)
+
+
 def se3_exp(xi: torch.Tensor) -> torch.Tensor:
     """Exponential map se(3) -> SE(3) (kornia ``Se3.exp``).
 
@@ -146,7 +159,7 @@ def pose_from_rotation_translation(R: torch.Tensor, t: torch.Tensor) -> torch.Te
     """``(..., 3, 3)`` rotations and ``(..., 3)`` translations -> ``(..., 4, 4)`` transforms."""
     check_shape(R, "* 3 3", "R")
     check_shape(t, "* 3", "t")
-    batch = torch.broadcast_shapes(R.shape[:-2], t.shape[:-1])
+    batch = _broadcast_shapes(R.shape[:-2], t.shape[:-1])
     out = torch.zeros(*batch, 4, 4, dtype=R.dtype, device=R.device)
     out[..., :3, :3] = R
     out[..., :3, 3] = t
@@ -206,7 +219,7 @@ def interpolate_pose(T0: torch.Tensor, T1: torch.Tensor, alpha: float | torch.Te
     a = torch.as_tensor(alpha, dtype=T0.dtype, device=T0.device)
     R0 = T0[..., :3, :3]
     R1 = T1[..., :3, :3]
-    batch = torch.broadcast_shapes(R0.shape[:-2], R1.shape[:-2], a.shape)
+    batch = _broadcast_shapes(R0.shape[:-2], R1.shape[:-2], a.shape)
     R0b = R0.expand(*batch, 3, 3)
     dR = (R0.transpose(-1, -2) @ R1).expand(*batch, 3, 3)
     omega = so3_log(dR.reshape(-1, 3, 3)).reshape(*batch, 3)

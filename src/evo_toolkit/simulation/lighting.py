@@ -7,21 +7,22 @@ The renderer forms ``image = clip(gain * radiance + offset, 0, 1)`` with
 ``(preset, seed, t_us)``, so rendering the same timestamp twice gives the same image and renders at
 1 kHz are temporally coherent.
 
-Presets (image statistics measured on seeded ``room`` scenes at 64x48; ranges are what
-``tests/simulation/test_lighting.py`` checks):
+Presets (image means measured on 8 seeded ``room`` scenes at 64x48, looking at the window wall;
+``tests/simulation/test_lighting.py`` checks these ranges):
 
 ========== ============================================================== =========================
-preset     model                                                          image mean (typical)
+preset     model                                                          image mean
 ========== ============================================================== =========================
-bright     gain 1, ambient 0.30, diffuse 0.70, window 0.35                0.25 - 0.65
-dim        bright x 0.25                                                  0.06 - 0.17
-low_light  bright x 0.05 + temporally correlated sensor noise            0.01 - 0.04
+bright     gain 1, ambient 0.40, diffuse 0.80, window 0.35                0.15 - 0.50
+dim        bright x 0.25                                                  0.04 - 0.125
+low_light  bright x 0.05 + temporally correlated sensor noise            0.007 - 0.025
            (std ``sqrt(0.002^2 + 4e-4 * I)``, correlation time 5 ms)
-flicker    bright x (1 + 0.3 sin(2 pi f t + phi)), f in [5, 30) Hz,       as bright, modulated
-           and one sudden switch to x [0.35, 0.6) at a seeded time in     by the gain factor
+flicker    bright x (1 + 0.3 sin(2 pi f t + phi)), f in [5, 30) Hz,       as bright, times the
+           and one sudden switch to x [0.35, 0.6) at a seeded time in     gain factor
            [0.3, 0.7) of the duration (or in [1, 5) s if none is given)
-hdr        room x 0.12, window radiance 8 (saturates to ~1):              interior mostly < 0.12,
-           p99.5 / p5 of the image above 30 when the window is in view    window ~ 1
+hdr        room x 0.12, window radiance 8 (saturates to ~1), diffuse      over 60 % of pixels
+           0.9 with a 2 m falloff: p99.5 / p5 of the image above 30       below 0.12, window ~ 1
+           when the window is in view
 ========== ============================================================== =========================
 
 Sensor noise (``low_light``) is part of the *image* here, as a slow (5 ms correlation) per-pixel
@@ -68,8 +69,8 @@ class LightingState:
     t_us: int
     gain: float = 1.0
     offset: float = 0.0
-    ambient: float = 0.30
-    diffuse: float = 0.70
+    ambient: float = 0.40
+    diffuse: float = 0.80
     light_falloff_m: float = 3.0
     window_radiance: float = 0.35
     read_noise: float = 0.0

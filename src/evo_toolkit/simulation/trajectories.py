@@ -11,9 +11,8 @@ axes, smooth, no stops):
 * ``R(t) = R_base @ exp(phi(t))`` with ``phi(t)`` the same kind of sum in the body frame: yaw (about
   the camera y axis, which points down) up to +-100 deg, pitch (x) up to +-30 deg, roll (z) up to
   +-20 deg around a level, randomly headed ``R_base``.
-* Frequencies are scaled so that the RMS linear speed and the RMS of ``|d phi / dt|`` equal the
-  speed preset. The true angular speed ``|omega| = |J_r(phi) d phi/dt|`` differs from it by a few
-  per cent (``J_r`` is close to a rotation for moderate angles).
+* Frequencies are scaled so that the RMS linear speed (analytically) and the RMS angular speed
+  ``|omega| = |J_r(phi) d phi/dt|`` (measured on 4096 seeded random times) equal the speed preset.
 
 Speed presets (RMS over time): ``slow`` 0.5 m/s and 30 deg/s, ``fast`` 1.5 m/s and 90 deg/s,
 ``aggressive`` 3.0 m/s and 200 deg/s. Times are integer µs; the maths is float64.
@@ -190,18 +189,28 @@ def random_trajectory(
         w = torch.rand(3, k, generator=g, dtype=torch.float64) + 0.2
         return w / w.sum(-1, keepdim=True)
 
+    def frequencies() -> torch.Tensor:
+        # geometrically spread (ratio ~1.45 +- 10 %) so that no two components beat slowly
+        ratios = 1.45 ** torch.arange(k, dtype=torch.float64)
+        jitter = 0.9 + 0.2 * torch.rand(3, k, generator=g, dtype=torch.float64)
+        return 0.3 * ratios[None] * jitter
+
     amp = weights() * half[:, None] * 0.98
-    freq = 0.5 + torch.rand(3, k, generator=g, dtype=torch.float64)
+    freq = frequencies()
     phase = torch.rand(3, k, generator=g, dtype=torch.float64) * 2 * math.pi
     v_rms = math.sqrt(float(((2 * math.pi * freq * amp) ** 2).sum() / 2))
     freq = freq * (v_target / v_rms)
 
     limits = torch.tensor(_ROT_LIMITS_DEG, dtype=torch.float64).deg2rad()
     rot_amp = weights() * limits[:, None]
-    rot_freq = 0.5 + torch.rand(3, k, generator=g, dtype=torch.float64)
+    rot_freq = frequencies()
     rot_phase = torch.rand(3, k, generator=g, dtype=torch.float64) * 2 * math.pi
-    w_rms = math.sqrt(float(((2 * math.pi * rot_freq * rot_amp) ** 2).sum() / 2))
-    rot_freq = rot_freq * (math.radians(w_target_deg) / w_rms)
     heading = float(torch.rand((), generator=g, dtype=torch.float64)) * 2 * math.pi
     rot_base = so3_exp(torch.tensor([0.0, heading, 0.0], dtype=torch.float64))
+    # the RMS of |omega| = |J_r(phi) dphi/dt| scales exactly with a common frequency factor; measure it
+    # on 4096 seeded random times over 2000 periods (a quasi-periodic time average) and rescale
+    probe = SinusoidTrajectory(center, amp, freq, phase, rot_base, rot_amp, rot_freq, rot_phase)
+    t_probe = (torch.rand(4096, generator=g, dtype=torch.float64) * 2000.0 * 1e6).round().to(torch.int64)
+    w_rms = float(probe.angular_velocity(t_probe).norm(dim=-1).pow(2).mean().sqrt())
+    rot_freq = rot_freq * (math.radians(w_target_deg) / w_rms)
     return SinusoidTrajectory(center, amp, freq, phase, rot_base, rot_amp, rot_freq, rot_phase)
