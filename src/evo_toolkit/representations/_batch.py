@@ -18,8 +18,10 @@ from evo_toolkit.utils.errors import EventFormatError, ShapeError
 
 _INT_DTYPES = (torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8)
 
-#: Events processed per scatter call; bounds the temporaries (8 corners x (int64 + float32) per event).
-CHUNK_EVENTS = 1 << 20
+#: Events processed per scatter call. Bounds the temporaries (about 8 corners x (int32 index + float32
+#: weight) = 64 bytes per event, ~270 MB per chunk) while keeping a typical DSEC 100 ms window in one
+#: chunk, so that on CPU the accumulation order (hence every float32 rounding) equals E-RAFT's.
+CHUNK_EVENTS = 1 << 22
 
 
 @dataclass(frozen=True)

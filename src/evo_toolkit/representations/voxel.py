@@ -44,7 +44,7 @@ import torch
 from torch import nn
 
 from evo_toolkit.events import Events
-from evo_toolkit.representations._batch import CHUNK_EVENTS, FlatBatch, flatten_windows
+from evo_toolkit.representations._batch import CHUNK_EVENTS, FlatBatch, flatten_windows, pixel_index
 from evo_toolkit.utils.checks import check_shape
 
 VoxelMode = Literal["dsec", "mvsec"]
@@ -108,70 +108,79 @@ def _normalize_(grids: torch.Tensor) -> torch.Tensor:
     return grids
 
 
-def _axis_corners(c: torch.Tensor, size: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Corner indices ``(N, 2)`` int64 (clamped) and linear weights ``(N, 2)`` (0 outside ``[0, size)``).
+def _axis_corners(
+    c: torch.Tensor, size: int, index_dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Corner indices ``(2, N)`` (clamped into range) and linear weights ``(2, N)`` (0 outside ``[0, size)``).
 
     ``c0 = trunc(c)`` (E-RAFT's ``.int()``), weights ``1 - |c0 - c|`` and ``1 - |c0 + 1 - c|``.
+    Corner-major layout: the broadcasts below then run over the long contiguous event axis.
     """
     c0 = torch.trunc(c)
-    corners = torch.stack((c0, c0 + 1), dim=1)
-    w = 1 - (corners - c[:, None]).abs()
+    corners = torch.stack((c0, c0 + 1))
+    w = 1 - (corners - c).abs()
     valid = (corners >= 0) & (corners < size)
     w = torch.where(valid, w, torch.zeros((), dtype=w.dtype, device=w.device))
-    return corners.clamp_(0, size - 1).to(torch.int64), w
+    return corners.clamp_(0, size - 1).to(index_dtype), w
+
+
+def _window_terms(
+    fb: FlatBatch, i0: int, i1: int, t_first: torch.Tensor, span: torch.Tensor, cells: int,
+    index_dtype: torch.dtype,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | int]:
+    """Per-event ``t - t_first`` (int64), the window's span and the flat offset of its grid."""
+    t = fb.t[i0:i1]
+    if fb.num_windows == 1:
+        return t - t_first[0], span[0], 0
+    win = fb.window_index(i0, i1)
+    return t - t_first[win], span[win], (win * cells).to(index_dtype)
 
 
 def _scatter_dsec(fb: FlatBatch, grid: torch.Tensor, num_bins: int, i0: int, i1: int,
-                  t_first: torch.Tensor, span: torch.Tensor) -> None:
+                  t_first: torch.Tensor, span: torch.Tensor, index_dtype: torch.dtype) -> None:
     """Splat events ``i0:i1`` into the flat ``grid`` (``B * C * H * W``) with E-RAFT's DSEC weights."""
     h, w, c = fb.height, fb.width, num_bins
     hw = h * w
-    win = fb.window_index(i0, i1)
-    t = fb.t[i0:i1]
+    dt, span_e, grid_off = _window_terms(fb, i0, i1, t_first, span, c * hw, index_dtype)
     # float32 exactly as E-RAFT: (t - t0) cast to float32, divided by float32(t_last - t0), times (C - 1)
-    t_norm = (t - t_first[win]).to(torch.float32) / span[win] * (c - 1)
+    t_norm = dt.to(torch.float32) / span_e * (c - 1)
     value = fb.p[i0:i1].to(torch.float32)
-    it, wt = _axis_corners(t_norm, c)
-    it = it * hw + (win * (c * hw))[:, None]
+    it, wt = _axis_corners(t_norm, c, index_dtype)
+    it = it * hw + grid_off
     if not fb.is_rectified:
         # integer pixels: x/y weights are exactly 1 (corner x0) and 0 (corner x0 + 1)
-        pix = fb.y[i0:i1].to(torch.int64) * w + fb.x[i0:i1].to(torch.int64)
-        idx = it + pix[:, None]
-        src = value[:, None] * wt
+        pix = fb.y[i0:i1].to(index_dtype) * w + fb.x[i0:i1].to(index_dtype)
+        idx = it + pix
+        src = value * wt
     else:
-        ix, wx = _axis_corners(fb.x[i0:i1], w)
-        iy, wy = _axis_corners(fb.y[i0:i1], h)
-        # same association as E-RAFT: ((value * wx) * wy) * wt, corners ordered x, y, t
-        vxy = (value[:, None] * wx)[:, :, None] * wy[:, None, :]
-        src = vxy[:, :, :, None] * wt[:, None, None, :]
-        idx = (ix[:, :, None] + iy[:, None, :] * w)[:, :, :, None] + it[:, None, None, :]
-    grid.scatter_add_(0, idx.reshape(-1), src.reshape(-1))
+        ix, wx = _axis_corners(fb.x[i0:i1], w, index_dtype)
+        iy, wy = _axis_corners(fb.y[i0:i1], h, index_dtype)
+        # E-RAFT's association ((value * wx) * wy) * wt and its corner order (x outer, then y, then t)
+        vxy = (value * wx)[:, None, :] * wy[None, :, :]
+        src = vxy[:, :, None, :] * wt[None, None, :, :]
+        idx = (ix[:, None, :] + iy[None, :, :] * w)[:, :, None, :] + it[None, None, :, :]
+    grid.index_add_(0, idx.reshape(-1), src.reshape(-1))
 
 
 def _scatter_mvsec(fb: FlatBatch, grid: torch.Tensor, num_bins: int, i0: int, i1: int,
-                   t_first: torch.Tensor, span: torch.Tensor) -> None:
+                   t_first: torch.Tensor, span: torch.Tensor, index_dtype: torch.dtype) -> None:
     """Splat events ``i0:i1`` with rpg_e2vid's temporal-linear weights (float64 time, integer pixels)."""
     h, w, c = fb.height, fb.width, num_bins
     hw = h * w
-    win = fb.window_index(i0, i1)
-    t = fb.t[i0:i1]
-    ts = ((t - t_first[win]) * (c - 1)).to(torch.float64) / span[win]
+    dt, span_e, grid_off = _window_terms(fb, i0, i1, t_first, span, c * hw, index_dtype)
+    ts = (dt * (c - 1)).to(torch.float64) / span_e
     tis = torch.floor(ts)
     frac = (ts - tis).to(torch.float32)
     value = fb.p[i0:i1].to(torch.float32)
-    src = torch.stack((value * (1.0 - frac), value * frac), dim=1)
-    bins = torch.stack((tis, tis + 1), dim=1)
+    src = torch.stack((value * (1.0 - frac), value * frac))
+    bins = torch.stack((tis, tis + 1))
     ok = (bins >= 0) & (bins < c)
-    if fb.is_rectified:
-        xs, ys = torch.trunc(fb.x[i0:i1]), torch.trunc(fb.y[i0:i1])
-        inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
-        ok &= inside[:, None]
-        xs, ys = xs.clamp_(0, w - 1).to(torch.int64), ys.clamp_(0, h - 1).to(torch.int64)
-    else:
-        xs, ys = fb.x[i0:i1].to(torch.int64), fb.y[i0:i1].to(torch.int64)
+    pix, inside = pixel_index(fb, i0, i1)
+    if inside is not None:
+        ok &= inside
     src = torch.where(ok, src, torch.zeros((), dtype=src.dtype, device=src.device))
-    idx = bins.clamp_(0, c - 1).to(torch.int64) * hw + (ys * w + xs + win * (c * hw))[:, None]
-    grid.scatter_add_(0, idx.reshape(-1), src.reshape(-1))
+    idx = bins.clamp_(0, c - 1).to(index_dtype) * hw + (pix.to(index_dtype) + grid_off)
+    grid.index_add_(0, idx.reshape(-1), src.reshape(-1))
 
 
 def _voxel_from_flat(fb: FlatBatch, num_bins: int, normalize: bool, mode: str) -> torch.Tensor:
@@ -188,8 +197,9 @@ def _voxel_from_flat(fb: FlatBatch, num_bins: int, normalize: bool, mode: str) -
             span = span_i.to(torch.float64)
             scatter = _scatter_mvsec
         span = torch.where(span_i == 0, torch.ones_like(span), span)  # all events at one time -> t_norm 0
+        index_dtype = torch.int32 if grid.numel() < 2**31 else torch.int64
         for i0 in range(0, n, CHUNK_EVENTS):
-            scatter(fb, grid, c, i0, min(i0 + CHUNK_EVENTS, n), t_first, span)
+            scatter(fb, grid, c, i0, min(i0 + CHUNK_EVENTS, n), t_first, span, index_dtype)
     grid = grid.view(b, c, h, w)
     if normalize:
         _normalize_(grid)
