@@ -18,7 +18,7 @@ import hashlib
 import math
 from collections import OrderedDict
 from dataclasses import KW_ONLY, asdict, dataclass, fields
-from typing import Any, Literal
+from typing import Any
 
 import torch
 
@@ -125,7 +125,8 @@ class SequenceSpec:
             raise ValueError("SequenceSpec: render_rate_hz and gt_rate_hz must be positive")
         if self.gt_rate_hz > self.render_rate_hz:
             raise ValueError(
-                f"SequenceSpec: gt_rate_hz ({self.gt_rate_hz}) must not exceed render_rate_hz ({self.render_rate_hz})"
+                f"SequenceSpec: gt_rate_hz ({self.gt_rate_hz}) must not exceed "
+                f"render_rate_hz ({self.render_rate_hz})"
             )
 
     @classmethod

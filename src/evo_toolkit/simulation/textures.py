@@ -170,7 +170,7 @@ class Texture(Protocol):
     """Albedo as a function of surface coordinates."""
 
     def __call__(self, uv: torch.Tensor, footprint: torch.Tensor | None = None) -> torch.Tensor:
-        """``uv`` ``(N, 2)`` metres (and optional ``footprint`` ``(N,)`` metres) -> albedo ``(N,)`` in [0, 1]."""
+        """``uv`` ``(N, 2)`` metres (optional ``footprint`` ``(N,)`` metres) -> albedo ``(N,)`` in [0, 1]."""
         ...
 
     def to_dict(self) -> dict[str, object]:
