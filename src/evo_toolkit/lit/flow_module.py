@@ -74,9 +74,13 @@ class FlowModule(L.LightningModule):
         self.loss = loss
         self.iters = iters
         self.val_iters = val_iters if val_iters is not None else iters
+        # One metric instance per stage (never shared across train/val/test); "train"/"val" are not
+        # valid ModuleDict keys (they shadow nn.Module methods), hence the "_stage" suffix.
         self.metrics = nn.ModuleDict(
             {
-                stage: nn.ModuleDict({"epe": EndPointError(), "acc": NPixelAccuracy(thresholds=(1, 3, 5))})
+                f"{stage}_stage": nn.ModuleDict(
+                    {"epe": EndPointError(), "acc": NPixelAccuracy(thresholds=(1, 3, 5))}
+                )
                 for stage in ("train", "val", "test")
             }
         )
@@ -90,7 +94,7 @@ class FlowModule(L.LightningModule):
         return self.loss(preds, batch["flow"], batch["flow_valid"])
 
     def _update_metrics(self, stage: str, pred: torch.Tensor, batch: dict[str, Any]) -> None:
-        m = self.metrics[stage]
+        m = self.metrics[f"{stage}_stage"]
         m["epe"].update(pred.detach().float(), batch["flow"], batch["flow_valid"])
         m["acc"].update(pred.detach().float(), batch["flow"], batch["flow_valid"])
 
@@ -100,8 +104,8 @@ class FlowModule(L.LightningModule):
         loss = self._loss(preds, batch)
         bs = batch["flow"].shape[0]
         self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=bs)
-        self.metrics["train"]["epe"](preds[-1].detach().float(), batch["flow"], batch["flow_valid"])
-        self.log("train/epe", self.metrics["train"]["epe"], on_step=True, on_epoch=True, batch_size=bs)
+        self.metrics["train_stage"]["epe"](preds[-1].detach().float(), batch["flow"], batch["flow_valid"])
+        self.log("train/epe", self.metrics["train_stage"]["epe"], on_step=True, on_epoch=True, batch_size=bs)
         return loss
 
     def _eval_step(self, stage: str, batch: dict[str, Any], batch_idx: int) -> None:
@@ -109,7 +113,9 @@ class FlowModule(L.LightningModule):
         bs = batch["flow"].shape[0]
         self.log(f"{stage}/loss", self._loss(preds, batch), on_epoch=True, batch_size=bs)
         self._update_metrics(stage, preds[-1], batch)
-        self.log(f"{stage}/epe", self.metrics[stage]["epe"], on_epoch=True, batch_size=bs, prog_bar=True)
+        self.log(
+            f"{stage}/epe", self.metrics[f"{stage}_stage"]["epe"], on_epoch=True, batch_size=bs, prog_bar=True
+        )
         if stage == "val" and batch_idx == 0:
             self._maybe_log_images(preds[-1], batch)
 
@@ -122,7 +128,7 @@ class FlowModule(L.LightningModule):
         self._eval_step("test", batch, batch_idx)
 
     def _epoch_end(self, stage: str) -> None:
-        acc = self.metrics[stage]["acc"]
+        acc = self.metrics[f"{stage}_stage"]["acc"]
         values = acc.compute()
         self.log_dict({f"{stage}/{k}": v for k, v in values.items()})
         acc.reset()
