@@ -97,21 +97,25 @@ def python_loop(ev: Events, num_bins: int) -> list[float]:
     return grid
 
 
-def timeit(fn: Callable[[], object], repeats: int, device: torch.device) -> float:
-    """Median wall time (s) over ``repeats`` runs after one warm-up run."""
+def timeit(fn: Callable[[], object], repeats: int, device: torch.device) -> tuple[float, float]:
+    """Median wall time and median process CPU time (s) over ``repeats`` runs after one warm-up run.
+
+    The CPU time (all threads of this process) is less sensitive to other jobs sharing the machine.
+    """
     def sync() -> None:
         if device.type == "cuda":
             torch.cuda.synchronize(device)
 
     fn()
     sync()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
         sync()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -138,8 +142,9 @@ def main(argv: list[str] | None = None) -> dict:
         ref_out = eraft_reference(ev, args.bins)
         max_diff = float((ours_out - ref_out).abs().max())
         del ours_out, ref_out
-        t_ours = timeit(lambda ev=ev: events_to_voxel_grid(ev, num_bins=args.bins), args.repeats, device)
-        t_ref = timeit(lambda ev=ev: eraft_reference(ev, args.bins), args.repeats, device)
+        t_ours, c_ours = timeit(lambda ev=ev: events_to_voxel_grid(ev, num_bins=args.bins),
+                                args.repeats, device)
+        t_ref, c_ref = timeit(lambda ev=ev: eraft_reference(ev, args.bins), args.repeats, device)
         sub = ev[: min(n, args.loop_events)].to("cpu")
         t0 = time.perf_counter()
         python_loop(sub, args.bins)
@@ -149,6 +154,7 @@ def main(argv: list[str] | None = None) -> dict:
             "events": n, "ours_s": t_ours, "eraft_ref_s": t_ref,
             "ours_events_per_s": n / t_ours, "eraft_ref_events_per_s": n / t_ref,
             "speedup_vs_eraft_ref": t_ref / t_ours,
+            "ours_cpu_s": c_ours, "eraft_ref_cpu_s": c_ref, "cpu_time_ratio_vs_eraft_ref": c_ref / c_ours,
             "python_loop_events_per_s_on_subsample": loop_eps, "python_loop_subsample": len(sub),
             "python_loop_s_extrapolated": n / loop_eps,
             "speedup_vs_python_loop_extrapolated": (n / loop_eps) / t_ours,
@@ -164,17 +170,23 @@ def main(argv: list[str] | None = None) -> dict:
         "repeats": args.repeats, "rows": rows,
     }
     head = (f"{'events':>10} | {'ours ev/s':>11} | {'E-RAFT ref ev/s':>15} | {'ratio':>6} | "
-            f"{'py loop ev/s*':>13} | {'ratio*':>7} | {'max|diff|':>9}")
+            f"{'cpu-time ratio':>14} | {'py loop ev/s*':>13} | {'ratio*':>7} | {'max|diff|':>9}")
     print(f"voxel grid {args.bins}x{args.height}x{args.width}, {args.coords} coords, device={device}, "
           f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats}")
     print(head)
     print("-" * len(head))
     for r in rows:
         print(f"{r['events']:>10} | {r['ours_events_per_s']:>11.3g} | {r['eraft_ref_events_per_s']:>15.3g} | "
-              f"{r['speedup_vs_eraft_ref']:>5.2f}x | {r['python_loop_events_per_s_on_subsample']:>13.3g} | "
+              f"{r['speedup_vs_eraft_ref']:>5.2f}x | {r['cpu_time_ratio_vs_eraft_ref']:>13.2f}x | "
+              f"{r['python_loop_events_per_s_on_subsample']:>13.3g} | "
               f"{r['speedup_vs_python_loop_extrapolated']:>6.0f}x | {r['max_abs_diff_vs_eraft_ref']:>9.2e}")
     print(f"* python loop timed on the first {args.loop_events} events only and extrapolated linearly to the "
-          "full count")
+          "full count (splat only, no normalisation)")
+    print("max|diff|: ours vs the reference after normalisation; a cell whose contributions cancel to "
+          "exactly 0 in one summation order and not in the other shows up as |mean/std|")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"load average (1 min) at the end: {load:.2f} on {os.cpu_count()} cores")
+    result["load_average_1min"] = load
     if args.json:
         d = os.path.dirname(os.path.abspath(args.json))
         fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")

@@ -172,7 +172,11 @@ class TestVoxelGrid:
         for n, (h, w), c in ((500, (9, 13), 15), (2000, (16, 20), 5), (3, (4, 4), 2)):
             ev = random_events(n, h, w, rng, rectified=rectified)
             out = events_to_voxel_grid(ev, num_bins=c, normalize=normalize)
-            torch.testing.assert_close(out, ref(ev, c, normalize), rtol=1e-5, atol=1e-5)
+            expected = ref(ev, c, normalize)
+            torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
+            if not normalize:
+                # one chunk, CPU, E-RAFT's corner order and product association: every rounding matches
+                assert torch.equal(out, expected)
 
     @pytest.mark.parametrize("normalize", [True, False])
     def test_feature_equals_e2vid_reference(self, normalize, rng):

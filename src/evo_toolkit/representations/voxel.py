@@ -24,7 +24,15 @@ constructions to float rounding, batched over many windows with one scatter per 
 ``trunc(x), trunc(y)``), value split ``p * (1 - frac)`` to bin ``floor(ts)`` and ``p * frac`` to bin
 ``floor(ts) + 1``, same normalisation.
 
-Deviations from E-RAFT (both only where E-RAFT's output is undefined or crashes):
+Numerics: the splat is one ``index_add_`` per chunk of up to ``CHUNK_EVENTS`` (4M) events with
+E-RAFT's corner order and product association, so on CPU a window of one chunk reproduces E-RAFT's
+un-normalised grid bit for bit (pinned by a test). Larger windows, and CUDA (atomic adds in any
+order), sum in another order: values differ by float32 rounding, and a voxel whose contributions
+cancel to exactly 0 in one order but not in the other enters or leaves the non-zero set of the
+normalisation (it then reads ``-mean/std``, ~1e-3, instead of 0). The normalisation statistics are
+float32 sums over the whole grid (agree with float64 to ~1e-7 relative).
+
+Deviations from E-RAFT (only where E-RAFT's output is undefined or crashes):
 
 * A window whose events all share one timestamp (in particular a single event): E-RAFT's DSEC code
   divides 0 by 0 and casts NaN to int (a zero grid on CPU, NaN on CUDA). We put every event at
@@ -80,6 +88,7 @@ def normalize_voxel_grid(voxel: torch.Tensor) -> torch.Tensor:
 
     Raises:
         ShapeError: fewer than three dimensions.
+        TypeError: not a floating tensor.
 
     Example:
         >>> v = torch.zeros(1, 2, 2); v[0, 0, 0] = 3.0; v[0, 1, 1] = 1.0
