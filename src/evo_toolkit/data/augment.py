@@ -7,8 +7,9 @@ the same objects.
 Keys changed (where present; every other key passes through unchanged):
 
 * spatial (the last two dims are ``(H, W)``): :data:`SPATIAL_KEYS` (``voxel_t0``, ``voxel_t1``, ``flow``,
-  ``flow_valid``, ``event_mask``, plus ``image``/``image_t0``/``image_t1``/``depth`` if a dataset adds
-  them). All must share one ``(H, W)``;
+  ``flow_valid``, ``event_mask``, plus ``histogram``/``image``/``image_t0``/``image_t1``/``depth`` if a
+  dataset adds them). All must share one ``(H, W)``. Histograms (per-polarity counts) and frames are
+  cropped and mirrored like the voxel grids; their values do not change (no channel is negated);
 * ``flow``: a horizontal flip negates channel 0 (x), a vertical flip channel 1 (y);
 * ``intrinsics`` ``[fx, fy, cx, cy]``: crops shift ``cx, cy`` by the crop offset; a horizontal flip maps
   ``cx -> W - 1 - cx`` and a vertical flip ``cy -> H - 1 - cy``. With pixel centres at integer
@@ -50,7 +51,8 @@ Sample = dict[str, Any]
 
 #: Sample keys whose last two dimensions are ``(H, W)``.
 SPATIAL_KEYS: tuple[str, ...] = (
-    "voxel_t0", "voxel_t1", "flow", "flow_valid", "event_mask", "image", "image_t0", "image_t1", "depth",
+    "voxel_t0", "voxel_t1", "flow", "flow_valid", "event_mask", "histogram", "image", "image_t0", "image_t1",
+    "depth",
 )
 _POSE_KEYS = ("T_prev_curr", "T_world_cam")
 

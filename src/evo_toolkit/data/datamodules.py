@@ -31,6 +31,8 @@ class _FlowDataModuleBase(L.LightningDataModule):
         crop_size: Sequence[int] | None,
         flip: bool,
         require_flow: bool = True,
+        include_histogram: bool = False,
+        include_images: bool = False,
     ) -> None:
         super().__init__()
         if batch_size < 1:
@@ -43,6 +45,8 @@ class _FlowDataModuleBase(L.LightningDataModule):
         self.crop_size = tuple(crop_size) if crop_size is not None else None
         self.flip = flip
         self.require_flow = require_flow
+        self.include_histogram = include_histogram
+        self.include_images = include_images
         self.datasets: dict[str, Dataset] = {}
 
     def _train_transform(self):
@@ -59,6 +63,8 @@ class _FlowDataModuleBase(L.LightningDataModule):
             num_bins=self.num_bins,
             transform=self._train_transform() if train else None,
             require_flow=self.require_flow,
+            include_histogram=self.include_histogram,
+            include_images=self.include_images,
         )
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
@@ -112,6 +118,11 @@ class SimulatedDataModule(_FlowDataModuleBase):
         batch_size, num_workers: DataLoader settings.
         crop_size: random crop ``(height, width)`` for training (``None``: full frames).
         flip: random flips in training (flow signs and poses follow).
+        progress: show progress bars while writing the data.
+        include_histogram: samples also carry ``histogram`` (EV-FlowNet's per-polarity counts of the
+            flow window; needed to train :class:`~evo_toolkit.flow.EVFlowNet` on counts).
+        include_images: samples also carry ``image_t0`` / ``image_t1`` (grayscale frames at ``t0`` /
+            ``t1``; needed by the frame baseline :class:`~evo_toolkit.flow.FrameRAFT`).
     """
 
     def __init__(
@@ -138,8 +149,11 @@ class SimulatedDataModule(_FlowDataModuleBase):
         crop_size: Sequence[int] | None = None,
         flip: bool = True,
         progress: bool = True,
+        include_histogram: bool = False,
+        include_images: bool = False,
     ) -> None:
-        super().__init__(num_bins, batch_size, num_workers, crop_size, flip)
+        super().__init__(num_bins, batch_size, num_workers, crop_size, flip,
+                         include_histogram=include_histogram, include_images=include_images)
         self.save_hyperparameters()
         self.root = Path(root)
         self.split_sizes = {"train": train_sequences, "val": val_sequences, "test": test_sequences}
@@ -195,6 +209,7 @@ class FolderDataModule(_FlowDataModuleBase):
         num_bins, batch_size, num_workers, crop_size, flip: as :class:`SimulatedDataModule`.
         require_flow: skip nothing and raise if a sample lacks flow ground truth (flow training);
             ``False`` for odometry-only data.
+        include_histogram, include_images: as :class:`SimulatedDataModule`.
     """
 
     def __init__(
@@ -208,8 +223,11 @@ class FolderDataModule(_FlowDataModuleBase):
         crop_size: Sequence[int] | None = None,
         flip: bool = True,
         require_flow: bool = True,
+        include_histogram: bool = False,
+        include_images: bool = False,
     ) -> None:
-        super().__init__(num_bins, batch_size, num_workers, crop_size, flip, require_flow)
+        super().__init__(num_bins, batch_size, num_workers, crop_size, flip, require_flow,
+                         include_histogram=include_histogram, include_images=include_images)
         self.save_hyperparameters()
         self.roots = {"train": train_root, "val": val_root, "test": test_root}
 

@@ -1,4 +1,4 @@
-"""Helpers shared by the real-dataset loaders (DSEC, MVSEC, VECtor): voxel grids, event masks, poses.
+"""Helpers shared by the dataset loaders: voxel grids, histograms, event masks, frames, poses.
 
 Private to ``evo_toolkit.data.datasets``; the pose interpolation belongs in ``trajectory/`` or
 ``geometry/`` once those packages offer it.
@@ -26,6 +26,37 @@ def voxel_grid(events: Events, num_bins: int, normalize: bool, mode: VoxelMode =
     from evo_toolkit.representations import events_to_voxel_grid
 
     return events_to_voxel_grid(events, num_bins=num_bins, normalize=normalize, mode=mode)
+
+
+def histogram(events: Events) -> torch.Tensor:
+    """``(2, H, W)`` float32 per-polarity event counts (EV-FlowNet's input) of ``events``.
+
+    :func:`evo_toolkit.representations.events_to_histogram`: channel 0 = positive, channel 1 = negative
+    events (both >= 0); float (rectified) coordinates are truncated toward zero and pixels outside the
+    sensor are dropped. Imported lazily, like :func:`voxel_grid`.
+    """
+    from evo_toolkit.representations import events_to_histogram
+
+    return events_to_histogram(events)
+
+
+def gray_frame(image: np.ndarray, size: tuple[int, int], where: str) -> torch.Tensor:
+    """An 8-bit grayscale frame ``(H, W)`` as a ``(1, H, W)`` float32 tensor in ``[0, 1]`` (``value / 255``).
+
+    Args:
+        image: ``(H, W)`` uint8 frame.
+        size: the sample's ``(height, width)``; the frame must have it (no resizing here).
+        where: file / dataset name for error messages.
+
+    Raises:
+        DataFormatError: if the frame is not ``(H, W)`` uint8 of the expected size.
+    """
+    a = np.asarray(image)
+    if a.dtype != np.uint8 or a.ndim != 2:
+        raise DataFormatError(f"{where}: expected an (H, W) uint8 grayscale frame, got {a.shape} {a.dtype}")
+    if tuple(a.shape) != tuple(size):
+        raise DataFormatError(f"{where}: frame is {tuple(a.shape)} but the sample is {tuple(size)} (H, W)")
+    return torch.from_numpy(a.astype(np.float32) / np.float32(255.0)).unsqueeze(0)
 
 
 def event_mask(events: Events) -> torch.Tensor:

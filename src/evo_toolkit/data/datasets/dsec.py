@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from evo_toolkit.data.datasets._common import apply_rectify_map, event_mask, voxel_grid
+from evo_toolkit.data.datasets._common import apply_rectify_map, event_mask, histogram, voxel_grid
 from evo_toolkit.events import Events
 from evo_toolkit.events.h5 import EventReader
 from evo_toolkit.formats import dsec as fmt
@@ -134,6 +134,14 @@ class DSECFlow(Dataset):
     ``t0_us``, ``timestamp_us`` (= t1) ints; ``intrinsics`` ``(4,)`` float32 (camRect0 with
     ``rectify=True``, raw cam0 otherwise; absent without ``cam_to_cam.yaml``); ``sequence``;
     ``index`` (the row in the sequence's timestamp file). No poses: DSEC-Flow has none.
+    ``include_histogram=True`` adds ``histogram`` ``(2, H, W)`` float32: EV-FlowNet's per-polarity counts
+    of the (rectified) events of ``[t0, t1)`` (float coordinates truncated, as
+    :func:`~evo_toolkit.representations.events_to_histogram` documents).
+
+    No frames: DSEC's images come from separate frame cameras (``cam1``/``cam2``, 1440x1080, another
+    viewpoint), not from the event camera whose view the flow GT lives in, and the layouts read here
+    (``shared/spec/formats.md`` §1) hold only image *timestamps*. ``include_images=True`` therefore
+    raises instead of returning unregistered frames.
 
     Args:
         root: DSEC root (holding ``train/``/``test/``) or a folder of sequences.
@@ -145,10 +153,12 @@ class DSECFlow(Dataset):
             ``False`` the raw events do not align with it).
         normalize: voxel normalisation (E-RAFT: non-zero mean/std).
         transform: callable applied to each sample dict.
+        include_histogram: add ``histogram`` (EV-FlowNet's 2-channel counts of ``[t0, t1)``).
+        include_images: must stay ``False`` (see above).
 
     Raises:
         FileNotFoundError: missing root, sequence or required file (named).
-        DataFormatError: malformed timestamps, or PNG count != row count.
+        DataFormatError: malformed timestamps, PNG count != row count, or ``include_images=True``.
     """
 
     def __init__(
@@ -161,7 +171,15 @@ class DSECFlow(Dataset):
         rectify: bool = True,
         normalize: bool = True,
         transform: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+        include_histogram: bool = False,
+        include_images: bool = False,
     ) -> None:
+        if include_images:
+            raise DataFormatError(
+                "DSECFlow: include_images=True, but DSEC has no frames registered to the event camera "
+                "(its frame cameras cam1/cam2 are 1440x1080 in another view; the layout holds only image "
+                "timestamps). Use the event inputs, or a dataset with event-aligned frames (MVSEC, simulated)"
+            )
         if split not in ("train", "test"):
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
         if num_bins < 1:
@@ -174,6 +192,7 @@ class DSECFlow(Dataset):
         base = self.root / split if (self.root / split).is_dir() else self.root
         self.split, self.num_bins, self.delta_t_us = split, int(num_bins), int(delta_t_us)
         self.rectify, self.normalize, self.transform = rectify, normalize, transform
+        self.include_histogram = bool(include_histogram)
         if sequences is None:
             names = sorted(p.name for p in base.iterdir()
                            if p.is_dir() and ((p / "events" / "left" / "events.h5").is_file()
@@ -291,6 +310,8 @@ class DSECFlow(Dataset):
             "sequence": name,
             "index": row,
         }
+        if self.include_histogram:
+            sample["histogram"] = histogram(curr)
         if self.split == "train":
             path = self.flow_files[name][row]
             flow, valid = fmt.read_flow_png(path)

@@ -11,6 +11,13 @@ Windows are defined on the left grayscale frames: sample ``i`` uses ``t0 = ts[i]
 (the contract's previous window of equal length; E-RAFT's MVSEC loader uses the previous
 inter-frame interval, which differs by the frame-period jitter). Events stay in raw (distorted)
 pixel coordinates, where MVSEC's GT flow also lives.
+
+Extra inputs (off by default): ``include_histogram=True`` adds ``histogram`` ``(2, H, W)`` float32,
+EV-FlowNet's per-polarity counts of ``[t0, t1)`` (channel 0 positive, 1 negative);
+``include_images=True`` adds ``image_t0`` / ``image_t1`` ``(1, H, W)`` float32 in ``[0, 1]``: the
+DAVIS grayscale frames ``davis/left/image_raw[i]`` and ``[i + dt]`` (the same sensor as the events,
+raw/distorted pixels, 8-bit values / 255), exactly at ``t0`` and ``t1``. The file is opened per read
+(no handle is kept), so workers are safe.
 """
 
 from __future__ import annotations
@@ -22,11 +29,19 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
+import h5py
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from evo_toolkit.data.datasets._common import event_mask, interpolate_pose, relative_pose, voxel_grid
+from evo_toolkit.data.datasets._common import (
+    event_mask,
+    gray_frame,
+    histogram,
+    interpolate_pose,
+    relative_pose,
+    voxel_grid,
+)
 from evo_toolkit.events import Events
 from evo_toolkit.formats import mvsec as fmt
 from evo_toolkit.utils.errors import DataFormatError
@@ -80,6 +95,8 @@ class _MVSECWindows(Dataset):
         with_poses: Literal["required", "if_available", "never"],
         pose_source: Literal["pose", "odometry"],
         transform: Callable[[dict[str, Any]], dict[str, Any]] | None,
+        include_histogram: bool = False,
+        include_images: bool = False,
     ) -> None:
         if dt_frames < 1:
             raise ValueError(f"dt must be >= 1 frame, got {dt_frames}")
@@ -96,6 +113,9 @@ class _MVSECWindows(Dataset):
         self.image_ts = fmt.read_mvsec_image_timestamps(data)
         self.reader = fmt.MVSECEventReader(data, "left")
         m = self.image_ts.size
+        self.include_histogram, self.include_images = bool(include_histogram), bool(include_images)
+        if self.include_images:
+            _check_image_count(data, m)
         if frame_range == "all":
             lo, hi = 0, m - 1
         elif frame_range == "eval":
@@ -201,6 +221,14 @@ class _MVSECWindows(Dataset):
             "sequence": self.sequence,
             "index": i,
         }
+        if self.include_histogram:
+            sample["histogram"] = histogram(curr)
+        if self.include_images:
+            frames = fmt.read_mvsec_images(self.files["data"], [i, i + self.dt_frames])
+            where = f"{self.files['data']}: davis/left/image_raw"
+            size = (curr.height, curr.width)
+            sample["image_t0"] = gray_frame(frames[0], size, f"{where}[{i}]")
+            sample["image_t1"] = gray_frame(frames[1], size, f"{where}[{i + self.dt_frames}]")
         if self._flow_ts is not None:
             flow, valid = self.gt_flow(index)
             sample["flow"], sample["flow_valid"] = torch.from_numpy(flow), torch.from_numpy(valid)
@@ -213,6 +241,22 @@ class _MVSECWindows(Dataset):
         if self.transform is not None:
             sample = self.transform(sample)
         return sample
+
+
+def _check_image_count(data: Path, num_timestamps: int) -> None:
+    """``davis/left/image_raw`` must exist with one uint8 ``(H, W)`` frame per ``image_raw_ts`` entry."""
+    key = "davis/left/image_raw"
+    try:
+        with h5py.File(data, "r") as f:
+            if key not in f or not isinstance(f[key], h5py.Dataset):
+                raise DataFormatError(f"{data}: missing dataset '{key}' (needed for include_images=True)")
+            shape, dtype = f[key].shape, f[key].dtype
+    except OSError as e:
+        raise DataFormatError(f"{data}: not a readable HDF5 file ({e})") from e
+    if len(shape) != 3 or dtype != np.uint8:
+        raise DataFormatError(f"{data}: {key} is {shape} {dtype}, expected (M, H, W) uint8")
+    if shape[0] != num_timestamps:
+        raise DataFormatError(f"{data}: {key} has {shape[0]} frames but image_raw_ts has {num_timestamps}")
 
 
 def _npz_timestamps(path: Path) -> np.ndarray:
@@ -252,6 +296,8 @@ class MVSECFlow(_MVSECWindows):
         normalize: voxel normalisation (non-zero mean/std).
         voxel_mode: ``"mvsec"`` (E-RAFT's MVSEC grid: linear in time, integer pixels) or ``"dsec"``.
         transform: callable applied to each sample dict.
+        include_histogram: add ``histogram`` (EV-FlowNet's 2-channel counts of ``[t0, t1)``).
+        include_images: add ``image_t0`` / ``image_t1`` (DAVIS frames ``i`` and ``i + dt``).
 
     Raises:
         FileNotFoundError: missing data file or GT-flow npz (named).
@@ -269,11 +315,14 @@ class MVSECFlow(_MVSECWindows):
         normalize: bool = True,
         voxel_mode: Literal["mvsec", "dsec"] = "mvsec",
         transform: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+        include_histogram: bool = False,
+        include_images: bool = False,
     ) -> None:
         if dt not in (1, 4):
             raise ValueError(f"dt must be 1 or 4 frames, got {dt}")
         super().__init__(root, sequence, dt, num_bins, frame_range, stride, normalize, voxel_mode,
-                         with_flow=True, with_poses="if_available", pose_source="pose", transform=transform)
+                         with_flow=True, with_poses="if_available", pose_source="pose", transform=transform,
+                         include_histogram=include_histogram, include_images=include_images)
 
 
 class MVSECOdometry(_MVSECWindows):
@@ -296,6 +345,8 @@ class MVSECOdometry(_MVSECWindows):
         pose_source: ``"pose"`` or ``"odometry"``.
         with_flow: also return EV-FlowNet GT flow.
         transform: callable applied to each sample dict.
+        include_histogram: add ``histogram`` (EV-FlowNet's 2-channel counts of ``[t0, t1)``).
+        include_images: add ``image_t0`` / ``image_t1`` (DAVIS frames ``i`` and ``i + dt_frames``).
     """
 
     def __init__(
@@ -311,7 +362,10 @@ class MVSECOdometry(_MVSECWindows):
         pose_source: Literal["pose", "odometry"] = "pose",
         with_flow: bool = False,
         transform: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+        include_histogram: bool = False,
+        include_images: bool = False,
     ) -> None:
         super().__init__(root, sequence, dt_frames, num_bins, frame_range, stride, normalize, voxel_mode,
                          with_flow=with_flow, with_poses="required", pose_source=pose_source,
-                         transform=transform)
+                         transform=transform, include_histogram=include_histogram,
+                         include_images=include_images)

@@ -25,6 +25,14 @@ Keys a dataset cannot provide are absent, decided for the whole dataset so that 
 flow keys unless every used pair of every sequence has a flow file, no pose keys unless every
 sequence has a pose file.
 
+**Extra inputs** (off by default): ``include_histogram=True`` adds ``histogram`` ``(2, H, W)`` float32,
+EV-FlowNet's per-polarity event counts of the flow window ``[t0, t1)``
+(:func:`evo_toolkit.representations.events_to_histogram`: channel 0 positive, channel 1 negative);
+``include_images=True`` adds ``image_t0`` / ``image_t1`` ``(1, H, W)`` float32 in ``[0, 1]``, the
+frames ``image_<cam>/<i>_<cam>.png`` and ``<i + 1>_<cam>.png`` at ``t0`` and ``t1`` (colour files are
+converted to grayscale with OpenCV's BT.601 weights; 8-bit values / 255). Every frame a sample uses
+must exist (checked at construction).
+
 **Timestamps**: ``timestamps_<cam>.txt`` (integer µs, our addition). Real TartanAir-v2 folders have no
 timestamp file and the spec states no frame rate, so there ``frame_rate_hz`` must be given
 (``ts[i] = round(i * 1e6 / frame_rate_hz)``); the same clock is assumed for the npz events' ``t``
@@ -55,6 +63,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from evo_toolkit.data.datasets._common import gray_frame
 from evo_toolkit.events import Events
 from evo_toolkit.events.h5 import EventReader
 from evo_toolkit.formats import tartanair as tfmt
@@ -169,6 +178,8 @@ class TartanAirV2(Dataset):
         normalize: normalise the voxel grids (E-RAFT: yes).
         frame_rate_hz: frame rate for folders without ``timestamps_<cam>.txt`` (real TartanAir-v2).
         intrinsics: ``[fx, fy, cx, cy]`` overriding ``meta.json`` / the TartanAir-v2 default.
+        include_histogram: add ``histogram`` (EV-FlowNet's 2-channel counts of ``[t0, t1)``).
+        include_images: add ``image_t0`` / ``image_t1`` (grayscale frames at ``t0`` / ``t1``).
 
     Raises:
         FileNotFoundError: root, a requested sequence, or a required file (named) is missing.
@@ -194,6 +205,8 @@ class TartanAirV2(Dataset):
         normalize: bool = True,
         frame_rate_hz: float | None = None,
         intrinsics: Sequence[float] | None = None,
+        include_histogram: bool = False,
+        include_images: bool = False,
     ) -> None:
         super().__init__()
         if window != "gt_frame":
@@ -215,6 +228,8 @@ class TartanAirV2(Dataset):
         self.require_flow = require_flow
         self.normalize = normalize
         self.frame_rate_hz = frame_rate_hz
+        self.include_histogram = bool(include_histogram)
+        self.include_images = bool(include_images)
         self._intrinsics_override = tuple(float(v) for v in intrinsics) if intrinsics is not None else None
 
         dirs = find_sequences(self.root, camera)
@@ -288,6 +303,17 @@ class TartanAirV2(Dataset):
                 f"{name}: {len(missing)} flow file(s) missing, first: {flow_d / missing[0]} "
                 "(pass require_flow=False for data without flow)"
             )
+        if self.include_images:
+            img_d = d / tfmt.image_dir(self.camera)
+            have_img = set(os.listdir(img_d)) if img_d.is_dir() else set()
+            frames = sorted({k for i in pairs for k in (i, i + 1)})
+            absent = [tfmt.image_name(k, self.camera) for k in frames
+                      if tfmt.image_name(k, self.camera) not in have_img]
+            if absent:
+                raise FileNotFoundError(
+                    f"{name}: {len(absent)} frame(s) missing for include_images=True, "
+                    f"first: {img_d / absent[0]}"
+                )
         if self.events_source == "npz":
             ev_d = d / tfmt.events_dir(self.camera)
             have = set(os.listdir(ev_d)) if ev_d.is_dir() else set()
@@ -372,6 +398,13 @@ class TartanAirV2(Dataset):
             "voxel_t1": rep.events_to_voxel_grid(ev_curr, num_bins=self.num_bins, normalize=self.normalize),
             "event_mask": _event_mask(ev_curr),
         }
+        if self.include_histogram:
+            sample["histogram"] = rep.events_to_histogram(ev_curr)
+        if self.include_images:
+            img_d = seq.path / tfmt.image_dir(self.camera)
+            for key, k in (("image_t0", i), ("image_t1", i + 1)):
+                path = img_d / tfmt.image_name(k, self.camera)
+                sample[key] = gray_frame(tfmt.read_image(path, gray=True), (seq.height, seq.width), str(path))
         if self.has_flow:
             flow, valid = tfmt.read_flow_png(seq.path / tfmt.flow_dir(self.camera) / tfmt.flow_name(i, i + 1))
             if flow.shape[1:] != (seq.height, seq.width):

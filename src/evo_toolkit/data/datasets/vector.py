@@ -5,6 +5,12 @@ left camera's frame timestamps: sample ``i`` uses ``t0 = ts[i]``, ``t1 = ts[i + 
 ``voxel_t1`` holds the events of ``[t0, t1)``, ``voxel_t0`` those of ``[t0 - (t1 - t0), t0)``. DEVO
 itself slices ``[ts[i], ts[i] + 2 x mean period)`` (half for ``*_fast``), i.e. ``dt_frames=2`` here
 gives its window length (not its overlap pattern).
+
+``include_histogram=True`` adds ``histogram`` ``(2, H, W)`` float32, EV-FlowNet's per-polarity counts
+of ``[t0, t1)`` (of the undistorted float coordinates when ``undistort=True``, truncated to pixels).
+Frames are not offered: VECtor's ``<seq>1.synced.left_camera/*.png`` come from the regular camera
+(1224x1024, another sensor and viewpoint), not from the 640x480 event camera, so there are no frames
+registered to the event samples; ``include_images=True`` raises.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from torch.utils.data import Dataset
 from evo_toolkit.data.datasets._common import (
     apply_rectify_map,
     event_mask,
+    histogram,
     interpolate_pose,
     relative_pose,
     voxel_grid,
@@ -59,10 +66,12 @@ class VECtorOdometry(Dataset):
             are not in the spec) or ``None`` for all.
         stride: frames between window starts.
         transform: callable applied to each sample dict.
+        include_histogram: add ``histogram`` (EV-FlowNet's 2-channel counts of ``[t0, t1)``).
+        include_images: must stay ``False`` (see the module docstring).
 
     Raises:
         FileNotFoundError: a missing file (named).
-        DataFormatError: malformed files, or no window with GT.
+        DataFormatError: malformed files, no window with GT, or ``include_images=True``.
     """
 
     def __init__(
@@ -77,7 +86,15 @@ class VECtorOdometry(Dataset):
         frame_range: tuple[int, int] | None = None,
         stride: int = 1,
         transform: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+        include_histogram: bool = False,
+        include_images: bool = False,
     ) -> None:
+        if include_images:
+            raise DataFormatError(
+                f"VECtorOdometry({sequence!r}): include_images=True, but VECtor's frames "
+                "(<seq>1.synced.left_camera/*.png) come from the 1224x1024 regular camera, not from the "
+                "640x480 event camera, so no frames are registered to the event samples"
+            )
         if dt_frames < 1 or num_bins < 1 or stride < 1:
             raise ValueError("dt_frames, num_bins and stride must be >= 1, got "
                              f"{(dt_frames, num_bins, stride)}")
@@ -85,6 +102,7 @@ class VECtorOdometry(Dataset):
         self.dt_frames, self.num_bins, self.stride = int(dt_frames), int(num_bins), int(stride)
         self.undistort, self.normalize, self.voxel_mode = undistort, normalize, voxel_mode
         self.transform = transform
+        self.include_histogram = bool(include_histogram)
         self.paths = fmt.vector_paths(root, sequence)
         for key in ("events", "frame_timestamps", "gt", "intrinsics", "mocap_extrinsic", "joint_extrinsic"):
             if not self.paths[key].is_file():
@@ -158,6 +176,8 @@ class VECtorOdometry(Dataset):
             "sequence": self.sequence,
             "index": i,
         }
+        if self.include_histogram:
+            sample["histogram"] = histogram(curr)
         if self.transform is not None:
             sample = self.transform(sample)
         return sample
