@@ -16,6 +16,7 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import lightning as L
 from lightning.pytorch.cli import LightningCLI
@@ -33,19 +34,49 @@ class EvoCLI(LightningCLI):
     Models and data are chosen by ``class_path`` in the recipe (subclass mode), the optimiser is
     configured by the module itself (its ``lr``/``weight_decay``/schedule arguments), and the
     resolved config is saved next to the logs (``config.yaml``), overwriting an older one on resume.
+
+    The defaults make the notebook form work as documented (STYLE.md §2.5)::
+
+        cli = EvoCLI(args=["--config", "recipes/flow/pretrain_eraft_small.yaml"], run=False)
+        cli.model, cli.datamodule, cli.trainer
+
+    Args:
+        model_class: base class of the models a recipe may name (default: any LightningModule).
+        datamodule_class: base class of the datamodules (default: any LightningDataModule).
+        args: command-line arguments (``None``: ``sys.argv``); with ``run=True`` the first one is the
+            subcommand (``fit``, ``validate``, ``test``, ``predict``).
+        run: run the subcommand (``False``: only parse and instantiate).
+        **kwargs: further ``LightningCLI`` arguments; ``subclass_mode_model``/``subclass_mode_data``
+            default to ``True``, ``save_config_kwargs`` to ``{"overwrite": True}`` and
+            ``auto_configure_optimizers`` to ``False`` (modules configure their own optimisers).
     """
 
+    def __init__(
+        self,
+        model_class: type[L.LightningModule] | None = None,
+        datamodule_class: type[L.LightningDataModule] | None = None,
+        *,
+        args: Sequence[str] | None = None,
+        run: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        kwargs.setdefault("subclass_mode_model", True)
+        kwargs.setdefault("subclass_mode_data", True)
+        kwargs.setdefault("save_config_kwargs", {"overwrite": True})
+        kwargs.setdefault("auto_configure_optimizers", False)
+        super().__init__(
+            model_class if model_class is not None else L.LightningModule,
+            datamodule_class if datamodule_class is not None else L.LightningDataModule,
+            args=list(args) if args is not None else None,
+            run=run,
+            **kwargs,
+        )
 
-def _lightning_cli(args: Sequence[str]) -> None:
-    EvoCLI(
-        L.LightningModule,
-        L.LightningDataModule,
-        subclass_mode_model=True,
-        subclass_mode_data=True,
-        save_config_kwargs={"overwrite": True},
-        args=list(args),
-        auto_configure_optimizers=False,
-    )
+
+def _lightning_cli(args: Sequence[str] | None) -> None:
+    # ``None``: LightningCLI reads sys.argv itself (passing sys.argv[1:] explicitly makes it warn that
+    # both ``args`` and command-line arguments were given, on every console-script run)
+    EvoCLI(args=list(args) if args is not None else None)
 
 
 # ------------------------------------------------------------------------------------------ tools
@@ -434,7 +465,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``evo-toolkit`` console script."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] in LIGHTNING_COMMANDS:
-        _lightning_cli(args)
+        _lightning_cli(args if argv is not None else None)
         return 0
     parser = build_parser()
     ns = parser.parse_args(args)

@@ -1,0 +1,181 @@
+"""Every recipe under ``recipes/`` parses, composes with the base presets and builds (``make check-recipes``).
+
+LightningCLI recipes (those with ``model:``) go through the real entry point: ``evo-toolkit fit --config R
+--print_config`` must exit 0 and print the resolved config, and :class:`~evo_toolkit.cli.EvoCLI` with
+``run=False`` must instantiate the model, the datamodule and the trainer once the data is pointed at
+the tiny simulated dataset (no data is read: ``setup`` is not called). Evaluation recipes
+(``recipes/eval/*.yaml``) load with :func:`evo_toolkit.evaluation.load_recipe` and name a registered
+protocol whose task matches their methods.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from evo_toolkit.cli import EvoCLI
+from evo_toolkit.data.protocols import get_protocol, list_protocols
+from evo_toolkit.evaluation import load_recipe
+from evo_toolkit.utils.errors import EvoToolkitError
+from helpers_cli import run_cli, sim_data_args
+
+REPO = Path(__file__).resolve().parents[1]
+RECIPES = REPO / "recipes"
+ALL_YAML = sorted(RECIPES.rglob("*.yaml"))
+LIGHTNING_RECIPES = [p for p in ALL_YAML if "model" in (yaml.safe_load(p.read_text()) or {})]
+EVAL_RECIPES = sorted((RECIPES / "eval").glob("*.yaml"))
+BASE = RECIPES / "base"
+DATA_PRESETS = sorted((RECIPES / "data").glob("*.yaml"))
+LOGGER_PRESETS = sorted(BASE.glob("logger_*.yaml"))
+
+
+def _ids(paths):
+    return [str(p.relative_to(RECIPES)) for p in paths]
+
+
+def _rel(p: Path) -> str:
+    return str(p.relative_to(REPO))
+
+
+@pytest.fixture(autouse=True)
+def _in_repo(monkeypatch):
+    # recipes use relative paths (runs/, outputs/): resolve them against the repository, write nothing
+    monkeypatch.chdir(REPO)
+
+
+def test_recipe_inventory():
+    """The recipe folders hold what the Makefile and the docs promise (a lost file fails here)."""
+    assert {p.name for p in LIGHTNING_RECIPES} >= {
+        "pretrain_eraft.yaml",
+        "pretrain_eraft_small.yaml",
+        "stage1_gt_flow.yaml",
+        "stage2_frozen_flow.yaml",
+    }
+    assert {p.stem for p in EVAL_RECIPES} >= {
+        "flow_dsec", "flow_mvsec", "vo_mvsec", "vo_tartanair", "vo_vector"
+    }
+    for p in ALL_YAML:  # every file is a mapping (a recipe or a preset), not an empty/broken file
+        assert isinstance(yaml.safe_load(p.read_text()), dict), p
+
+
+@pytest.mark.parametrize("recipe", LIGHTNING_RECIPES, ids=_ids(LIGHTNING_RECIPES))
+class TestLightningRecipe:
+    def test_print_config(self, recipe):
+        code, out, err = run_cli(["fit", "--config", _rel(recipe), "--print_config"])
+        assert code == 0, err
+        printed = yaml.safe_load(out)
+        declared = yaml.safe_load(recipe.read_text())
+        assert printed["model"]["class_path"] == declared["model"]["class_path"]
+        assert printed["data"]["class_path"] == declared["data"]["class_path"]
+        # recipe values survive the round trip through jsonargparse (no silent coercion or drop)
+        for key, value in declared["model"]["init_args"].items():
+            if not isinstance(value, dict):
+                assert printed["model"]["init_args"][key] == value, key
+        for key, value in declared["trainer"].items():
+            if not isinstance(value, (dict, list)):
+                assert printed["trainer"][key] == value, key
+
+    def test_builds_on_tiny_data(self, recipe, tmp_path):
+        # the CPU preset last, so the GPU recipe builds here too
+        args = ["--config", _rel(recipe), "--config", _rel(BASE / "trainer_cpu.yaml")]
+        args += sim_data_args(tmp_path / "sim")
+        cli = EvoCLI(args=args, run=False)
+        declared = yaml.safe_load(recipe.read_text())
+        assert type(cli.model).__name__ == declared["model"]["class_path"].rsplit(".", 1)[-1]
+        assert type(cli.datamodule).__name__ == "SimulatedDataModule"
+        assert cli.datamodule.root == tmp_path / "sim"
+        assert (cli.datamodule.hparams.height, cli.datamodule.hparams.width) == (128, 128)
+        assert cli.datamodule.crop_size is None  # no crop left over from the recipe's own data
+        assert cli.trainer.accelerator.__class__.__name__ == "CPUAccelerator"
+        assert not (tmp_path / "sim").exists()  # building writes no data (prepare_data does)
+        n_trainable = sum(p.numel() for p in cli.model.parameters() if p.requires_grad)
+        assert n_trainable > 0
+
+    def test_compose_with_base_presets(self, recipe):
+        # documented order: presets first, the recipe's own values win
+        code, out, err = run_cli(
+            ["fit", "--config", _rel(BASE / "trainer_cpu.yaml"), "--config", _rel(recipe), "--print_config"]
+        )
+        assert code == 0, err
+        printed = yaml.safe_load(out)["trainer"]
+        declared = yaml.safe_load(recipe.read_text())["trainer"]
+        cpu = yaml.safe_load((BASE / "trainer_cpu.yaml").read_text())["trainer"]
+        for key, value in cpu.items():
+            assert printed[key] == declared.get(key, value), key
+        # the debug preset on top turns the recipe into a smoke run
+        code, out, err = run_cli(
+            ["fit", "--config", _rel(recipe), "--config", _rel(BASE / "debug.yaml"), "--print_config"]
+        )
+        assert code == 0, err
+        printed = yaml.safe_load(out)["trainer"]
+        assert printed["fast_dev_run"] is True
+        assert printed["logger"] is False
+        assert printed["enable_checkpointing"] is False
+
+
+@pytest.mark.parametrize("logger", LOGGER_PRESETS, ids=_ids(LOGGER_PRESETS))
+def test_logger_presets_compose(logger):
+    # the recipe names a WandbLogger: switching class_path must not keep its init_args (Lightning #15796)
+    recipe = _rel(RECIPES / "flow" / "pretrain_eraft_small.yaml")
+    code, out, err = run_cli(["fit", "--config", recipe, "--config", _rel(logger), "--print_config"])
+    assert code == 0, err
+    printed = yaml.safe_load(out)["trainer"]["logger"]
+    wanted = yaml.safe_load(logger.read_text())["trainer"]["logger"]
+    assert printed["class_path"] == wanted["class_path"]
+    for key, value in wanted["init_args"].items():
+        assert printed["init_args"][key] == value, key
+
+
+@pytest.mark.parametrize("preset", DATA_PRESETS, ids=_ids(DATA_PRESETS))
+def test_data_presets_compose(preset):
+    code, out, err = run_cli(
+        ["fit", "--config", _rel(RECIPES / "flow" / "pretrain_eraft_small.yaml"), "--config", _rel(preset),
+         "--print_config"]
+    )
+    assert code == 0, err
+    printed = yaml.safe_load(out)["data"]
+    wanted = yaml.safe_load(preset.read_text())["data"]
+    assert printed["class_path"] == wanted["class_path"]
+    for key, value in wanted["init_args"].items():
+        assert printed["init_args"][key] == value, key
+
+
+def test_bad_override_is_a_clear_error():
+    recipe = _rel(RECIPES / "flow" / "pretrain_eraft_small.yaml")
+    bad = ["--model.init_args.scheduler", "cosine"]  # not one of the Literal options
+    code, _, err = run_cli(["fit", "--config", recipe, *bad, "--print_config"])
+    assert code != 0
+    assert "scheduler" in err and "Traceback" not in err
+    code, _, err = run_cli(["fit", "--config", "recipes/flow/no_such_recipe.yaml", "--print_config"])
+    assert code != 0
+    assert "no_such_recipe.yaml" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("recipe", EVAL_RECIPES, ids=_ids(EVAL_RECIPES))
+def test_eval_recipe_loads(recipe):
+    r = load_recipe(recipe)
+    protocol = get_protocol(r["protocol"])
+    assert r["protocol"] in list_protocols()
+    kinds = {m["kind"] for m in r["methods"]}
+    assert kinds == {protocol.task}, f"{recipe.name}: methods {kinds} under a {protocol.task} protocol"
+    assert not Path(r["output_dir"]).is_absolute()  # no absolute paths in recipes (STYLE.md §3.6)
+    assert not Path(r["dataset"]["init_args"]["root"]).is_absolute()
+    # the dataset class resolves and takes the recipe's init arguments (and the per-sequence one)
+    import importlib
+    import inspect
+
+    module, name = r["dataset"]["class_path"].rsplit(".", 1)
+    cls = getattr(importlib.import_module(module), name)
+    params = inspect.signature(cls.__init__).parameters
+    for key in r["dataset"]["init_args"]:
+        assert key in params, f"{recipe.name}: {name} has no argument {key!r}"
+    if r.get("sequences"):
+        assert r.get("sequence_arg", "sequences") in params
+    # overrides apply (and the protocol is re-checked after them)
+    r2 = load_recipe(recipe, ["output_dir=elsewhere", "dataset.init_args.root=/data/x"])
+    assert r2["output_dir"] == "elsewhere" and r2["dataset"]["init_args"]["root"] == "/data/x"
+    assert r["output_dir"] != "elsewhere"  # the first load is untouched
+    with pytest.raises((ValueError, EvoToolkitError), match="protocol"):
+        load_recipe(recipe, ["protocol=no_such_protocol"])
