@@ -115,10 +115,13 @@ class ERAFT(nn.Module):
             :func:`~evo_toolkit.flow.raft.forward_interpolate` of the previous low-res flow as
             ``flow_init``). The network is identical either way (as the authors' ``warm_start`` subtype).
         corr_impl: correlation lookup implementation: ``"grid_sample"`` (reference, default) or ``"gather"``.
+        context_from: which input the context encoder reads: ``"new"`` (E-RAFT, default: the flow
+            window's grid) or ``"old"`` (original RAFT: the first image; used by
+            :class:`~evo_toolkit.flow.FrameRAFT`). The weights are the same either way.
 
     Shape:
         - voxel_old: :math:`(B, C, H, W)`, events in [t0 - dt, t0)
-        - voxel_new: :math:`(B, C, H, W)`, events in [t0, t1) (context comes from this one)
+        - voxel_new: :math:`(B, C, H, W)`, events in [t0, t1) (context comes from this one by default)
         - flow_init: :math:`(B, 2, H_p/8, W_p/8)` in 1/8-resolution pixels, H_p, W_p the padded size
         - Output: ``flow_low`` :math:`(B, 2, H_p/8, W_p/8)` in 1/8-resolution pixels (padded grid, the
           warm-start state) and ``predictions``, a list of ``iters`` tensors :math:`(B, 2, H, W)` in
@@ -149,12 +152,15 @@ class ERAFT(nn.Module):
         mixed_precision: bool = False,
         warm_start: bool = False,
         corr_impl: Literal["grid_sample", "gather"] = "grid_sample",
+        context_from: Literal["new", "old"] = "new",
     ) -> None:
         super().__init__()
         if preset not in ERAFT_PRESETS:
             raise ValueError(f"preset must be one of {sorted(ERAFT_PRESETS)}, got {preset!r}")
         if corr_impl not in ("gather", "grid_sample"):
             raise ValueError(f"corr_impl must be 'gather' or 'grid_sample', got {corr_impl!r}")
+        if context_from not in ("new", "old"):
+            raise ValueError(f"context_from must be 'new' or 'old', got {context_from!r}")
         cfg = dict(ERAFT_PRESETS[preset])
         overrides = {
             "feature_dim": feature_dim,
@@ -182,6 +188,7 @@ class ERAFT(nn.Module):
         self.mixed_precision = bool(mixed_precision)
         self.warm_start = bool(warm_start)
         self.corr_impl: LookupImpl = corr_impl
+        self.context_from = context_from
         self.feature_dim = int(cfg["feature_dim"])  # type: ignore[call-overload]
         self.hidden_dim = int(cfg["hidden_dim"])  # type: ignore[call-overload]
         self.context_dim = int(cfg["context_dim"])  # type: ignore[call-overload]
@@ -294,7 +301,7 @@ class ERAFT(nn.Module):
         corr_fn = CorrBlock(fmap1, fmap2, self.corr_levels, self.corr_radius, impl=self.corr_impl)
 
         with torch.autocast(device_type=device_type, enabled=amp):
-            context = self.cnet(x2)
+            context = self.cnet(x2 if self.context_from == "new" else x1)
             net, inp = torch.split(context, [self.hidden_dim, self.context_dim], dim=1)
             net = torch.tanh(net)
             inp = torch.relu(inp)
@@ -319,7 +326,8 @@ class ERAFT(nn.Module):
         return (
             f"in_channels={self.in_channels}, iters={self.iters}, preset={self.preset!r}, "
             f"corr_levels={self.corr_levels}, corr_radius={self.corr_radius}, "
-            f"mixed_precision={self.mixed_precision}, corr_impl={self.corr_impl!r}"
+            f"mixed_precision={self.mixed_precision}, corr_impl={self.corr_impl!r}, "
+            f"context_from={self.context_from!r}"
         )
 
 

@@ -1,0 +1,221 @@
+"""FrameRAFT: RAFT on grayscale (or RGB) frames, the frame-based baseline of the thesis' comparison.
+
+Teed & Deng, "RAFT: Recurrent All-Pairs Field Transforms for Optical Flow", ECCV 2020. E-RAFT is RAFT
+with voxel grids as inputs, so :class:`FrameRAFT` *is* our :class:`~evo_toolkit.flow.ERAFT` (same
+encoders, correlation pyramid, update block and convex upsampling; same state_dict names) with RAFT's
+two input conventions restored:
+
+* **Input normalisation**: RAFT maps 8-bit images to ``2 * (I / 255) - 1``; our frames are ``[0, 1]``
+  floats (the datasets' ``image_t0`` / ``image_t1``), so the network sees ``2 * I - 1``.
+* **Context from the first image** (RAFT: ``cnet(image1)``; E-RAFT uses the newer grid):
+  ``context_from="old"``.
+
+With ``in_channels=3`` and ``preset="standard"`` the state_dict has exactly the keys and shapes of
+RAFT's full model, so the authors' checkpoints (``raft-things.pth``, ``raft-sintel.pth``, ...; saved
+from ``DataParallel``, hence a ``module.`` prefix, stripped here) load with ``strict=True`` through
+:func:`load_official_raft`. Grayscale ``(B, 1, H, W)`` input to a 3-channel model is repeated over the
+channels, as RAFT's data loader does for grayscale images. RAFT-small (``--small``) is a different
+architecture and is not provided; our ``preset="small"`` is E-RAFT's narrower variant (no official
+weights).
+
+Differences from the authors' code:
+
+* Padding happens inside the model: top and left, by edge replication, to a multiple of 32 (RAFT's
+  ``InputPadder`` replicates edges too, but centred and to a multiple of 8; top/left is kept so that
+  ``flow_low`` lives on the same padded grid as E-RAFT's warm-start state). Inputs whose size is a
+  multiple of 32 are not padded, and there the outputs are RAFT's.
+* Everything else is inherited from :class:`~evo_toolkit.flow.ERAFT` (see its notes: stateless
+  padding, a clear error for inputs too small for the correlation pyramid, float64 support, autocast on
+  any device).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import torch
+import torch.nn.functional as F
+
+from evo_toolkit.flow.eraft import ERAFT, PAD_MULTIPLE
+from evo_toolkit.utils.checks import check_shape
+from evo_toolkit.utils.errors import CheckpointError, ShapeError
+
+__all__ = ["FrameRAFT", "load_official_raft"]
+
+
+class FrameRAFT(ERAFT):
+    """RAFT optical flow between two frames, built on our E-RAFT implementation.
+
+    Args:
+        in_channels: 1 (grayscale frames, the thesis' baseline on the simulated/MVSEC frames) or 3
+            (RGB; RAFT's official weights).
+        iters: default refinement iterations (RAFT: 12 at test time on Sintel/KITTI-like inputs).
+        preset: ``"standard"`` (RAFT's full network) or ``"small"`` (E-RAFT's ``eraft-small`` widths).
+        feature_dim: feature-encoder output channels (standard 256).
+        context_dim: context channels (standard 128).
+        hidden_dim: GRU hidden channels (standard 128).
+        corr_levels: correlation pyramid levels (standard 4).
+        corr_radius: correlation lookup radius (standard 4).
+        encoder_dims: encoder stage widths (standard (64, 96, 128)).
+        motion_dims: motion-encoder widths (standard (256, 192, 128, 64, 128)).
+        head_dim: flow/mask head hidden width (standard 256).
+        mixed_precision: autocast the encoders and the update block (see :class:`ERAFT`).
+        warm_start: marks the model for warm-started sequence inference (network unchanged).
+        corr_impl: ``"grid_sample"`` (reference) or ``"gather"`` correlation lookup.
+        context_from: ``"old"`` (RAFT: context from ``image_t0``, default) or ``"new"`` (E-RAFT's choice,
+            for ablations).
+
+    Shape:
+        - image_t0: :math:`(B, C, H, W)` float in ``[0, 1]``, the frame at ``t0``; ``C`` =
+          ``in_channels``, or 1 for a 3-channel model (repeated)
+        - image_t1: :math:`(B, C, H, W)`, the frame at ``t1``
+        - flow_init: :math:`(B, 2, H_p/8, W_p/8)` in 1/8-resolution pixels (``H_p``, ``W_p`` padded)
+        - Output: ``(flow_low, predictions)``: ``flow_low`` :math:`(B, 2, H_p/8, W_p/8)` (1/8-resolution
+          pixels, padded grid) and a list of ``iters`` flows :math:`(B, 2, H, W)` in pixels, forward
+          ``t0 -> t1``, channel 0 = x; the last is the estimate.
+
+    Example:
+        >>> net = FrameRAFT(preset="small", corr_levels=2, iters=2).eval()
+        >>> i0, i1 = torch.rand(1, 1, 32, 48), torch.rand(1, 1, 32, 48)
+        >>> with torch.no_grad():
+        ...     low, preds = net(i0, i1)
+        >>> low.shape, len(preds), preds[-1].shape
+        (torch.Size([1, 2, 4, 8]), 2, torch.Size([1, 2, 32, 48]))
+    """
+
+    def __init__(
+        self,
+        in_channels: Literal[1, 3] = 1,
+        iters: int = 12,
+        preset: Literal["standard", "small"] = "standard",
+        feature_dim: int | None = None,
+        context_dim: int | None = None,
+        hidden_dim: int | None = None,
+        corr_levels: int | None = None,
+        corr_radius: int | None = None,
+        encoder_dims: Sequence[int] | None = None,
+        motion_dims: Sequence[int] | None = None,
+        head_dim: int | None = None,
+        mixed_precision: bool = False,
+        warm_start: bool = False,
+        corr_impl: Literal["grid_sample", "gather"] = "grid_sample",
+        context_from: Literal["new", "old"] = "old",
+    ) -> None:
+        if in_channels not in (1, 3):
+            raise ValueError(f"FrameRAFT: in_channels must be 1 (grayscale) or 3 (RGB), got {in_channels!r}")
+        super().__init__(
+            in_channels=in_channels,
+            iters=iters,
+            preset=preset,
+            feature_dim=feature_dim,
+            context_dim=context_dim,
+            hidden_dim=hidden_dim,
+            corr_levels=corr_levels,
+            corr_radius=corr_radius,
+            encoder_dims=encoder_dims,
+            motion_dims=motion_dims,
+            head_dim=head_dim,
+            mixed_precision=mixed_precision,
+            warm_start=warm_start,
+            corr_impl=corr_impl,
+            context_from=context_from,
+        )
+
+    def _prepare(self, image: torch.Tensor, name: str) -> torch.Tensor:
+        check_shape(image, "B C H W", name)
+        if not image.is_floating_point():
+            raise TypeError(f"{name}: expected a floating-point image in [0, 1], got {image.dtype}")
+        c = image.shape[1]
+        if c != self.in_channels:
+            if c == 1 and self.in_channels == 3:
+                image = image.expand(-1, 3, -1, -1)
+            else:
+                raise ShapeError(
+                    f"{name}: expected {self.in_channels} channel(s)"
+                    f"{' (or 1, repeated)' if self.in_channels == 3 else ''}, got {c}"
+                )
+        return 2.0 * image - 1.0
+
+    def forward(  # type: ignore[override]
+        self,
+        image_t0: torch.Tensor,
+        image_t1: torch.Tensor,
+        iters: int | None = None,
+        flow_init: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """Estimate the forward flow from ``image_t0`` to ``image_t1``.
+
+        Args:
+            image_t0: (B, C, H, W) frame at t0, values in [0, 1].
+            image_t1: (B, C, H, W) frame at t1, values in [0, 1].
+            iters: refinement iterations (default: ``self.iters``).
+            flow_init: optional (B, 2, H_p/8, W_p/8) initial low-resolution flow (warm start).
+
+        Returns:
+            ``(flow_low, predictions)``, see the class ``Shape`` section.
+
+        Raises:
+            ShapeError: mismatched shapes, a wrong channel count, a bad ``flow_init`` or an input
+                too small for the correlation pyramid.
+            TypeError: non-floating-point images.
+        """
+        x0 = self._prepare(image_t0, "image_t0")
+        x1 = self._prepare(image_t1, "image_t1")
+        if x0.shape != x1.shape:
+            raise ShapeError(
+                f"image_t0 {tuple(image_t0.shape)} and image_t1 {tuple(image_t1.shape)} must have one shape"
+            )
+        h, w = x0.shape[-2:]
+        pad_h, pad_w = (-h) % PAD_MULTIPLE, (-w) % PAD_MULTIPLE
+        if pad_h or pad_w:
+            x0 = F.pad(x0, (pad_w, 0, pad_h, 0), mode="replicate")
+            x1 = F.pad(x1, (pad_w, 0, pad_h, 0), mode="replicate")
+        flow_low, preds = super().forward(x0, x1, iters=iters, flow_init=flow_init)
+        if pad_h or pad_w:
+            preds = [p[..., pad_h:, pad_w:] for p in preds]
+        return flow_low, preds
+
+
+def load_official_raft(
+    path: str | os.PathLike[str], map_location: str | torch.device = "cpu", **kwargs: Any
+) -> FrameRAFT:
+    """Build RAFT's full network as a 3-channel :class:`FrameRAFT` and load an authors' checkpoint strictly.
+
+    The files (``raft-things.pth``, ``raft-sintel.pth``, ``raft-kitti.pth``, ``raft-chairs.pth``) are
+    plain state_dicts saved from ``nn.DataParallel`` (``module.`` prefix, stripped here); they are read
+    with ``map_location`` and ``weights_only=True``.
+
+    Args:
+        path: checkpoint file.
+        map_location: where tensors are loaded (CPU by default).
+        **kwargs: further :class:`FrameRAFT` arguments (``iters``, ``mixed_precision``, ...); widths must
+            match the file, and ``in_channels`` must stay 3.
+
+    Returns:
+        The model in eval mode.
+
+    Raises:
+        FileNotFoundError: missing file.
+        CheckpointError: unreadable file, or keys/shapes that do not match (listed), e.g. RAFT-small.
+    """
+    from evo_toolkit.flow.weights import extract_state_dict, load_state_dict_strict, strip_prefix
+
+    source = os.fspath(path)
+    if not os.path.isfile(source):
+        raise FileNotFoundError(f"checkpoint file not found: {source}")
+    try:
+        obj = torch.load(source, map_location=map_location, weights_only=True)
+    except Exception as err:  # unpickling / truncated / not a torch file
+        raise CheckpointError(
+            f"{source}: not a readable torch state_dict ({type(err).__name__}: {err})"
+        ) from err
+    sd = strip_prefix(extract_state_dict(obj, ("state_dict", "model"), source))
+    conv1 = sd.get("fnet.conv1.weight")
+    if not isinstance(conv1, torch.Tensor) or conv1.ndim != 4 or conv1.shape[1] != 3:
+        raise CheckpointError(f"{source}: no 3-channel 'fnet.conv1.weight'; not a RAFT checkpoint")
+    kwargs.setdefault("in_channels", 3)
+    model = FrameRAFT(**kwargs)
+    load_state_dict_strict(model, sd, source)
+    return model.eval()
