@@ -20,6 +20,7 @@ import numpy as np
 from evo_toolkit.events.h5 import EventReader
 from evo_toolkit.formats import tartanair as tfmt
 from evo_toolkit.utils.errors import DataFormatError
+from evo_toolkit.viz.trajectory import save_figure
 
 __all__ = ["SequenceStats", "dataset_stats", "plot_dataset_stats", "plot_sequence_stats", "sequence_stats"]
 
@@ -213,14 +214,6 @@ def dataset_stats(
     return all_stats
 
 
-def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
-    return path
-
-
 def _flow_hist_axes(ax, hist: np.ndarray) -> None:
     edges = FLOW_BIN_EDGES_PX.copy()
     edges[-1] = edges[-2] + 2.0
@@ -235,7 +228,7 @@ def plot_sequence_stats(stats: SequenceStats, path: str | os.PathLike) -> Path:
     """Three panels: events/px/s map, event rate over time, flow-magnitude histogram (PNG at ``path``)."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(15, 4))
+    fig = Figure(figsize=(15, 4), layout="constrained")
     ax0, ax1, ax2 = fig.subplots(1, 3)
     rate_map = stats.events_per_pixel / max(stats.duration_s, 1e-12)
     im = ax0.imshow(rate_map, cmap="magma")
@@ -249,14 +242,14 @@ def plot_sequence_stats(stats: SequenceStats, path: str | os.PathLike) -> Path:
     ax1.set_title(f"{stats.num_events:,} events, {100 * stats.positive_fraction:.1f}% positive")
     _flow_hist_axes(ax2, stats.flow_hist)
     ax2.set_title(f"flow: mean {stats.flow_mean_px:.2f} px, max {stats.flow_max:.1f} px")
-    return _save(fig, Path(path))
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_dataset_stats(all_stats: list[SequenceStats], path: str | os.PathLike) -> Path:
     """Dataset panels: events/px/s per sequence (bars) and the pooled flow-magnitude histogram."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(12, 4))
+    fig = Figure(figsize=(12, 4), layout="constrained")
     ax0, ax1 = fig.subplots(1, 2)
     names = [s.name for s in all_stats]
     ax0.bar(range(len(names)), [s.events_per_pixel_per_s for s in all_stats], color="tab:purple")
@@ -265,4 +258,4 @@ def plot_dataset_stats(all_stats: list[SequenceStats], path: str | os.PathLike) 
     ax0.set_title("event density per sequence")
     _flow_hist_axes(ax1, sum(s.flow_hist for s in all_stats))
     ax1.set_title("flow magnitude, all sequences")
-    return _save(fig, Path(path))
+    return save_figure(fig, path, dpi=110)
