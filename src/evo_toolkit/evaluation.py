@@ -399,6 +399,37 @@ def run_evaluation(
                 iters=m.get("iters"),
                 progress=progress,
             )
+        elif m["kind"] == "frames":
+            # The frame baseline (FrameRAFT + TartanVO head), scored like kind 'odometry'. The dataset
+            # must give frames (include_images: true); checkpoint = a save_frame_tartanvo file.
+            from evo_toolkit.lit.odometry_module import trajectory_metrics, write_odometry_outputs
+            from evo_toolkit.odometry import load_frame_tartanvo, run_frame_odometry
+
+            if protocol.task != "odometry":
+                raise ValueError(f"method {m['name']!r}: kind 'frames' under {protocol.task} protocol "
+                                 f"{protocol.name}")
+            if not m.get("checkpoint"):
+                raise ValueError(f"method {m['name']!r}: kind 'frames' needs a checkpoint "
+                                 "(a save_frame_tartanvo file; there is no shipped frame model)")
+            frame_model, _ = load_frame_tartanvo(m["checkpoint"])
+            frame_model.to(torch.device(device))
+            groups: dict[str, list[dict]] = defaultdict(list)
+            for ds in datasets:
+                for i in range(len(ds)):
+                    s = ds[i]
+                    groups[str(s.get("sequence", type(ds).__name__))].append(s)
+            runs, table = [], {}
+            for name, samples in groups.items():
+                res = run_frame_odometry(frame_model, samples, scale_from_gt=protocol.scale_from_gt,
+                                         progress=progress)
+                if res.reference is None:
+                    raise KeyError(f"sequence {name}: no ground-truth poses, so no trajectory metrics")
+                runs.append(res)
+                table[name] = trajectory_metrics(res, mpe_delta=int(recipe.get("mpe_delta", 1)),
+                                                 alignment=protocol.alignment)
+            write_odometry_outputs(runs, {"protocol": protocol.to_dict(), "sequences": table},
+                                   out_dir / m["name"].replace(" ", "_").replace("/", "_"))
+            results[m["name"]] = {**dict(sorted(table.items())), "mean": _mean_row(table)}
         else:
             sub = out_dir / m["name"].replace(" ", "_").replace("/", "_")
             results[m["name"]] = evaluate_odometry(

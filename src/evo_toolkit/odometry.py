@@ -356,3 +356,270 @@ def load_tartanevo(path: str | Path, flow_iters: int | None = None) -> tuple[Tar
     head = _pose_head_from_state_dict(pose_sd, str(path))
     model = TartanEVO(flow_net, head, flow_iters=flow_iters if flow_iters is not None else iters)
     return model.eval(), meta
+
+
+# ------------------------------------------------------------------ frame baseline (TartanVO on frames)
+FRAME_CHECKPOINT_FORMAT = "evo_toolkit-frame-tartanvo"
+
+__all__ += [  # extended here so the frame baseline stays in one block
+    "FrameTartanVO",
+    "load_frame_tartanvo",
+    "run_frame_odometry",
+    "save_frame_tartanvo",
+]
+
+
+class FrameTartanVO(nn.Module):
+    """The frame baseline: :class:`~evo_toolkit.flow.FrameRAFT` on two grayscale frames + TartanVO pose head.
+
+    The same pose head, scale protocol and trajectory integration as :class:`TartanEVO`, with RAFT on
+    the frames at ``t0`` and ``t1`` in place of E-RAFT on the two event voxel grids, so events and
+    frames are compared on equal terms (same windows, same ground truth, same metrics). TartanVO itself
+    uses PWC-Net for the flow; RAFT replaces it here so that both pipelines share one flow architecture.
+
+    Args:
+        flow_net: the frame flow network (:class:`~evo_toolkit.flow.FrameRAFT`).
+        pose_head: the pose head (a fresh :class:`~evo_toolkit.pose.FlowPoseHead` when ``None``).
+        flow_iters: RAFT refinement iterations (RAFT: 12).
+
+    Shape:
+        - image_t0, image_t1: :math:`(B, C, H, W)` frames in ``[0, 1]`` at ``t0`` / ``t1``
+        - intrinsics: :math:`(B, 4)` ``[fx, fy, cx, cy]`` at ``H x W``
+        - scale: ``None``, float or :math:`(B,)` metres
+        - Output: :class:`OdometryOutput`
+
+    Raises:
+        TypeError: if ``flow_net`` is not a :class:`~evo_toolkit.flow.FrameRAFT`.
+        ValueError: ``flow_iters < 1``.
+    """
+
+    def __init__(
+        self, flow_net: nn.Module, pose_head: FlowPoseHead | None = None, flow_iters: int = 12
+    ) -> None:
+        super().__init__()
+        from evo_toolkit.flow.frames import FrameRAFT
+
+        if not isinstance(flow_net, FrameRAFT):
+            raise TypeError(f"FrameTartanVO: flow_net must be a FrameRAFT, got {type(flow_net).__name__}")
+        if flow_iters < 1:
+            raise ValueError(f"FrameTartanVO: flow_iters must be >= 1, got {flow_iters}")
+        self.flow_net = flow_net
+        self.pose_head = pose_head if pose_head is not None else FlowPoseHead()
+        self.flow_iters = flow_iters
+
+    def forward(
+        self,
+        image_t0: torch.Tensor,
+        image_t1: torch.Tensor,
+        intrinsics: torch.Tensor,
+        scale: torch.Tensor | float | None = None,
+        flow_init: torch.Tensor | None = None,
+    ) -> OdometryOutput:
+        """Run the network on a batch of frame pairs."""
+        from evo_toolkit.flow.predict import predict_flow
+
+        check_shape(image_t0, "B C H W", "image_t0")
+        check_shape(image_t1, "B C H W", "image_t1")
+        check_shape(intrinsics, "B 4", "intrinsics")
+        preds, flow_low = predict_flow(
+            self.flow_net,
+            {"image_t0": image_t0, "image_t1": image_t1},
+            iters=self.flow_iters,
+            flow_init=flow_init,
+        )
+        flow = preds[-1]
+        pose = self.pose_head(flow, intrinsics.to(flow.dtype), scale=scale)
+        return OdometryOutput(flow=flow, flow_predictions=preds, flow_low=flow_low, pose=pose)
+
+
+_FRAME_SAMPLE_KEYS = ("image_t0", "image_t1", "intrinsics")
+_DROPPED_KEYS = ("flow", "flow_valid", "event_mask", "histogram")
+
+
+@torch.no_grad()
+def run_frame_odometry(
+    model: FrameTartanVO,
+    samples: Iterable[Mapping[str, Any]],
+    scale_from_gt: bool = True,
+    device: torch.device | str | None = None,
+    progress: bool = True,
+    total: int | None = None,
+) -> OdometryResult:
+    """Run the frame baseline over the samples of one sequence (in time order), like :func:`run_odometry`.
+
+    Args:
+        model: a :class:`FrameTartanVO` (put in eval mode here; restored afterwards).
+        samples: sample dicts with ``image_t0``, ``image_t1`` (datasets: ``include_images=True``),
+            ``intrinsics``, ``timestamp_us`` and ``dt_us`` (or ``t0_us``); ``T_prev_curr`` /
+            ``T_world_cam`` when ground truth exists.
+        scale_from_gt: rescale each translation to ``||t_gt||`` (TartanVO's test protocol).
+        device: where to run (default: the model's device).
+        progress: show a progress bar.
+        total: number of samples for the progress bar.
+
+    Returns:
+        :class:`OdometryResult` (same trajectory conventions as :func:`run_odometry`).
+
+    Raises:
+        KeyError: a sample lacks a frame or the intrinsics (named).
+        ValueError: no samples, or ``scale_from_gt`` without ground truth.
+    """
+    device = torch.device(device) if device is not None else next(model.parameters()).device
+    was_training = model.training
+    model.eval()
+    kept: list[Mapping[str, Any]] = []
+    motions = []
+    try:
+        n = total if total is not None else (len(samples) if hasattr(samples, "__len__") else None)
+        for sample in tqdm(samples, total=n, desc="frame odometry", unit="pair", disable=not progress):
+            batch = {}
+            for k in _FRAME_SAMPLE_KEYS:
+                if k not in sample:
+                    hint = " (build the dataset with include_images=True)" if k.startswith("image") else ""
+                    raise KeyError(
+                        f"run_frame_odometry: sample {sample.get('index', '?')} has no {k!r}{hint}"
+                    )
+                batch[k] = torch.as_tensor(sample[k]).unsqueeze(0).to(device)
+            scale = None
+            if scale_from_gt:
+                if "T_prev_curr" not in sample:
+                    raise ValueError(
+                        "run_frame_odometry: scale_from_gt=True but sample "
+                        f"{sample.get('index', '?')} has no T_prev_curr"
+                    )
+                t_gt = torch.as_tensor(sample["T_prev_curr"], dtype=torch.float64)[:3, 3]
+                scale = torch.linalg.vector_norm(t_gt).reshape(1).to(device)
+            out = model(batch["image_t0"], batch["image_t1"], batch["intrinsics"], scale=scale)
+            motions.append(out.pose.T_prev_curr[0].double().cpu())
+            kept.append({k: v for k, v in sample.items()
+                         if not k.startswith(("voxel", "image")) and k not in _DROPPED_KEYS})
+    finally:
+        model.train(was_training)
+    if not kept:
+        raise ValueError("run_frame_odometry: no samples")
+    reference = sample_reference_trajectory(kept)
+    T_prev_curr = torch.stack(motions)
+    estimate = integrate(
+        T_prev_curr, reference.poses[0] if reference is not None else None, timestamps_us=_timestamps(kept)
+    )
+    return OdometryResult(
+        estimate=estimate,
+        reference=reference,
+        T_prev_curr=T_prev_curr,
+        scale_source="ground_truth" if scale_from_gt else "network",
+        sequence=str(kept[0].get("sequence", "")),
+    )
+
+
+def _frame_raft_config(net: nn.Module) -> dict[str, Any]:
+    """The :class:`~evo_toolkit.flow.FrameRAFT` constructor arguments that rebuild ``net`` exactly."""
+    sd = net.state_dict()
+
+    def out(key: str) -> int:
+        return int(sd[key].shape[0])
+
+    return {
+        "in_channels": int(sd["fnet.conv1.weight"].shape[1]),
+        "iters": int(net.iters),
+        "preset": str(net.preset),
+        "feature_dim": int(net.feature_dim),
+        "context_dim": int(net.context_dim),
+        "hidden_dim": int(net.hidden_dim),
+        "corr_levels": int(net.corr_levels),
+        "corr_radius": int(net.corr_radius),
+        "encoder_dims": [out("fnet.conv1.weight"), out("fnet.layer2.0.conv1.weight"),
+                         out("fnet.layer3.0.conv1.weight")],
+        "motion_dims": [out("update_block.encoder.convc1.weight"), out("update_block.encoder.convc2.weight"),
+                        out("update_block.encoder.convf1.weight"), out("update_block.encoder.convf2.weight"),
+                        out("update_block.encoder.conv.weight") + 2],
+        "head_dim": out("update_block.flow_head.conv1.weight"),
+        "warm_start": bool(net.warm_start),
+        "corr_impl": str(net.corr_impl),
+        "context_from": str(net.context_from),
+    }
+
+
+def save_frame_tartanvo(
+    model: FrameTartanVO, path: str | Path, metadata: Mapping[str, Any] | None = None
+) -> Path:
+    """Save the frame baseline as one self-describing file (atomic write), like :func:`save_tartanevo`.
+
+    The file is ``{"format": "evo_toolkit-frame-tartanvo", "flow_net": state_dict, "flow_config":
+    FrameRAFT arguments, "pose_head": state_dict, "flow_iters": int, "metadata": {...}}``; plain tensors
+    and containers only, so :func:`load_frame_tartanvo` reads it with ``weights_only=True``.
+
+    Raises:
+        TypeError: if ``model`` is not a :class:`FrameTartanVO`.
+    """
+    import os
+    import tempfile
+
+    if not isinstance(model, FrameTartanVO):
+        raise TypeError(f"save_frame_tartanvo: expected a FrameTartanVO, got {type(model).__name__}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    blob = {
+        "format": FRAME_CHECKPOINT_FORMAT,
+        "flow_net": {k: v.detach().cpu() for k, v in model.flow_net.state_dict().items()},
+        "flow_config": _frame_raft_config(model.flow_net),
+        "pose_head": {k: v.detach().cpu() for k, v in model.pose_head.state_dict().items()},
+        "flow_iters": int(model.flow_iters),
+        "metadata": dict(metadata or {}),
+    }
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(blob, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_frame_tartanvo(
+    path: str | Path, flow_iters: int | None = None
+) -> tuple[FrameTartanVO, dict[str, Any]]:
+    """Load the frame baseline saved by :func:`save_frame_tartanvo` (both weight sets with ``strict=True``).
+
+    Args:
+        path: the file.
+        flow_iters: override the saved RAFT iteration count.
+
+    Returns:
+        ``(model, metadata)``: the model on the CPU in eval mode and the file's metadata.
+
+    Raises:
+        FileNotFoundError: if ``path`` does not exist.
+        CheckpointError: if the file is not a frame-baseline file (e.g. a TartanEVO one) or the weights
+            do not match.
+    """
+    from evo_toolkit.flow.frames import FrameRAFT
+    from evo_toolkit.flow.weights import load_state_dict_strict
+    from evo_toolkit.utils.errors import CheckpointError
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # corrupt / truncated / not a torch file
+        raise CheckpointError(
+            f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})"
+        ) from e
+    if not isinstance(blob, dict) or blob.get("format") != FRAME_CHECKPOINT_FORMAT:
+        found = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
+        hint = " (a TartanEVO file: use load_tartanevo)" if found == CHECKPOINT_FORMAT else ""
+        raise CheckpointError(f"{path}: not an {FRAME_CHECKPOINT_FORMAT} file (found {found!r}){hint}")
+    for key in ("flow_net", "flow_config", "pose_head"):
+        if not isinstance(blob.get(key), dict):
+            raise CheckpointError(f"{path}: field {key!r} missing or not a mapping")
+    try:
+        flow_net = FrameRAFT(**blob["flow_config"])
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{path}: flow_config does not build a FrameRAFT ({e})") from e
+    load_state_dict_strict(flow_net, blob["flow_net"], f"{path} [flow_net]")
+    head = _pose_head_from_state_dict(blob["pose_head"], str(path))
+    iters = flow_iters if flow_iters is not None else int(blob.get("flow_iters", 12))
+    model = FrameTartanVO(flow_net, head, flow_iters=iters)
+    return model.eval(), dict(blob.get("metadata", {}))
