@@ -1,0 +1,118 @@
+"""Dataset writer: folder layout, resume after a crash (identical events), reuse, Trainer.predict sharding."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from evo_toolkit.events.h5 import read_events
+from evo_toolkit.formats import tartanair as tfmt
+from evo_toolkit.simulation import sequence as sequence_mod
+from evo_toolkit.simulation.sequence import SequenceSpec
+from evo_toolkit.simulation.writer import (
+    SimulatorSettings,
+    make_sequence_specs,
+    read_meta,
+    simulate_dataset,
+    write_sequence,
+)
+from evo_toolkit.utils.errors import EvoToolkitError
+
+SPEC = SequenceSpec("tiny", 3, height=24, width=32, duration_s=0.06, speed="fast", gt_rate_hz=50.0)
+SETTINGS = SimulatorSettings(frames_per_segment=10, compression=None)
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sim")
+    summary = write_sequence(SPEC, root, SETTINGS, progress=False)
+    return root, summary
+
+
+class TestWriteSequence:
+    def test_layout_and_meta(self, written):
+        root, summary = written
+        seq = root / "tiny"
+        n = summary["num_frames"]
+        assert n == 4 and not summary["skipped"]  # 0, 20, 40, 60 ms: both ends included
+        assert sorted(p.name for p in (seq / "image_lcam_front").iterdir()) == [
+            tfmt.image_name(i) for i in range(n)
+        ]
+        assert len(list((seq / "depth_lcam_front").iterdir())) == n
+        assert len(list((seq / "flow_lcam_front").iterdir())) == n - 1
+        assert tfmt.read_poses(seq / "pose_lcam_front.txt").shape == (n, 4, 4)
+        assert tfmt.read_timestamps(seq / "timestamps_lcam_front.txt").tolist() == [0, 20_000, 40_000, 60_000]
+        meta = read_meta(seq)
+        assert meta["complete"] and meta["spec"] == SPEC.to_dict() and meta["settings"] == SETTINGS.to_dict()
+        assert 0.15 <= meta["simulator"]["cp"] <= 1.0 and 0.15 <= meta["simulator"]["cn"] <= 1.0
+        assert not (seq / ".partial").exists()
+        ev = read_events(seq / "events_lcam_front" / "events.h5")
+        assert len(ev) == meta["num_events"] > 0
+        assert (ev.height, ev.width) == (24, 32)
+        assert np.all(np.diff(ev.t.numpy()) >= 0) and ev.t[-1] <= 60_000
+
+    def test_thresholds_reproducible(self):
+        assert SETTINGS.thresholds(3) == SETTINGS.thresholds(3)
+        assert SETTINGS.thresholds(3) != SETTINGS.thresholds(4)
+        assert SimulatorSettings(cp=0.3, cn=0.35).thresholds(3) == (0.3, 0.35)
+
+    def test_reuse_and_conflict(self, written):
+        root, _ = written
+        again = write_sequence(SPEC, root, SETTINGS, progress=False)
+        assert again["skipped"]
+        other = SimulatorSettings(frames_per_segment=10, compression=None, refractory_us=0)
+        with pytest.raises(EvoToolkitError, match="overwrite"):
+            write_sequence(SPEC, root, other, progress=False)
+
+    def test_resume_after_crash_gives_identical_events(self, written, tmp_path, monkeypatch):
+        root, _ = written
+        reference = read_events(root / "tiny" / "events_lcam_front" / "events.h5")
+        original = sequence_mod.SequenceRenderer.render_images
+        calls = {"n": 0}
+
+        def crash_after_two(self, ts):
+            calls["n"] += 1
+            if calls["n"] > 2:
+                raise KeyboardInterrupt("simulated kill")
+            return original(self, ts)
+
+        monkeypatch.setattr(sequence_mod.SequenceRenderer, "render_images", crash_after_two)
+        with pytest.raises(KeyboardInterrupt):
+            write_sequence(SPEC, tmp_path, SETTINGS, progress=False)
+        seq = tmp_path / "tiny"
+        assert not (seq / "meta.json").exists() and (seq / ".partial" / "state.pt").is_file()
+        assert not (seq / "events_lcam_front" / "events.h5").exists()
+        monkeypatch.setattr(sequence_mod.SequenceRenderer, "render_images", original)
+        write_sequence(SPEC, tmp_path, SETTINGS, progress=False)
+        resumed = read_events(seq / "events_lcam_front" / "events.h5")
+        for field in ("x", "y", "t", "p"):
+            np.testing.assert_array_equal(getattr(resumed, field).numpy(), getattr(reference, field).numpy())
+
+    def test_settings_validation(self):
+        with pytest.raises(ValueError, match="both cp and cn"):
+            SimulatorSettings(cp=0.2)
+        with pytest.raises(ValueError, match="contrast_low"):
+            SimulatorSettings(contrast_low=0.5, contrast_high=0.2)
+        with pytest.raises(ValueError, match="unknown keys"):
+            SimulatorSettings.from_dict({"cp_range": 1})
+
+
+class TestSimulateDataset:
+    def test_specs(self):
+        specs = make_sequence_specs(4, seed=1, duration_s=0.5, height=24, width=32)
+        assert [s.speed for s in specs] == ["slow", "fast", "aggressive", "slow"]
+        assert specs[3].lighting == "dim" and len({s.seed for s in specs}) == 4
+        with pytest.raises(ValueError):
+            make_sequence_specs(0)
+
+    def test_trainer_predict_writes_index(self, tmp_path):
+        specs = make_sequence_specs(2, seed=5, duration_s=0.04, height=16, width=24, gt_rate_hz=50.0)
+        rows = simulate_dataset(specs, tmp_path, SETTINGS, progress=False)
+        assert sorted(r["name"] for r in rows) == sorted(s.name for s in specs)
+        index = json.loads((tmp_path / "index.json").read_text())
+        assert [r["name"] for r in index["sequences"]] == sorted(s.name for s in specs)
+        assert all((tmp_path / s.name / "meta.json").is_file() for s in specs)
+        again = simulate_dataset(specs, tmp_path, SETTINGS, progress=False)
+        assert all(r["skipped"] for r in again)
