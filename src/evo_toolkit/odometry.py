@@ -281,22 +281,38 @@ def _pose_head_from_state_dict(sd: Mapping[str, torch.Tensor], where: str) -> Fl
     )
 
 
-def save_tartanevo(model: TartanEVO, path: str | Path, metadata: Mapping[str, Any] | None = None) -> Path:
+def save_tartanevo(
+    model: TartanEVO, path: str | Path, metadata: Mapping[str, Any] | None = None, half: bool = False
+) -> Path:
     """Save a TartanEVO network as one self-describing file (atomic write).
 
     The file is ``{"format": "evo_toolkit-tartanevo", "flow_net": state_dict, "pose_head": state_dict,
-    "flow_iters": int, "metadata": {...}}``; :func:`load_tartanevo` rebuilds the E-RAFT preset from the
-    weight shapes, so no config file is needed.
+    "flow_iters": int, "metadata": {...}}``; :func:`load_tartanevo` rebuilds the E-RAFT and pose-net
+    presets from the weight shapes, so no config file is needed.
+
+    Args:
+        model: the network.
+        path: destination file.
+        metadata: JSON-like information stored beside the weights (training recipe, data, metrics).
+        half: store floating-point tensors as float16 (half the size; :func:`load_tartanevo` converts
+            them back to float32, so a reloaded model differs from the original by float16 rounding).
     """
     import os
     import tempfile
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    def _pack(sd: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        out = {}
+        for k, v in sd.items():
+            v = v.detach().cpu()
+            out[k] = v.half() if half and v.is_floating_point() else v
+        return out
+
     blob = {
         "format": CHECKPOINT_FORMAT,
-        "flow_net": {k: v.detach().cpu() for k, v in model.flow_net.state_dict().items()},
-        "pose_head": {k: v.detach().cpu() for k, v in model.pose_head.state_dict().items()},
+        "flow_net": _pack(model.flow_net.state_dict()),
+        "pose_head": _pack(model.pose_head.state_dict()),
         "flow_iters": int(model.flow_iters),
         "metadata": dict(metadata or {}),
     }
@@ -336,7 +352,10 @@ def load_tartanevo(path: str | Path, flow_iters: int | None = None) -> tuple[Tar
             f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})"
         ) from e
     if isinstance(blob, dict) and blob.get("format") == CHECKPOINT_FORMAT:
-        flow_sd, pose_sd = blob["flow_net"], blob["pose_head"]
+        flow_sd, pose_sd = (
+            {k: v.float() if v.is_floating_point() else v for k, v in blob[key].items()}
+            for key in ("flow_net", "pose_head")
+        )
         iters = int(blob.get("flow_iters", 12))
         meta = dict(blob.get("metadata", {}))
     elif isinstance(blob, dict) and "state_dict" in blob:
@@ -360,6 +379,11 @@ def load_tartanevo(path: str | Path, flow_iters: int | None = None) -> tuple[Tar
 
 # ------------------------------------------------------------------ frame baseline (TartanVO on frames)
 FRAME_CHECKPOINT_FORMAT = "evo_toolkit-frame-tartanvo"
+
+import typing as _typing  # noqa: E402 - the frame-baseline block is appended to this module
+
+if _typing.TYPE_CHECKING:
+    from evo_toolkit.flow.frames import FrameRAFT
 
 __all__ += [  # extended here so the frame baseline stays in one block
     "FrameTartanVO",
@@ -511,7 +535,7 @@ def run_frame_odometry(
     )
 
 
-def _frame_raft_config(net: nn.Module) -> dict[str, Any]:
+def _frame_raft_config(net: FrameRAFT) -> dict[str, Any]:
     """The :class:`~evo_toolkit.flow.FrameRAFT` constructor arguments that rebuild ``net`` exactly."""
     sd = net.state_dict()
 
