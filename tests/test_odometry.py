@@ -133,6 +133,16 @@ class TestCheckpoint:
         loaded, meta = load_tartanevo(tmp_path / "l.ckpt")
         assert meta == {"epoch": 3, "global_step": 30} and loaded.flow_iters == 4
 
+    def test_half_precision_file(self, model, tmp_path):
+        full = save_tartanevo(model, tmp_path / "f.pt")
+        half = save_tartanevo(model, tmp_path / "h.pt", half=True)
+        assert half.stat().st_size < 0.6 * full.stat().st_size
+        loaded, _ = load_tartanevo(half)
+        for a, b in zip(model.state_dict().values(), loaded.state_dict().values(), strict=True):
+            assert b.dtype == a.dtype
+            if a.is_floating_point():
+                torch.testing.assert_close(a, b, rtol=2e-3, atol=1e-4)
+
     def test_standard_pose_net(self, tmp_path):
         model = TartanEVO(ERAFT(preset="small"), FlowPoseHead(), flow_iters=1)
         loaded, _ = load_tartanevo(save_tartanevo(model, tmp_path / "std.pt"))

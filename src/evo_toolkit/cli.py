@@ -372,6 +372,37 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_evaluate)
 
 
+def _cmd_export(ns: argparse.Namespace) -> int:
+    import json
+
+    from evo_toolkit.odometry import load_tartanevo, save_tartanevo
+
+    model, meta = load_tartanevo(ns.checkpoint)
+    if ns.metadata:
+        meta = {**meta, **json.loads(Path(ns.metadata).read_text())}
+    meta["source_checkpoint"] = Path(ns.checkpoint).name
+    out = save_tartanevo(model, ns.output, metadata=meta, half=ns.half)
+    n = sum(p.numel() for p in model.parameters())
+    print(
+        f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, {n:,} parameters, "
+        f"{'float16' if ns.half else 'float32'} weights)"
+    )
+    return 0
+
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "export", help="turn a stage-2 PoseModule checkpoint into a self-describing TartanEVO file"
+    )
+    p.add_argument(
+        "checkpoint", help="stage-2 PoseModule .ckpt (flow_net.* + pose_head.*) or a TartanEVO file"
+    )
+    p.add_argument("--output", required=True)
+    p.add_argument("--half", action="store_true", help="store float16 weights (half the size)")
+    p.add_argument("--metadata", default=None, help="JSON file merged into the stored metadata")
+    p.set_defaults(func=_cmd_export)
+
+
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simulate", help="write a simulated event dataset (TartanAir-v2-style folders + events.h5)"
@@ -437,6 +468,7 @@ TOOL_PARSERS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_odometry,
     _add_demo,
     _add_evaluate,
+    _add_export,
 ]
 
 
@@ -465,7 +497,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``evo-toolkit`` console script."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] in LIGHTNING_COMMANDS:
-        _lightning_cli(args if argv is not None else None)
+        try:
+            _lightning_cli(args if argv is not None else None)
+        except (FileNotFoundError, EvoToolkitError) as e:
+            # a missing data folder or checkpoint, a checkpoint that does not match: a message, not a
+            # traceback (anything else keeps its traceback: it is a bug to report)
+            print(f"evo-toolkit {args[0]}: error: {e}", file=sys.stderr)
+            return 2
         return 0
     parser = build_parser()
     ns = parser.parse_args(args)

@@ -302,6 +302,7 @@ def save_tartanevo(
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+
     def _pack(sd: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         out = {}
         for k, v in sd.items():
@@ -515,8 +516,13 @@ def run_frame_odometry(
                 scale = torch.linalg.vector_norm(t_gt).reshape(1).to(device)
             out = model(batch["image_t0"], batch["image_t1"], batch["intrinsics"], scale=scale)
             motions.append(out.pose.T_prev_curr[0].double().cpu())
-            kept.append({k: v for k, v in sample.items()
-                         if not k.startswith(("voxel", "image")) and k not in _DROPPED_KEYS})
+            kept.append(
+                {
+                    k: v
+                    for k, v in sample.items()
+                    if not k.startswith(("voxel", "image")) and k not in _DROPPED_KEYS
+                }
+            )
     finally:
         model.train(was_training)
     if not kept:
@@ -551,11 +557,18 @@ def _frame_raft_config(net: FrameRAFT) -> dict[str, Any]:
         "hidden_dim": int(net.hidden_dim),
         "corr_levels": int(net.corr_levels),
         "corr_radius": int(net.corr_radius),
-        "encoder_dims": [out("fnet.conv1.weight"), out("fnet.layer2.0.conv1.weight"),
-                         out("fnet.layer3.0.conv1.weight")],
-        "motion_dims": [out("update_block.encoder.convc1.weight"), out("update_block.encoder.convc2.weight"),
-                        out("update_block.encoder.convf1.weight"), out("update_block.encoder.convf2.weight"),
-                        out("update_block.encoder.conv.weight") + 2],
+        "encoder_dims": [
+            out("fnet.conv1.weight"),
+            out("fnet.layer2.0.conv1.weight"),
+            out("fnet.layer3.0.conv1.weight"),
+        ],
+        "motion_dims": [
+            out("update_block.encoder.convc1.weight"),
+            out("update_block.encoder.convc2.weight"),
+            out("update_block.encoder.convf1.weight"),
+            out("update_block.encoder.convf2.weight"),
+            out("update_block.encoder.conv.weight") + 2,
+        ],
         "head_dim": out("update_block.flow_head.conv1.weight"),
         "warm_start": bool(net.warm_start),
         "corr_impl": str(net.corr_impl),
