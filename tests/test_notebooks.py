@@ -33,6 +33,10 @@ def _execute(name: str, workdir: Path, output: Path, monkeypatch: pytest.MonkeyP
     nb = nbformat.read(path, as_version=4)
     monkeypatch.setenv("EVO_NOTEBOOK_OUTPUT", str(output))
     monkeypatch.setenv("MPLBACKEND", "module://matplotlib_inline.backend_inline")
+    # One intra-op thread: on a loaded 2-core machine torch's default (one per core) made the
+    # renderer ~10x slower through oversubscription. The kernel inherits this environment.
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    monkeypatch.setenv("MKL_NUM_THREADS", "1")
     client = nbclient.NotebookClient(
         nb, kernel_name="python3", timeout=TIMEOUT_S, resources={"metadata": {"path": str(workdir)}}
     )
