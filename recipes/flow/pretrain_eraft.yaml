@@ -18,7 +18,7 @@ trainer:
     init_args: {project: evo_toolkit, name: pretrain_eraft, save_dir: runs/pretrain_eraft, offline: true}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {monitor: val/epe, mode: min, save_last: true, every_n_train_steps: 5000}
+      init_args: {dirpath: runs/pretrain_eraft/checkpoints, monitor: val/epe, mode: min, save_last: true, every_n_train_steps: 5000}
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args: {logging_interval: step}
 model:

@@ -15,7 +15,7 @@ trainer:
     init_args: {project: evo_toolkit, name: pretrain_eraft_small, save_dir: runs/pretrain_eraft_small, offline: true}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {monitor: val/epe, mode: min, save_last: true, filename: "epoch{epoch:03d}-epe{val/epe:.3f}", auto_insert_metric_name: false}
+      init_args: {dirpath: runs/pretrain_eraft_small/checkpoints, monitor: val/epe, mode: min, save_last: true}
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args: {logging_interval: step}
 model:

@@ -15,7 +15,7 @@ trainer:
     init_args: {project: evo_toolkit, name: stage2_frozen_flow, save_dir: runs/stage2_frozen_flow, offline: true}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {monitor: val/loss, mode: min, save_last: true}
+      init_args: {dirpath: runs/stage2_frozen_flow/checkpoints, monitor: val/loss, mode: min, save_last: true}
 model:
   class_path: evo_toolkit.lit.PoseModule
   init_args:
