@@ -134,7 +134,7 @@ def load_flow_backbone(
         backbone: ``class_path``/``init_args`` of the network (default: the E-RAFT preset recognised
             from the weight shapes).
     """
-    from evo_toolkit.lit.pose_module import load_flow_weights
+    from evo_toolkit.lit.weights import load_flow_weights
     from evo_toolkit.odometry import CHECKPOINT_FORMAT, _eraft_from_state_dict, default_checkpoint
 
     p = Path(path) if path is not None else default_checkpoint()

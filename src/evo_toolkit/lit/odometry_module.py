@@ -16,8 +16,8 @@ from typing import Any
 
 import lightning as L
 import torch
-from torch import nn
 
+from evo_toolkit.lit.weights import load_submodule_weights
 from evo_toolkit.odometry import OdometryResult, TartanEVO, sample_reference_trajectory
 from evo_toolkit.trajectory import integrate
 
@@ -209,31 +209,12 @@ class OdometryModule(L.LightningModule):
 
 
 def load_tartanevo_checkpoint(model: TartanEVO, path: str | os.PathLike) -> TartanEVO:
-    """Load ``flow_net.*`` and ``pose_head.*`` weights of a PoseModule / TartanEVO checkpoint strictly.
+    """Load the ``flow_net.*`` and ``pose_head.*`` weights of a stage-2 PoseModule checkpoint, strictly.
 
-    Accepts a Lightning checkpoint (``state_dict`` key) or a plain state dict. Raises
-    :class:`~evo_toolkit.utils.errors.CheckpointError` naming missing and unexpected keys.
+    Raises:
+        FileNotFoundError: missing file.
+        CheckpointError: missing prefix or mismatching keys (named in the message).
     """
-    from evo_toolkit.utils.errors import CheckpointError
-
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {p}")
-    ckpt = torch.load(p, map_location="cpu", weights_only=True)
-    sd = ckpt.get("state_dict", ckpt) if isinstance(ckpt, dict) else None
-    if not isinstance(sd, dict):
-        raise CheckpointError(f"{p}: not a state dict or Lightning checkpoint")
-    wanted = {k: v for k, v in sd.items() if k.startswith(("flow_net.", "pose_head."))}
-    missing, unexpected = _strict_load(model, wanted)
-    if missing or unexpected:
-        raise CheckpointError(f"{p}: missing keys {missing[:8]}..., unexpected keys {unexpected[:8]}")
+    load_submodule_weights(model.flow_net, path, "flow_net.")
+    load_submodule_weights(model.pose_head, path, "pose_head.")
     return model
-
-
-def _strict_load(module: nn.Module, sd: dict[str, torch.Tensor]) -> tuple[list[str], list[str]]:
-    own = module.state_dict()
-    missing = sorted(set(own) - set(sd))
-    unexpected = sorted(set(sd) - set(own))
-    if not missing and not unexpected:
-        module.load_state_dict(sd, strict=True)
-    return missing, unexpected
