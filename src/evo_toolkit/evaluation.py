@@ -11,7 +11,9 @@ receives each entry), ``dataset`` (``class_path``/``init_args``) and the list of
 checkpoint's flow network) with the protocol's pixel mask and crop: AEE and the 1/3/5 px accuracies
 (Tables 3.2/3.3 of the thesis), DSEC's 1/2/3 px outliers and AE, MVSEC's outlier rule. ``kind:
 odometry`` runs TartanEVO (``checkpoint: null`` = the shipped small checkpoint) and reports ATE
-(Sim(3)), the thesis' MPE, the normalised APE and RPE per trajectory (Tables 3.4-3.8). Everything goes
+(Sim(3)), the thesis' MPE, the normalised APE and RPE per trajectory (Tables 3.4-3.8). ``kind:
+frames`` runs the frame-based TartanVO baseline (:class:`~evo_toolkit.odometry.FrameTartanVO`: RAFT on
+frames + the same pose head; dataset with ``include_images: true``) under the same protocol. Everything goes
 under ``output_dir``: ``results.md``, ``results.csv``, ``results.json``, the resolved recipe
 (``recipe.yaml``), and per-sequence trajectories and plots for odometry.
 """
@@ -47,6 +49,9 @@ __all__ = [
     "write_tables",
 ]
 
+
+#: Method kinds of an evaluation recipe.
+METHOD_KINDS = ("flow", "odometry", "frames")
 
 # ----------------------------------------------------------------------------------------- recipes
 def apply_overrides(recipe: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
@@ -100,8 +105,8 @@ def load_recipe(path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[
     if not isinstance(methods, list) or not methods:
         raise ValueError(f"{p}: field 'methods' must be a non-empty list")
     for i, m in enumerate(methods):
-        if not isinstance(m, dict) or m.get("kind") not in ("flow", "odometry") or "name" not in m:
-            raise ValueError(f"{p}: methods[{i}] needs a name and kind 'flow' or 'odometry', got {m!r}")
+        if not isinstance(m, dict) or m.get("kind") not in METHOD_KINDS or "name" not in m:
+            raise ValueError(f"{p}: methods[{i}] needs a name and a kind in {METHOD_KINDS}, got {m!r}")
     return recipe
 
 
