@@ -35,10 +35,10 @@ $(STAMP): pyproject.toml
 install: $(STAMP)  ## create/reuse .venv: torch==$(TORCH_VERSION) first, then the package (editable, dev extras)
 
 test: $(STAMP)  ## run the test suite (slow tests excluded)
-	$(VENV)/bin/pytest -m "not slow and not gpu" -n 2 -q $(ARGS)
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(VENV)/bin/pytest -m "not slow and not gpu" -n 2 -q $(ARGS)
 
 test-all: $(STAMP)  ## run every test, slow ones included
-	$(VENV)/bin/pytest -n 2 -q $(ARGS)
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(VENV)/bin/pytest -n 2 -q $(ARGS)
 
 test-gpu: $(STAMP)  ## the CUDA subset (on a machine with a GPU)
 	$(VENV)/bin/pytest --device=cuda -m "not slow" -q $(ARGS)
