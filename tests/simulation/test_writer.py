@@ -103,7 +103,10 @@ class TestSimulateDataset:
     def test_specs(self):
         specs = make_sequence_specs(4, seed=1, duration_s=0.5, height=24, width=32)
         assert [s.speed for s in specs] == ["slow", "fast", "aggressive", "slow"]
-        assert specs[3].lighting == "dim" and len({s.seed for s in specs}) == 4
+        assert [s.lighting for s in specs] == ["bright", "dim", "low_light", "flicker"]
+        assert len({s.seed for s in specs}) == 4
+        combos = {(s.speed, s.lighting) for s in make_sequence_specs(15)}
+        assert len(combos) == 15
         with pytest.raises(ValueError):
             make_sequence_specs(0)
 

@@ -361,8 +361,9 @@ def make_sequence_specs(
 ) -> list[SequenceSpec]:
     """Specs for a varied dataset: speed and lighting presets cycled, one seed per sequence.
 
-    Sequence ``k`` gets ``speeds[k % len(speeds)]``, ``lightings[(k // len(speeds)) % len(lightings)]``
-    and seed ``seed * 100_003 + k`` (so datasets made with different seeds do not share scenes).
+    Sequence ``k`` gets ``speeds[k % len(speeds)]``, ``lightings[k % len(lightings)]`` (with the
+    default 3 speeds and 5 lightings, the first 15 sequences cover every combination once) and seed
+    ``seed * 100_003 + k`` (so datasets made with different seeds do not share scenes).
     """
     if num_sequences < 1:
         raise ValueError(f"num_sequences must be >= 1, got {num_sequences}")
@@ -371,7 +372,7 @@ def make_sequence_specs(
     specs = []
     for k in range(num_sequences):
         speed = speeds[k % len(speeds)]
-        lighting = lightings[(k // len(speeds)) % len(lightings)]
+        lighting = lightings[k % len(lightings)]
         specs.append(
             SequenceSpec(
                 name=f"{prefix}_{k:03d}_{speed}_{lighting}",
