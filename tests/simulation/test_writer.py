@@ -47,7 +47,7 @@ class TestWriteSequence:
         meta = read_meta(seq)
         assert meta["complete"] and meta["spec"] == SPEC.to_dict() and meta["settings"] == SETTINGS.to_dict()
         assert 0.15 <= meta["simulator"]["cp"] <= 1.0 and 0.15 <= meta["simulator"]["cn"] <= 1.0
-        assert not (seq / ".partial").exists()
+        assert not (root / ".tiny.partial").exists() and not (seq / "_sim").exists()
         ev = read_events(seq / "events_lcam_front" / "events.h5")
         assert len(ev) == meta["num_events"] > 0
         assert (ev.height, ev.width) == (24, 32)
@@ -72,8 +72,8 @@ class TestWriteSequence:
         original = sequence_mod.SequenceRenderer.render_images
         calls = {"n": 0}
 
-        def crash_after_two(self, ts):
-            calls["n"] += 1
+        def crash_after_two(self, ts):  # the third event segment dies (frame captures pass through)
+            calls["n"] += len(ts) == SETTINGS.frames_per_segment
             if calls["n"] > 2:
                 raise KeyboardInterrupt("simulated kill")
             return original(self, ts)
@@ -82,8 +82,10 @@ class TestWriteSequence:
         with pytest.raises(KeyboardInterrupt):
             write_sequence(SPEC, tmp_path, SETTINGS, progress=False)
         seq = tmp_path / "tiny"
-        assert not (seq / "meta.json").exists() and (seq / ".partial" / "state.pt").is_file()
-        assert not (seq / "events_lcam_front" / "events.h5").exists()
+        partial = tmp_path / ".tiny.partial"
+        assert not seq.exists(), "an unfinished sequence must not appear under its real name"
+        assert (partial / "_sim" / "state.pt").is_file()
+        assert not (partial / "events_lcam_front" / "events.h5").exists()
         monkeypatch.setattr(sequence_mod.SequenceRenderer, "render_images", original)
         write_sequence(SPEC, tmp_path, SETTINGS, progress=False)
         resumed = read_events(seq / "events_lcam_front" / "events.h5")

@@ -3,7 +3,10 @@
 One sequence becomes one folder (the layout ``data/datasets/tartanair.py`` reads)::
 
     <root>/<sequence>/
-      image_lcam_front/000000_lcam_front.png         8-bit frames at the ground-truth rate
+      image_lcam_front/000000_lcam_front.png         8-bit frame-camera images at the ground-truth rate
+                                                     (exposure blur, shot/read noise, clipping: what a
+                                                     frame camera would see; events come from the ideal
+                                                     renders)
       depth_lcam_front/000000_lcam_front_depth.png   float32 z-depth (m), TartanAir-v2 4-channel PNG
       flow_lcam_front/000000_000001_flow.png         forward flow i -> i+1 (TartanAir-v2 16-bit encoding)
       pose_lcam_front.txt                            camera-in-world poses, NED, ``x y z qx qy qz qw``
@@ -11,13 +14,14 @@ One sequence becomes one folder (the layout ``data/datasets/tartanair.py`` reads
       events_lcam_front/events.h5                    DSEC-layout events (``evo_toolkit.events.h5``)
       meta.json                                      spec, intrinsics, simulator settings, counts
 
-Resumability: every ground-truth file is written atomically, so a file that exists is complete and is
-skipped on a rerun. Events are simulated in segments of ``frames_per_segment`` rendered frames; after
-each segment the events go to ``.partial/events_#####.h5`` and the simulator state (reference levels,
-refractory clocks, RNG) to ``.partial/state.pt``, both atomically. A killed run restarts from the
-last finished segment and produces exactly the events an uninterrupted run would. The final
-``events.h5`` is assembled from the segments and ``meta.json`` (``"complete": true``) is written last,
-so its presence marks a finished sequence.
+Resumability: a sequence is written under a temporary name, ``<root>/.<sequence>.partial/``, and renamed
+to ``<root>/<sequence>/`` only when complete, so a folder under the real name is always finished (and a
+rerun skips it). Inside the temporary folder every ground-truth file is written atomically, so a file
+that exists is complete and is skipped on a rerun. Events are simulated in segments of
+``frames_per_segment`` rendered frames; after each segment the events go to
+``_sim/events_#####.h5`` and the simulator state (reference levels, refractory clocks, RNG) to
+``_sim/state.pt``, both atomically. A killed run restarts from the last finished segment and
+produces exactly the events an uninterrupted run would: killing it loses nothing done.
 
 Scaling: :func:`simulate_dataset` runs :class:`SimulationTask` through ``lightning.Trainer.predict``
 over a :class:`SequenceSpecDataset`; Lightning's distributed sampler shards the sequences over
@@ -191,8 +195,7 @@ def _write_ground_truth(renderer: SequenceRenderer, seq_dir: Path, progress: boo
         gt = renderer.ground_truth(i)
         poses.append(torch.as_tensor(gt["T_world_cam"], dtype=torch.float64))
         if not img_p.is_file():
-            img = torch.as_tensor(gt["image"]).clamp(0, 1).mul(255).round().to(torch.uint8)
-            tfmt.write_image(img_p, img.cpu().numpy())
+            tfmt.write_image(img_p, torch.as_tensor(renderer.frame(i)).to(torch.uint8).cpu().numpy())
         if not depth_p.is_file():
             tfmt.write_depth_png(depth_p, torch.as_tensor(gt["depth"]).float().cpu().numpy())
         if need_flow:
@@ -221,7 +224,7 @@ def _simulate_events(
     progress: bool,
 ) -> tuple[Path, int]:
     """Simulate the events of a sequence segment by segment (resumable) and assemble ``events.h5``."""
-    partial = seq_dir / ".partial"
+    partial = seq_dir / "_sim"
     partial.mkdir(parents=True, exist_ok=True)
     state_path = partial / "state.pt"
     ts = torch.as_tensor(renderer.render_timestamps_us, dtype=torch.int64)
@@ -298,20 +301,28 @@ def write_sequence(
     """
     settings = settings or SimulatorSettings()
     device = torch.device(device) if device is not None else torch.device("cpu")
-    seq_dir = Path(root) / spec.name
-    meta_path = seq_dir / "meta.json"
-    if meta_path.is_file():
-        meta = read_meta(seq_dir)
+    final_dir = Path(root) / spec.name
+    if (final_dir / "meta.json").is_file():
+        meta = read_meta(final_dir)
         same = meta.get("spec") == spec.to_dict() and meta.get("settings") == settings.to_dict()
         if same and meta.get("complete"):
-            return {**meta, "path": str(seq_dir), "skipped": True}
+            return {**meta, "path": str(final_dir), "skipped": True}
         if not overwrite:
             raise EvoToolkitError(
-                f"{seq_dir} holds a finished sequence made with another spec or settings; "
+                f"{final_dir} holds a finished sequence made with another spec or settings; "
                 "pass overwrite=True (CLI: --overwrite) to replace it"
             )
-        shutil.rmtree(seq_dir)
-    seq_dir.mkdir(parents=True, exist_ok=True)
+    elif final_dir.exists() and not overwrite:
+        raise EvoToolkitError(f"{final_dir} exists but is not a finished simulated sequence (no meta.json)")
+    seq_dir = Path(root) / f".{spec.name}.partial"
+    spec_file = seq_dir / "_sim" / "job.json"
+    if spec_file.is_file() and json.loads(spec_file.read_text()) != {
+        "spec": spec.to_dict(),
+        "settings": settings.to_dict(),
+    }:
+        shutil.rmtree(seq_dir)  # an unfinished run of another spec: start again
+    spec_file.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_json(spec_file, {"spec": spec.to_dict(), "settings": settings.to_dict()})
     renderer = SequenceRenderer(spec)
     cp, cn = settings.thresholds(spec.seed)
     _write_ground_truth(renderer, seq_dir, progress)
@@ -338,11 +349,15 @@ def write_sequence(
         "duration_s": duration_s,
         "events_per_pixel_per_s": count / max(duration_s, 1e-9) / (spec.height * spec.width),
         "events_file": str(events_path.relative_to(seq_dir)),
+        "images": "frame camera (exposure blur, shot/read noise, 8-bit); events from ideal renders",
     }
-    tfmt.write_meta(meta_path, meta)
-    meta = tfmt.read_meta(meta_path)
-    shutil.rmtree(seq_dir / ".partial", ignore_errors=True)
-    return {**meta, "path": str(seq_dir), "skipped": False}
+    tfmt.write_meta(seq_dir / "meta.json", meta)
+    meta = read_meta(seq_dir)
+    shutil.rmtree(seq_dir / "_sim")
+    if final_dir.exists():  # overwrite=True of a different finished sequence
+        shutil.rmtree(final_dir)
+    os.replace(seq_dir, final_dir)
+    return {**meta, "path": str(final_dir), "skipped": False}
 
 
 # --------------------------------------------------------------------------------- dataset specs
