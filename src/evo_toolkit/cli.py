@@ -127,14 +127,24 @@ def _cmd_simulate(ns: argparse.Namespace) -> int:
 
 
 def _cmd_stats(ns: argparse.Namespace) -> int:
-    from evo_toolkit.simulation.stats import dataset_stats
+    from evo_toolkit.simulation.stats import dataset_stats, plot_distributions
 
-    out = Path(ns.output) if ns.output else Path(ns.root) / "stats"
-    stats = dataset_stats(ns.root, camera=ns.camera, output=out)
-    print(f"{'sequence':40s} {'events':>12s} {'ev/px/s':>9s} {'flow mean px':>13s}")
-    for s in stats:
-        print(f"{s.name:40s} {s.num_events:12,d} {s.events_per_pixel_per_s:9.2f} {s.flow_mean_px:13.2f}")
-    print(f"written: {out / 'stats.json'} and plots stats_*.png")
+    roots = [Path(r) for r in ns.root]
+    labels = ns.labels or [r.name or str(r) for r in roots]
+    if len(labels) != len(roots):
+        raise ValueError(f"--labels: {len(labels)} labels for {len(roots)} datasets")
+    out = Path(ns.output) if ns.output else roots[0] / "stats"
+    per_dataset = {}
+    for root, label in zip(roots, labels, strict=True):
+        sub = out if len(roots) == 1 else out / label
+        per_dataset[label] = dataset_stats(root, camera=ns.camera, output=sub, progress=True)
+        print(f"== {label} ({root})")
+        print(f"{'sequence':40s} {'events':>12s} {'ev/px/s':>9s} {'flow mean px':>13s}")
+        for s in per_dataset[label]:
+            print(f"{s.name:40s} {s.num_events:12,d} {s.events_per_pixel_per_s:9.2f} {s.flow_mean_px:13.2f}")
+    if len(roots) > 1:
+        plot_distributions(per_dataset, out / "stats_distributions.png")
+    print(f"written: {out} (stats.json, stats_distributions.png = thesis Figs. 3.2/3.3, per-sequence plots)")
     return 0
 
 
@@ -447,7 +457,13 @@ def _add_stats(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "stats", help="dataset statistics: events/px/s, event rate, flow magnitude (JSON + plots)"
     )
-    p.add_argument("root", help="dataset root (searched for events_<camera>/events.h5)")
+    p.add_argument(
+        "root",
+        nargs="+",
+        help="dataset root(s) (searched for events_<camera>/events.h5); "
+        "several roots are overlaid in one distribution plot",
+    )
+    p.add_argument("--labels", nargs="+", default=None, help="one label per root (default: folder names)")
     p.add_argument("--output", default=None, help="where stats.json and plots go (default ROOT/stats)")
     p.add_argument("--camera", default="lcam_front")
     p.set_defaults(func=_cmd_stats)

@@ -85,8 +85,28 @@ class TestDatasetStats:
         doc = json.loads((tmp_path / "out" / "stats.json").read_text())
         assert doc["dataset"]["num_events"] == 10
         assert doc["dataset"]["flow_mean_px"] == pytest.approx(3.0, abs=1e-3)
-        for name in ("stats_a.png", "stats_b.png", "stats_dataset.png"):
+        assert sum(doc["dataset"]["rate_hist"]) == 2 * H * W  # every pixel of both sequences
+        for name in ("stats_a.png", "stats_b.png", "stats_dataset.png", "stats_distributions.png"):
             assert (tmp_path / "out" / name).stat().st_size > 1000
+
+    def test_overlay_of_datasets(self, tmp_path):
+        from evo_toolkit.simulation.stats import plot_distributions
+
+        a = dataset_stats(_make_sequence(tmp_path / "d1", "a").parent, progress=False)
+        b = dataset_stats(_make_sequence(tmp_path / "d2", "b", flow_value=(0.0, 1.0)).parent, progress=False)
+        path = plot_distributions({"first": a, "second": b}, tmp_path / "overlay.png")
+        assert path.stat().st_size > 1000
+        with pytest.raises(ValueError):
+            plot_distributions({}, tmp_path / "none.png")
+
+    def test_rate_hist(self, tmp_path):
+        st = sequence_stats(_make_sequence(tmp_path))
+        h = st.rate_hist
+        assert h.sum() == H * W and h[0] == H * W - 2  # 46 silent pixels, rates 6 and 4 ev/px/s
+        from evo_toolkit.simulation.stats import RATE_BIN_EDGES
+
+        for rate in (6.0, 4.0):
+            assert h[np.searchsorted(RATE_BIN_EDGES, rate, side="right") - 1] >= 1
 
     def test_empty_root(self, tmp_path):
         with pytest.raises(FileNotFoundError, match="no sequence"):

@@ -22,7 +22,20 @@ from evo_toolkit.formats import tartanair as tfmt
 from evo_toolkit.utils.errors import DataFormatError
 from evo_toolkit.viz.trajectory import save_figure
 
-__all__ = ["SequenceStats", "dataset_stats", "plot_dataset_stats", "plot_sequence_stats", "sequence_stats"]
+__all__ = [
+    "FLOW_BIN_EDGES_PX",
+    "RATE_BIN_EDGES",
+    "SequenceStats",
+    "dataset_stats",
+    "plot_dataset_stats",
+    "plot_distributions",
+    "plot_sequence_stats",
+    "sequence_stats",
+]
+
+#: Events-per-pixel-per-second histogram bin edges (log-spaced, 0.01 to 10^4 ev/px/s; a first bin [0, 0.01)
+#: holds silent pixels, the last is open).
+RATE_BIN_EDGES = np.concatenate([[0.0], np.logspace(-2, 4, 61), [np.inf]])
 
 #: Flow-magnitude histogram bin edges in px (per ground-truth interval); the last bin is open.
 FLOW_BIN_EDGES_PX = np.concatenate([np.arange(0.0, 20.0, 0.5), np.arange(20.0, 100.0, 2.0), [100.0, np.inf]])
@@ -56,6 +69,12 @@ class SequenceStats:
     flow_sum: float = 0.0
     flow_count: int = 0
     flow_max: float = 0.0
+
+    @property
+    def rate_hist(self) -> np.ndarray:
+        """``(len(RATE_BIN_EDGES) - 1,)`` int64 pixel counts per events/px/s bin (thesis Fig. 3.2)."""
+        rate_map = self.events_per_pixel / max(self.duration_s, 1e-12)
+        return np.histogram(rate_map, bins=RATE_BIN_EDGES)[0]
 
     @property
     def events_per_pixel_per_s(self) -> float:
@@ -188,7 +207,6 @@ def dataset_stats(
         out = Path(output)
         out.mkdir(parents=True, exist_ok=True)
         total_events = sum(s.num_events for s in all_stats)
-        total_px_s = sum(s.duration_s * s.height * s.width for s in all_stats)
         flow_count = sum(s.flow_count for s in all_stats)
         doc = {
             "root": str(root),
@@ -197,12 +215,14 @@ def dataset_stats(
             "dataset": {
                 "num_sequences": len(all_stats),
                 "num_events": total_events,
-                "events_per_pixel_per_s": total_events / total_px_s if total_px_s else float("nan"),
+                "events_per_pixel_per_s": _mean_rate(all_stats),
                 "flow_mean_px": sum(s.flow_sum for s in all_stats) / flow_count
                 if flow_count
                 else float("nan"),
                 "flow_bin_edges_px": [float(e) for e in FLOW_BIN_EDGES_PX[:-1]] + ["inf"],
                 "flow_hist": [int(v) for v in sum(s.flow_hist for s in all_stats)],
+                "rate_bin_edges_ev_px_s": [float(e) for e in RATE_BIN_EDGES[:-1]] + ["inf"],
+                "rate_hist": [int(v) for v in sum(s.rate_hist for s in all_stats)],
             },
         }
         tmp = out / ".stats.json.tmp"
@@ -211,6 +231,7 @@ def dataset_stats(
         for s in all_stats:
             plot_sequence_stats(s, out / f"stats_{s.name}.png")
         plot_dataset_stats(all_stats, out / "stats_dataset.png")
+        plot_distributions({root.name or str(root): all_stats}, out / "stats_distributions.png")
     return all_stats
 
 
@@ -259,3 +280,51 @@ def plot_dataset_stats(all_stats: list[SequenceStats], path: str | os.PathLike) 
     _flow_hist_axes(ax1, sum(s.flow_hist for s in all_stats))
     ax1.set_title("flow magnitude, all sequences")
     return save_figure(fig, path, dpi=110)
+
+
+def plot_distributions(datasets: dict[str, list[SequenceStats]], path: str | os.PathLike) -> Path:
+    """The thesis' Figures 3.2 and 3.3 for one or several datasets, overlaid.
+
+    Left: distribution of events per pixel per second over all pixels of all sequences (log bins;
+    silent pixels are the leftmost bar's share). Right: distribution of ground-truth flow magnitude over
+    all valid pixels. Each dataset is normalised to fractions, so datasets of different sizes compare.
+
+    Args:
+        datasets: label -> the :class:`SequenceStats` of its sequences.
+        path: PNG destination.
+    """
+    from matplotlib.figure import Figure
+
+    if not datasets:
+        raise ValueError("plot_distributions: no dataset given")
+    fig = Figure(figsize=(12, 4), layout="constrained")
+    ax0, ax1 = fig.subplots(1, 2)
+    centers = np.sqrt(RATE_BIN_EDGES[1:-2] * RATE_BIN_EDGES[2:-1])  # log-centres of the closed bins
+    flow_edges = FLOW_BIN_EDGES_PX.copy()
+    flow_edges[-1] = flow_edges[-2] + 2.0
+    for label, stats in datasets.items():
+        rate = sum(s.rate_hist for s in stats)
+        ax0.step(
+            np.concatenate([[RATE_BIN_EDGES[1] / 2], centers]),
+            rate[:-1] / max(rate.sum(), 1),
+            where="mid",
+            label=f"{label} (mean {_mean_rate(stats):.2f} ev/px/s)",
+        )
+        flow = sum(s.flow_hist for s in stats)
+        ax1.step(flow_edges[:-1], flow / max(flow.sum(), 1), where="post", label=label)
+    ax0.set_xscale("log")
+    ax0.set_xlabel("events / pixel / s")
+    ax0.set_ylabel("fraction of pixels")
+    ax0.set_title("events per pixel per second (Fig. 3.2)")
+    ax0.legend(fontsize=8)
+    ax1.set_yscale("log")
+    ax1.set_xlabel("flow magnitude [px per GT interval] (last bin: >= 100)")
+    ax1.set_ylabel("fraction of valid pixels")
+    ax1.set_title("optical-flow magnitude (Fig. 3.3)")
+    ax1.legend(fontsize=8)
+    return save_figure(fig, path, dpi=110)
+
+
+def _mean_rate(stats: list[SequenceStats]) -> float:
+    px_s = sum(s.duration_s * s.height * s.width for s in stats)
+    return sum(s.num_events for s in stats) / px_s if px_s else float("nan")
