@@ -4,7 +4,7 @@ data:
   class_path: evo_toolkit.data.SimulatedDataModule
   init_args:
     root: outputs/data/sim_small
-    train_sequences: 3
+    train_sequences: 8
     val_sequences: 1
     test_sequences: 1
     duration_s: 1.0
