@@ -182,7 +182,7 @@ def _write_ground_truth(renderer: SequenceRenderer, seq_dir: Path, progress: boo
     """Write images, depth, flow (skipping files that exist), poses and timestamps."""
     n = len(renderer.gt_timestamps_us)
     poses = []
-    for i in tqdm(range(n), desc=f"{seq_dir.name}: ground truth", disable=not progress, leave=False):
+    for i in tqdm(range(n), desc=f"{renderer.spec.name}: ground truth", disable=not progress, leave=False):
         img_p = seq_dir / f"image_{CAMERA}" / tfmt.image_name(i, CAMERA)
         depth_p = seq_dir / f"depth_{CAMERA}" / tfmt.depth_name(i, CAMERA)
         flow_p = seq_dir / f"flow_{CAMERA}" / tfmt.flow_name(i, i + 1)
@@ -242,7 +242,7 @@ def _simulate_events(
     bar = tqdm(
         total=len(ts),
         initial=next_frame,
-        desc=f"{seq_dir.name}: events",
+        desc=f"{renderer.spec.name}: events",
         unit="frame",
         disable=not progress,
         leave=False,
