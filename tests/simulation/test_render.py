@@ -27,6 +27,8 @@ class TestRender:
         assert out["image"].min() >= 0 and out["image"].max() <= 1
         out3 = render(s, CAM, _center_pose(s), supersample=3, antialias=False, chunk_rays=2500)
         assert out3["image"].shape == (24, 32)
+        out3 = render(s, CAM, _center_pose(s), supersample=3, chunk_rays=2500, reference=True)
+        assert out3["image"].shape == (24, 32)
 
     def test_cardinality(self) -> None:
         s = Scene.random(2, "corridor")

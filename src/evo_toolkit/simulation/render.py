@@ -10,15 +10,32 @@ pose tensor lives (CPU or CUDA). Shading is diffuse only, without shadows or int
 state). The image is "linear-ish" scene intensity (no camera response curve); the event simulator
 takes its log. Textures are anti-aliased by their pixel footprint (``z / fx`` over the cosine of the
 incidence angle).
+
+Two implementations give the same geometry:
+
+* the **fast path** (default): ray directions cached per camera; one shared camera centre, so each
+  box's ray-frame origin is computed once; boxes and spheres are culled to the screen rectangle of
+  their projected bounding corners (only those rays are tested); uv, normals and the stripes/checkers
+  patterns are vectorised over all primitives; noise textures are read from a mip-mapped
+  :class:`~evo_toolkit.simulation.textures.TextureAtlas` baked once per scene and camera
+  (``bake_textures=False`` evaluates them per ray instead). Depth, primitive ids and points equal the
+  reference up to float rounding; the baked images match the per-ray ones within the tolerance that
+  ``tests/simulation/test_render.py`` checks (mean abs < 0.01, p99 < 0.05).
+* the **reference path** (``reference=True``): the first, straightforward implementation
+  (:func:`shade`, :meth:`Scene.intersect` on flat ray chunks, textures per primitive and ray), kept
+  for benchmarks and tests.
 """
 
 from __future__ import annotations
+
+import math
+from collections import OrderedDict
 
 import torch
 
 from evo_toolkit.geometry.pinhole import PinholeCamera
 from evo_toolkit.simulation.lighting import LightingState, apply_sensor_noise
-from evo_toolkit.simulation.scene import Scene
+from evo_toolkit.simulation.scene import _EPS, Scene
 from evo_toolkit.utils.checks import check_shape
 
 __all__ = ["render", "shade"]
@@ -92,6 +109,8 @@ def render(
     supersample: int = 1,
     antialias: bool = True,
     chunk_rays: int = 1 << 17,
+    bake_textures: bool = False,
+    reference: bool = False,
 ) -> dict[str, torch.Tensor]:
     """Render intensity, z-depth and world points of one view.
 
@@ -104,6 +123,11 @@ def render(
             anti-aliasing); depth and points come from the centre ray.
         antialias: filter textures by their pixel footprint.
         chunk_rays: rays per chunk (memory bound: about 1 kB per ray with 20 primitives).
+        bake_textures: fast path only: read noise textures from the scene's baked atlas
+            (:meth:`Scene.texture_atlas`, built at the first call for this camera and cached on the
+            scene: one-off cost of about 1 µs per texel, 0.5-5 M texels, worth it for sequences, not
+            for one view); ``False`` evaluates them per ray, as the reference does.
+        reference: use the reference implementation (module docstring) instead of the fast path.
 
     Returns:
         dict with ``image`` ``(H, W)`` float32 in [0, 1], ``depth`` ``(H, W)`` float32 z-depth in
@@ -120,6 +144,10 @@ def render(
     if chunk_rays < 1:
         raise ValueError(f"render: chunk_rays must be positive, got {chunk_rays}")
     lighting = lighting if lighting is not None else LightingState(0)
+    if not reference:
+        return _render_fast(
+            scene, camera, T_world_cam, lighting, supersample, antialias, chunk_rays, bake_textures
+        )
     device = T_world_cam.device
     R = T_world_cam[:3, :3].to(torch.float32)
     c = T_world_cam[:3, 3].to(torch.float32)
@@ -154,3 +182,302 @@ def render(
     depth_f = torch.where(torch.isfinite(depth), depth, torch.zeros_like(depth))
     points = c + depth_f[..., None] * d_centre
     return {"image": image, "depth": depth, "points": points, "primitive": primitive}
+
+
+# ---------------------------------------------------------------------------------------------------
+# fast path
+# ---------------------------------------------------------------------------------------------------
+_RAYS: OrderedDict[tuple[object, ...], torch.Tensor] = OrderedDict()
+
+
+def _camera_rays(camera: PinholeCamera, k: int, device: torch.device) -> torch.Tensor:
+    """``(k*k, H, W, 3)`` camera-frame ray directions (z = 1), sample-major; cached (read-only)."""
+    key = (camera.height, camera.width, camera.fx, camera.fy, camera.cx, camera.cy, k, str(device))
+    if key in _RAYS:
+        _RAYS.move_to_end(key)
+        return _RAYS[key]
+    h, w = camera.height, camera.width
+    offs = (torch.arange(k, device=device, dtype=torch.float32) - (k - 1) / 2) / k
+    oy, ox = torch.meshgrid(offs, offs, indexing="ij")
+    ys = torch.arange(h, device=device, dtype=torch.float32)
+    xs = torch.arange(w, device=device, dtype=torch.float32)
+    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+    px = (gx.reshape(1, -1) + ox.reshape(-1, 1)).reshape(-1)
+    py = (gy.reshape(1, -1) + oy.reshape(-1, 1)).reshape(-1)
+    dirs = torch.stack(((px - camera.cx) / camera.fx, (py - camera.cy) / camera.fy, torch.ones_like(px)), -1)
+    dirs = dirs.reshape(k * k, h, w, 3)
+    _RAYS[key] = dirs
+    while len(_RAYS) > 8:
+        _RAYS.popitem(last=False)
+    return dirs
+
+
+def _footprint_per_m(camera: PinholeCamera) -> float:
+    """Smallest pixel footprint per metre of distance: ``cos(widest ray angle) / fx``."""
+    x = max(abs(-0.5 - camera.cx), abs(camera.width - 0.5 - camera.cx)) / camera.fx
+    y = max(abs(-0.5 - camera.cy), abs(camera.height - 0.5 - camera.cy)) / camera.fy
+    return 1.0 / math.sqrt(1.0 + x * x + y * y) / camera.fx
+
+
+def _screen_rects(
+    scene: Scene, R: torch.Tensor, c: torch.Tensor, camera: PinholeCamera  # noqa: N803
+) -> list[tuple[int, int, int, int] | None]:
+    """Pixel rectangle ``(y0, y1, x0, x1)`` (end-exclusive) that may see each box/sphere, ``None`` if none.
+
+    Conservative: the projection of a convex object in front of the camera lies in the convex hull of
+    its projected corners; a margin of one pixel covers sub-pixel samples and rounding. Objects with a
+    corner near or behind the camera plane get the whole image (unless entirely behind it).
+    """
+    key = "corners64"
+    if key not in scene._device_cache:
+        scene._device_cache[key] = scene.primitive_corners()
+    corners = scene._device_cache[key]
+    if corners.shape[0] == 0:
+        return []
+    pc = (corners - c.to(torch.float64).cpu()) @ R.to(torch.float64).cpu()  # R^T (p - c)
+    z = pc[..., 2]
+    behind = (z <= _EPS).all(-1).tolist()
+    near = (z <= 1e-3).any(-1).tolist()
+    zs = z.clamp_min(1e-3)
+    u = camera.fx * pc[..., 0] / zs + camera.cx
+    v = camera.fy * pc[..., 1] / zs + camera.cy
+    bounds = torch.stack((v.amin(-1), v.amax(-1), u.amin(-1), u.amax(-1)), -1).clamp(-1e6, 1e6).tolist()
+    h, w = camera.height, camera.width
+    out: list[tuple[int, int, int, int] | None] = []
+    for i, (vmin, vmax, umin, umax) in enumerate(bounds):
+        if behind[i]:
+            out.append(None)
+            continue
+        if near[i]:
+            out.append((0, h, 0, w))
+            continue
+        y0, y1 = max(0, math.floor(vmin) - 1), min(h, math.ceil(vmax) + 2)
+        x0, x1 = max(0, math.floor(umin) - 1), min(w, math.ceil(umax) + 2)
+        out.append((y0, y1, x0, x1) if (y0 < y1 and x0 < x1) else None)
+    return out
+
+
+def _fast_tensors(scene: Scene, o: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Per-frame box-frame origins (``R_b^T (o - c_b)``) and slab numerators, on ``o``'s device."""
+    tt = scene._tensors(o.device)
+    out = dict(tt)
+    if scene.num_boxes:
+        ol = torch.einsum("bji,bj->bi", tt["box_r"], o[None, :] - tt["box_c"])
+        out["box_ol"] = ol
+        out["box_n1"] = -tt["box_h"] - ol
+        out["box_n2"] = tt["box_h"] - ol
+    if scene.num_spheres:
+        oc = o[None, :] - tt["sph_c"]
+        out["sph_oc"] = oc
+        out["sph_cc"] = (oc * oc).sum(-1) - tt["sph_r"] ** 2
+    return out
+
+
+def _cast_band(
+    scene: Scene,
+    tf: dict[str, torch.Tensor],
+    o: torch.Tensor,
+    d: torch.Tensor,
+    rects: list[tuple[int, int, int, int] | None],
+    row0: int,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Nearest hit ``t`` and primitive id of the rays ``d`` ``(S, hb, W, 3)`` (rows ``row0 ...``)."""
+    s_, hb, w, _ = d.shape
+    d_safe = torch.where(d.abs() < 1e-12, torch.full_like(d, 1e-12), d)
+    t_lo = (tf["room_min"] - o) / d_safe
+    t_hi = (tf["room_max"] - o) / d_safe
+    t_planes = torch.stack((t_lo, t_hi), dim=-1).reshape(s_, hb, w, 6)
+    t_planes = torch.where(t_planes > _EPS, t_planes, torch.full_like(t_planes, math.inf))
+    t_best, prim = t_planes.min(dim=-1)
+    a_all: torch.Tensor | None = None
+    nb = scene.num_boxes
+    for i, rect in enumerate(rects):
+        if rect is None:
+            continue
+        y0, y1 = max(rect[0] - row0, 0), min(rect[1] - row0, hb)
+        if y0 >= y1:
+            continue
+        x0, x1 = rect[2], rect[3]
+        ds = d[:, y0:y1, x0:x1]
+        if i < nb:
+            dl = ds @ tf["box_r"][i]  # R^T d
+            dl = torch.where(dl.abs() < 1e-12, torch.full_like(dl, 1e-12), dl)
+            t1 = tf["box_n1"][i] / dl
+            t2 = tf["box_n2"][i] / dl
+            tmin = torch.minimum(t1, t2).amax(-1)
+            tmax = torch.maximum(t1, t2).amin(-1)
+            hit = (tmin <= tmax) & (tmin > _EPS)
+        else:
+            j = i - nb
+            if a_all is None:
+                a_all = (d * d).sum(-1)
+            a = a_all[:, y0:y1, x0:x1]
+            b = ds @ tf["sph_oc"][j]
+            disc = b * b - a * tf["sph_cc"][j]
+            tmin = (-b - disc.clamp_min(0).sqrt()) / a
+            hit = (disc >= 0) & (tmin > _EPS)
+        t_cand = torch.where(hit, tmin, torch.full_like(tmin, math.inf))
+        t_sub = t_best[:, y0:y1, x0:x1]
+        better = t_cand < t_sub
+        t_sub.copy_(torch.where(better, t_cand, t_sub))
+        prim[:, y0:y1, x0:x1].masked_fill_(better, 6 + i)
+    return t_best.reshape(-1), prim.reshape(-1)
+
+
+def _surface(
+    scene: Scene,
+    tf: dict[str, torch.Tensor],
+    o: torch.Tensor,
+    d: torch.Tensor,
+    t: torch.Tensor,
+    prim: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Hit points, uv, normals (facing the origin), chart ids and finite t of flat rays ``d`` ``(N, 3)``."""
+    n = d.shape[0]
+    hit_any = torch.isfinite(t)
+    prim = torch.where(hit_any, prim, torch.full_like(prim, -1))
+    t_fin = torch.where(hit_any, t, torch.zeros_like(t))
+    p = o + t_fin[:, None] * d
+    # planes (the default; boxes and spheres overwrite their rays)
+    axis_p = prim.clamp(0, 5) // 2
+    u_idx = torch.tensor([2, 0, 0], device=d.device)[axis_p]
+    v_idx = torch.tensor([1, 2, 1], device=d.device)[axis_p]
+    uv = torch.stack((p.gather(1, u_idx[:, None])[:, 0], p.gather(1, v_idx[:, None])[:, 0]), -1)
+    sign = torch.where(prim % 2 == 0, 1.0, -1.0)
+    normal = torch.nn.functional.one_hot(axis_p, 3).to(torch.float32) * sign[:, None]
+    chart = prim.clamp_min(0)
+    nb, ns = scene.num_boxes, scene.num_spheres
+    if nb:
+        idx = ((prim >= 6) & (prim < 6 + nb)).nonzero().squeeze(1)
+        if idx.numel():
+            bi = prim[idx] - 6
+            rb = tf["box_r"][bi]
+            dl = torch.einsum("mji,mj->mi", rb, d[idx])
+            dl = torch.where(dl.abs() < 1e-12, torch.full_like(dl, 1e-12), dl)
+            t1 = tf["box_n1"][bi] / dl
+            t2 = tf["box_n2"][bi] / dl
+            _, ax = torch.minimum(t1, t2).max(dim=-1)
+            lp = tf["box_ol"][bi] + t_fin[idx][:, None] * dl
+            a1, a2 = (ax + 1) % 3, (ax + 2) % 3
+            face_sign = torch.sign(lp.gather(1, ax[:, None])[:, 0])
+            uv_box = torch.stack((lp.gather(1, a1[:, None])[:, 0], lp.gather(1, a2[:, None])[:, 0]), -1)
+            uv_box = uv_box + (ax.to(torch.float32) * 2.0 + face_sign)[:, None] * 3.1
+            n_local = torch.nn.functional.one_hot(ax, 3).to(torch.float32) * face_sign[:, None]
+            uv[idx] = uv_box
+            normal[idx] = torch.einsum("mij,mj->mi", rb, n_local)
+            chart[idx] = 6 + 6 * bi + 2 * ax + (face_sign > 0).to(torch.int64)
+    if ns:
+        idx = (prim >= 6 + nb).nonzero().squeeze(1)
+        if idx.numel():
+            si = prim[idx] - 6 - nb
+            rad = tf["sph_r"][si]
+            nv = (p[idx] - tf["sph_c"][si]) / rad[:, None]
+            az = torch.atan2(nv[:, 0], nv[:, 2])
+            el = torch.asin(nv[:, 1].clamp(-1.0, 1.0))
+            uv[idx] = torch.stack((az * rad, el * rad), -1)
+            normal[idx] = nv
+            chart[idx] = 6 + 6 * nb + si
+    flip = (normal * d).sum(-1) > 0
+    normal = torch.where(flip[:, None], -normal, normal)
+    del n
+    return p, uv, normal, chart, t_fin
+
+
+def _albedo(
+    scene: Scene,
+    prim: torch.Tensor,
+    chart: torch.Tensor,
+    uv: torch.Tensor,
+    footprint: torch.Tensor | None,
+    atlas: object | None,
+) -> torch.Tensor:
+    """Albedo of every ray: vectorised patterns + atlas noise, per-ray evaluation where needed."""
+    from evo_toolkit.simulation.textures import TextureAtlas, pattern_albedo
+
+    n = prim.shape[0]
+    hit = prim >= 0
+    pid = prim.clamp_min(0)
+    if isinstance(atlas, TextureAtlas):
+        table, known = scene.texture_table(prim.device)
+        noise = atlas.sample(chart, uv, footprint)
+        albedo = pattern_albedo(table[pid], uv, footprint, noise)
+        albedo = torch.where(hit, albedo, torch.zeros_like(albedo))
+        per_ray = [i for i, k in enumerate(known.tolist()) if not k]
+    else:
+        albedo = torch.zeros(n, device=uv.device, dtype=torch.float32)
+        per_ray = list(range(scene.num_primitives))
+    if per_ray:
+        order = torch.argsort(prim)
+        counts = torch.bincount(prim + 1, minlength=scene.num_primitives + 1).tolist()
+        starts = [sum(counts[: i + 1]) for i in range(scene.num_primitives)]
+        for pid_ in per_ray:
+            cnt = counts[pid_ + 1]
+            if cnt == 0:
+                continue
+            idx = order[starts[pid_] : starts[pid_] + cnt]
+            fp = footprint[idx] if footprint is not None else None
+            albedo[idx] = scene.textures[pid_](uv[idx], fp).to(torch.float32)
+    return albedo
+
+
+def _render_fast(
+    scene: Scene,
+    camera: PinholeCamera,
+    T_world_cam: torch.Tensor,  # noqa: N803
+    lighting: LightingState,
+    supersample: int,
+    antialias: bool,
+    chunk_rays: int,
+    bake_textures: bool,
+) -> dict[str, torch.Tensor]:
+    device = T_world_cam.device
+    R = T_world_cam[:3, :3].to(torch.float32)
+    c = T_world_cam[:3, 3].to(torch.float32)
+    h, w = camera.height, camera.width
+    k = supersample
+    kk = k * k
+    dirs_cam = _camera_rays(camera, k, device)
+    dirs = (dirs_cam.reshape(-1, 3) @ R.T).reshape(kk, h, w, 3)
+    rects = _screen_rects(scene, T_world_cam[:3, :3], T_world_cam[:3, 3], camera)
+    tf = _fast_tensors(scene, c)
+    atlas = None
+    if bake_textures:
+        atlas = scene.texture_atlas(_footprint_per_m(camera) if antialias else 0.0, device)
+    light = scene.light_position.to(device=device, dtype=torch.float32)
+    rad = torch.empty(kk, h, w, device=device, dtype=torch.float32)
+    tz = torch.empty(kk, h, w, device=device, dtype=torch.float32)
+    prim_out = torch.empty(kk, h, w, device=device, dtype=torch.int64)
+    rows = max(1, chunk_rays // (kk * w))
+    for r0 in range(0, h, rows):
+        r1 = min(h, r0 + rows)
+        d_img = dirs[:, r0:r1]
+        t, prim = _cast_band(scene, tf, c, d_img, rects, r0)
+        d = d_img.reshape(-1, 3)
+        p, uv, normal, chart, t_fin = _surface(scene, tf, c, d, t, prim)
+        prim = torch.where(torch.isfinite(t), prim, torch.full_like(prim, -1))
+        dn = d / d.norm(dim=-1, keepdim=True)
+        cos_inc = (-(dn * normal).sum(-1)).abs().clamp_min(0.2)
+        footprint = t_fin / camera.fx / cos_inc if antialias else None
+        albedo = _albedo(scene, prim, chart, uv, footprint, atlas)
+        to_light = light[None, :] - p
+        dist = to_light.norm(dim=-1).clamp_min(1e-6)
+        ndotl = ((normal * to_light).sum(-1) / dist).clamp_min(0.0)
+        falloff = 1.0 / (1.0 + (dist / lighting.light_falloff_m) ** 2)
+        radiance = albedo * (lighting.ambient + lighting.diffuse * ndotl * falloff)
+        if scene.window is not None and lighting.window_radiance > 0:
+            wall, u0, u1, v0, v1 = scene.window
+            uu, vv = uv[:, 0], uv[:, 1]
+            in_win = (prim == wall) & (uu >= u0) & (uu <= u1) & (vv >= v0) & (vv <= v1)
+            radiance = radiance + lighting.window_radiance * in_win.to(radiance.dtype)
+        shape = (kk, r1 - r0, w)
+        rad[:, r0:r1] = radiance.reshape(shape)
+        tz[:, r0:r1] = torch.where(torch.isfinite(t), t, torch.full_like(t, math.inf)).reshape(shape)
+        prim_out[:, r0:r1] = prim.reshape(shape)
+    centre = kk // 2
+    image = rad.mean(0) if kk > 1 else rad[0]
+    image = (lighting.gain * image + lighting.offset).clamp(0.0, 1.0)
+    image = apply_sensor_noise(image, lighting)
+    depth = tz[centre]
+    depth_f = torch.where(torch.isfinite(depth), depth, torch.zeros_like(depth))
+    points = c + depth_f[..., None] * dirs[centre]
+    return {"image": image, "depth": depth, "points": points, "primitive": prim_out[centre]}

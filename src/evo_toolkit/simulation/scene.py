@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import torch
 
 from evo_toolkit.geometry.se3 import so3_exp
-from evo_toolkit.simulation.textures import Texture, random_texture
+from evo_toolkit.simulation.textures import Texture, TextureAtlas, random_texture, texture_parts
 from evo_toolkit.utils.checks import check_shape
 from evo_toolkit.utils.seeding import make_generator
 
@@ -88,7 +88,7 @@ class Scene:
     window: tuple[int, float, float, float, float] | None = None
     kind: str = "custom"
     seed: int | None = None
-    _device_cache: dict[str, dict[str, torch.Tensor]] = field(default_factory=dict, repr=False, compare=False)
+    _device_cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_shape(self.room_min, "3", "room_min")
@@ -263,6 +263,131 @@ class Scene:
                 "sph_c": self.sphere_centers.to(device),
                 "sph_r": self.sphere_radii.to(device),
             }
+        return self._device_cache[key]
+
+    @property
+    def num_charts(self) -> int:
+        """Texture charts: one per room plane, six per box (one per face), one per sphere."""
+        return 6 + 6 * self.num_boxes + self.num_spheres
+
+    def chart_rects(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Surface-coordinate rectangles of the texture charts (what :class:`TextureAtlas` bakes).
+
+        Chart order: planes ``0..5`` (chart id = plane id), then box ``b`` face ``f`` at
+        ``6 + 6 b + f`` with ``f = 2 * axis + (sign > 0)`` (the face whose box-frame normal is
+        ``sign * e_axis``), then sphere ``s`` at ``6 + 6 B + s``. The rectangles bound the ``uv`` that
+        :meth:`intersect` returns on each chart.
+
+        Returns:
+            ``rects`` ``(C, 4)`` float64 ``[u0, v0, u1, v1]`` (metres) and ``primitive`` ``(C,)`` int64.
+        """
+        lo, hi = self.room_min.double(), self.room_max.double()
+        rects: list[list[float]] = []
+        prims: list[int] = []
+        for plane in range(6):
+            ui, vi = _plane_axes(plane)
+            rects.append([float(lo[ui]), float(lo[vi]), float(hi[ui]), float(hi[vi])])
+            prims.append(plane)
+        for b in range(self.num_boxes):
+            h = self.box_half_sizes[b].double().tolist()
+            for f in range(6):
+                ax, sign = f // 2, (1.0 if f % 2 else -1.0)
+                a1, a2 = (ax + 1) % 3, (ax + 2) % 3
+                off = (ax * 2.0 + sign) * 3.1
+                rects.append([off - h[a1], off - h[a2], off + h[a1], off + h[a2]])
+                prims.append(6 + b)
+        for i in range(self.num_spheres):
+            r = float(self.sphere_radii[i])
+            rects.append([-math.pi * r, -math.pi / 2 * r, math.pi * r, math.pi / 2 * r])
+            prims.append(6 + self.num_boxes + i)
+        return torch.tensor(rects, dtype=torch.float64).reshape(-1, 4), torch.tensor(prims, dtype=torch.int64)
+
+    def primitive_view_distance(self) -> torch.Tensor:
+        """Lower bound of the distance (m) from any point of the free space to each primitive, ``(P,)``.
+
+        Planes: the gap between the free-space box and the plane; boxes and spheres: the distance from
+        the free-space box to their bounding sphere (0 where they overlap). The texture atlas uses it
+        to choose how fine a chart must be baked for a camera inside the free space.
+        """
+        fmin, fmax = self.free_min.double(), self.free_max.double()
+        lo, hi = self.room_min.double(), self.room_max.double()
+        gaps = torch.stack((fmin - lo, hi - fmax), -1).reshape(6)  # x-, x+, y-, y+, z-, z+
+        out = [gaps.clamp_min(0.0)]
+
+        def to_free_box(c: torch.Tensor) -> torch.Tensor:
+            return torch.maximum(torch.maximum(fmin - c, c - fmax), torch.zeros_like(c)).norm(dim=-1)
+
+        if self.num_boxes:
+            cb = self.box_centers.double()
+            out.append((to_free_box(cb) - self.box_half_sizes.double().norm(dim=-1)).clamp_min(0.0))
+        if self.num_spheres:
+            cs = self.sphere_centers.double()
+            out.append((to_free_box(cs) - self.sphere_radii.double()).clamp_min(0.0))
+        return torch.cat(out)
+
+    def primitive_corners(self) -> torch.Tensor:
+        """``(B + S, 8, 3)`` float64 world corners of each box and of each sphere's bounding cube."""
+        pm = (-1.0, 1.0)
+        signs = torch.tensor([[sx, sy, sz] for sx in pm for sy in pm for sz in pm], dtype=torch.float64)
+        local = signs[None] * self.box_half_sizes.double()[:, None]
+        boxes = torch.einsum("bij,bkj->bki", self.box_rotations.double(), local)
+        boxes = boxes + self.box_centers.double()[:, None]
+        radii = self.sphere_radii.double()[:, None, None]
+        spheres = self.sphere_centers.double()[:, None] + signs[None] * radii
+        return torch.cat((boxes, spheres))
+
+    def texture_atlas(
+        self, footprint_per_m: float, device: torch.device | str | None = None, oversample: float = 1.0
+    ) -> TextureAtlas:
+        """The baked noise textures of every chart (cached per device and footprint scale).
+
+        Args:
+            footprint_per_m: smallest pixel footprint per metre of distance the camera produces
+                (``cos(widest ray angle) / fx``; 0 bakes every chart at full detail).
+            device: where the atlas lives.
+            oversample: texels per footprint (see :class:`TextureAtlas`).
+
+        Returns:
+            The atlas; chart ids as in :meth:`chart_rects`.
+        """
+        dev = torch.device(device) if device is not None else torch.device("cpu")
+        key = f"atlas:{dev}:{footprint_per_m:.9g}:{oversample:.6g}"
+        if key not in self._device_cache:
+            noises, rects, min_fp = self._atlas_inputs(footprint_per_m)
+            self._device_cache[key] = TextureAtlas(noises, rects, min_fp, device=dev, oversample=oversample)
+        return self._device_cache[key]
+
+    def texture_atlas_texels(self, footprint_per_m: float, oversample: float = 1.0) -> int:
+        """Size (texels) of :meth:`texture_atlas` for these arguments, without baking it."""
+        return TextureAtlas.estimate_texels(*self._atlas_inputs(footprint_per_m), oversample=oversample)
+
+    def _atlas_inputs(self, footprint_per_m: float) -> tuple[list[Any], torch.Tensor, torch.Tensor]:
+        rects, prims = self.chart_rects()
+        noises = []
+        for pid in prims.tolist():
+            parts = texture_parts(self.textures[pid])
+            noises.append(parts[0] if parts is not None else None)
+        return noises, rects, self.primitive_view_distance()[prims] * float(footprint_per_m)
+
+    def texture_table(self, device: torch.device | str | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-primitive texture rows for the fast renderer.
+
+        Returns:
+            ``(P, 7)`` float32 pattern rows of :func:`texture_parts` and a ``(P,)`` bool mask of the
+            primitives whose texture is a built-in kind (the others are evaluated per ray).
+        """
+        dev = torch.device(device) if device is not None else torch.device("cpu")
+        key = f"texture_table:{dev}"
+        if key not in self._device_cache:
+            rows, known = [], []
+            for tex in self.textures:
+                parts = texture_parts(tex)
+                known.append(parts is not None)
+                rows.append(parts[1] if parts is not None else (0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0))
+            self._device_cache[key] = (
+                torch.tensor(rows, dtype=torch.float32, device=dev).reshape(-1, 7),
+                torch.tensor(known, dtype=torch.bool, device=dev),
+            )
         return self._device_cache[key]
 
     def distance_to_objects(self, points: torch.Tensor) -> torch.Tensor:

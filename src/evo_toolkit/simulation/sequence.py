@@ -18,7 +18,7 @@ import hashlib
 import math
 from collections import OrderedDict
 from dataclasses import KW_ONLY, asdict, dataclass, fields
-from typing import Any
+from typing import Any, Literal
 
 import torch
 
@@ -27,7 +27,7 @@ from evo_toolkit.geometry.pinhole import PinholeCamera
 from evo_toolkit.geometry.se3 import relative_pose
 from evo_toolkit.simulation.frame_camera import FrameCamera
 from evo_toolkit.simulation.lighting import LIGHTING_PRESETS, Lighting, LightingPreset
-from evo_toolkit.simulation.render import render
+from evo_toolkit.simulation.render import _footprint_per_m, render
 from evo_toolkit.simulation.scene import Scene, SceneKind
 from evo_toolkit.simulation.trajectories import (
     SPEED_PRESETS,
@@ -159,12 +159,20 @@ class SequenceRenderer:
         frame_camera: the frame-camera model of :meth:`frame`; ``None`` = ``FrameCamera(seed=...)``
             with a 5 ms exposure.
         cache_size: number of renders kept (consecutive ``ground_truth`` calls reuse frame ``i + 1``).
+        textures: ``"baked"``: noise textures from the scene's mip-mapped atlas (baked once, at the first
+            render; :class:`~evo_toolkit.simulation.textures.TextureAtlas`); ``"analytic"``: evaluated
+            per ray; ``"auto"``: baked when the atlas has fewer texels than the sequence has rays
+            (``len(render_timestamps_us) * H * W * supersample**2``), i.e. when baking pays for itself,
+            else analytic. The two agree within the tolerance of ``tests/simulation/test_render.py``
+            (mean abs < 0.01, p99 < 0.05 on [0, 1] images); geometry (depth, flow, poses) is the same.
+        reference: render with the reference implementation (:func:`render` ``reference=True``).
 
     Attributes:
         camera: the :class:`PinholeCamera` (``from_fov``, TartanAir principal point ``(W/2, H/2)``).
         scene: the :class:`Scene`.
         trajectory: the :class:`SinusoidTrajectory`.
         lighting: the :class:`Lighting`.
+        bake_textures: whether renders read the baked atlas (the resolved ``textures`` option).
         render_timestamps_us: ``(M,)`` int64.
         gt_timestamps_us: ``(N,)`` int64.
     """
@@ -176,7 +184,11 @@ class SequenceRenderer:
         supersample: int = 1,
         frame_camera: FrameCamera | None = None,
         cache_size: int = 4,
+        textures: Literal["auto", "baked", "analytic"] = "auto",
+        reference: bool = False,
     ) -> None:
+        if textures not in ("auto", "baked", "analytic"):
+            raise ValueError(f"SequenceRenderer: textures must be auto|baked|analytic, got {textures!r}")
         self.spec = spec
         self.device = torch.device(device) if device is not None else torch.device("cpu")
         self.supersample = supersample
@@ -195,6 +207,13 @@ class SequenceRenderer:
         self.gt_timestamps_us = self._timestamps(spec.gt_rate_hz, duration_us)
         self._cache: OrderedDict[int, dict[str, torch.Tensor]] = OrderedDict()
         self._cache_size = max(0, int(cache_size))
+        self.reference = bool(reference)
+        if textures == "auto":
+            rays = len(self.render_timestamps_us) * spec.height * spec.width * supersample**2
+            texels = self.scene.texture_atlas_texels(_footprint_per_m(self.camera))
+            self.bake_textures = texels <= rays
+        else:
+            self.bake_textures = textures == "baked"
 
     @staticmethod
     def _timestamps(rate_hz: float, duration_us: int) -> torch.Tensor:
@@ -216,7 +235,15 @@ class SequenceRenderer:
             self._cache.move_to_end(t_us)
             return self._cache[t_us]
         T = self.pose(t_us).to(self.device)
-        out = render(self.scene, self.camera, T, self.lighting.at(t_us), supersample=self.supersample)
+        out = render(
+            self.scene,
+            self.camera,
+            T,
+            self.lighting.at(t_us),
+            supersample=self.supersample,
+            bake_textures=self.bake_textures,
+            reference=self.reference,
+        )
         if self._cache_size:
             self._cache[t_us] = out
             while len(self._cache) > self._cache_size:

@@ -135,30 +135,40 @@ def _check_uv(uv: torch.Tensor, footprint: torch.Tensor | None) -> None:
 
 def _fbm(
     uv: torch.Tensor,
-    footprint: torch.Tensor | None,
+    footprint: torch.Tensor | float | None,
     seed: int,
     scale_m: float,
     octaves: int,
     persistence: float,
     lacunarity: float,
 ) -> torch.Tensor:
-    """Fractal sum of gradient-noise octaves, normalised to std ~ 1; AA by fading small octaves."""
+    """Fractal sum of gradient-noise octaves, normalised to std ~ 1; AA by fading small octaves.
+
+    ``footprint`` is per point ``(N,)``, or one float for all points (texture baking): then octaves
+    whose weight is zero are skipped (``total + 0`` is exact, so nothing changes but the time).
+    """
     total = torch.zeros(uv.shape[0], dtype=uv.dtype, device=uv.device)
     norm = 0.0
     amp = 1.0
     wavelength = scale_m
     for k in range(octaves):
-        c, sn = math.cos(0.7 * k), math.sin(0.7 * k)
-        q = uv / wavelength
-        q = torch.stack(
-            (c * q[:, 0] - sn * q[:, 1] + 17.3 * k, sn * q[:, 0] + c * q[:, 1] + 31.7 * k), dim=-1
-        )
-        n = gradient_noise(q, seed)
-        if footprint is not None:
-            # full weight for wavelength >= 4 footprints, zero below 2 footprints
-            w = ((wavelength / footprint.clamp_min(1e-9) - 2.0) / 2.0).clamp(0.0, 1.0)
-            n = n * w
-        total = total + amp * n
+        # full weight for wavelength >= 4 footprints, zero below 2 footprints
+        w_scalar = 1.0
+        if isinstance(footprint, float):
+            w_scalar = min(max((wavelength / max(footprint, 1e-9) - 2.0) / 2.0, 0.0), 1.0)
+        if w_scalar > 0.0:
+            c, sn = math.cos(0.7 * k), math.sin(0.7 * k)
+            q = uv / wavelength
+            q = torch.stack(
+                (c * q[:, 0] - sn * q[:, 1] + 17.3 * k, sn * q[:, 0] + c * q[:, 1] + 31.7 * k), dim=-1
+            )
+            n = gradient_noise(q, seed)
+            if isinstance(footprint, torch.Tensor):
+                w = ((wavelength / footprint.clamp_min(1e-9) - 2.0) / 2.0).clamp(0.0, 1.0)
+                n = n * w
+            elif w_scalar < 1.0:
+                n = n * w_scalar
+            total = total + amp * n
         norm += amp * amp
         amp *= persistence
         wavelength /= lacunarity
@@ -203,9 +213,16 @@ class GradientNoise:
     def __call__(self, uv: torch.Tensor, footprint: torch.Tensor | None = None) -> torch.Tensor:
         """Evaluate the albedo at ``uv`` ``(N, 2)`` metres -> ``(N,)``."""
         _check_uv(uv, footprint)
+        return self._albedo(uv, footprint)
+
+    def _albedo(self, uv: torch.Tensor, footprint: torch.Tensor | float | None) -> torch.Tensor:
         n = _fbm(uv, footprint, self.seed, self.scale_m, self.octaves, self.persistence, self.lacunarity)
         a = 0.5 + n / 5.0
         return (self.low + (self.high - self.low) * a).clamp(0.0, 1.0)
+
+    def wavelength_range(self) -> tuple[float, float]:
+        """``(finest, coarsest)`` octave wavelength, metres."""
+        return self.scale_m / self.lacunarity ** (self.octaves - 1), self.scale_m
 
     def to_dict(self) -> dict[str, object]:
         """JSON-friendly description."""
@@ -237,11 +254,18 @@ class Blobs:
     def __call__(self, uv: torch.Tensor, footprint: torch.Tensor | None = None) -> torch.Tensor:
         """Evaluate the albedo at ``uv`` ``(N, 2)`` metres -> ``(N,)``."""
         _check_uv(uv, footprint)
+        return self._albedo(uv, footprint)
+
+    def _albedo(self, uv: torch.Tensor, footprint: torch.Tensor | float | None) -> torch.Tensor:
         n = _fbm(uv, footprint, self.seed, self.scale_m, 4, 0.5, 2.0)
         s = ((n - self.threshold) / self.softness * 0.5 + 0.5).clamp(0.0, 1.0)
         s = s * s * (3.0 - 2.0 * s)
         fine = _fbm(uv, footprint, self.seed + 1, self.scale_m / 8.0, 2, 0.5, 2.0)
         return (self.low + (self.high - self.low) * s + self.detail * fine / 2.5).clamp(0.0, 1.0)
+
+    def wavelength_range(self) -> tuple[float, float]:
+        """``(finest, coarsest)`` octave wavelength, metres (the detail noise goes to ``scale_m / 16``)."""
+        return self.scale_m / 16.0, self.scale_m
 
     def to_dict(self) -> dict[str, object]:
         """JSON-friendly description."""
@@ -392,3 +416,280 @@ def random_texture(seed: int, kind: TextureKind | None = None) -> Texture:
     else:
         base = Checkers(period_m=u(0.15, 0.8), low=lo, high=hi)
     return Modulated(base, GradientNoise(sub, scale_m=u(0.3, 1.5), low=0.0, high=1.0), amount=u(0.3, 0.7))
+
+
+# ---------------------------------------------------------------------------------------------------
+# Fast path: textures as (pattern, baked noise) pairs
+# ---------------------------------------------------------------------------------------------------
+BakedNoise = GradientNoise | Blobs
+
+#: pattern kinds of :func:`texture_parts`
+PATTERN_NONE, PATTERN_STRIPES, PATTERN_CHECKERS = 0, 1, 2
+
+
+def texture_parts(tex: Texture) -> tuple[BakedNoise | None, tuple[float, ...]] | None:
+    """Split a texture into its noise part (baked into an atlas) and its analytic pattern part.
+
+    Every built-in texture is ``albedo = clamp(P * (1 - m + m * N), 0, 1)`` with ``N`` a noise albedo
+    (:class:`GradientNoise` or :class:`Blobs`, expensive: baked) and ``P`` a stripes/checkers pattern
+    (cheap: evaluated per ray). Noise textures are ``P = 1, m = 1``, patterns ``m = 0``, and
+    :class:`Modulated` is ``P = base, N = noise, m = amount``; each gives its own albedo exactly.
+
+    Args:
+        tex: the texture.
+
+    Returns:
+        ``(noise or None, (kind, cos, sin, period_m, low, high, amount))`` with ``kind`` one of
+        ``PATTERN_NONE | PATTERN_STRIPES | PATTERN_CHECKERS``, or ``None`` for a texture type this
+        module does not know (the renderer then evaluates it per ray).
+    """
+    if isinstance(tex, (GradientNoise, Blobs)):
+        return tex, (float(PATTERN_NONE), 1.0, 0.0, 1.0, 1.0, 1.0, 1.0)
+    if isinstance(tex, Stripes):
+        c, s = math.cos(tex.angle_rad), math.sin(tex.angle_rad)
+        return None, (float(PATTERN_STRIPES), c, s, tex.period_m, tex.low, tex.high, 0.0)
+    if isinstance(tex, Checkers):
+        return None, (float(PATTERN_CHECKERS), 1.0, 0.0, tex.period_m, tex.low, tex.high, 0.0)
+    if isinstance(tex, Modulated) and isinstance(tex.noise, (GradientNoise, Blobs)):
+        base = texture_parts(tex.base)
+        if base is None or base[0] is not None:
+            return None
+        return tex.noise, (*base[1][:6], float(tex.amount))
+    return None
+
+
+def pattern_albedo(
+    params: torch.Tensor, uv: torch.Tensor, footprint: torch.Tensor | None, noise: torch.Tensor
+) -> torch.Tensor:
+    """Vectorised ``clamp(P * (1 - m + m * N), 0, 1)`` for rays on different primitives.
+
+    Args:
+        params: ``(N, 7)`` per-ray rows of :func:`texture_parts` (kind, cos, sin, period, low, high, m).
+        uv: ``(N, 2)`` surface coordinates, metres.
+        footprint: ``(N,)`` pixel footprint, metres (``None`` = point sampling).
+        noise: ``(N,)`` noise albedo ``N`` (ignored where ``m = 0``).
+
+    Returns:
+        ``(N,)`` albedo in [0, 1], equal to the textures' own ``__call__`` up to float rounding.
+    """
+    kind, c, s, period, low, high, amount = params.unbind(-1)
+    u, v = uv[:, 0], uv[:, 1]
+    is_stripes = kind == PATTERN_STRIPES
+    x1 = torch.where(is_stripes, u * c + v * s, u) / period
+    w = None if footprint is None else footprint / period
+    a = _box_square_wave(x1, w)
+    b = _box_square_wave(v / period, w)
+    xor = a * (1.0 - b) + b * (1.0 - a)
+    val = torch.where(kind == PATTERN_CHECKERS, xor, a)
+    pattern = low + (high - low) * val
+    return (pattern * (1.0 - amount + amount * noise)).clamp(0.0, 1.0)
+
+
+class TextureAtlas:
+    """Noise textures baked once into one mip-mapped atlas image, sampled with one ``grid_sample``.
+
+    Each *chart* is a rectangle ``[u0, u1] x [v0, v1]`` of a texture's surface coordinates (a room
+    plane, a box face, a sphere's (azimuth, elevation) rectangle). Chart ``c`` has levels
+    ``l = 0 .. L_c - 1`` of texel size ``s_l = phi_l / oversample`` with ``phi_l = phi_0 * 2**l``; level
+    ``l`` holds the texture's own anti-aliased albedo for footprint ``phi_l`` (octaves faded exactly as
+    per ray) at its texel centres, plus a one-texel margin. A lookup with footprint ``f`` reads level
+    ``log2(f / phi_0)`` (clamped; bilinear within a level, linear between the two nearest levels:
+    trilinear mip-mapping, with the texture's own octave fading as the pre-filter instead of a box
+    filter).
+
+    ``phi_0 = max(min_footprint, finest_wavelength / 4)``: below a quarter of the finest octave every
+    octave has full weight, so level 0 is then the unfiltered texture; ``min_footprint`` is the
+    smallest footprint the caller expects on the chart (the renderer derives it from the camera and
+    the scene's free space). The last level is the first with ``phi >= coarsest_wavelength / 2``,
+    where all octaves have faded and the texture is constant.
+
+    Differences from per-ray evaluation (measured in ``tests/simulation/test_render.py``): bilinear
+    interpolation between texels (4 texels per finest wavelength at ``oversample=1``), linear
+    interpolation of the octave weights between levels, and footprints below ``phi_0`` read level 0.
+
+    Args:
+        noises: one noise texture per chart (``None``: a constant-zero chart, for pattern-only textures).
+        rects: ``(C, 4)`` ``[u0, v0, u1, v1]`` per chart, metres.
+        min_footprint: ``(C,)`` smallest expected footprint per chart, metres (0 = full detail).
+        device: where the atlas lives.
+        oversample: texels per footprint (1 = texel size equals the level's footprint).
+        max_texels: budget; if the atlas would be larger, every ``phi_0`` grows by the same factor
+            (coarser textures) until it fits.
+        chunk: texels evaluated per batch while baking (memory bound).
+
+    Raises:
+        ValueError: if the arguments disagree in length or a budget/oversample is not positive.
+    """
+
+    def __init__(
+        self,
+        noises: list[BakedNoise | None],
+        rects: torch.Tensor,
+        min_footprint: torch.Tensor,
+        device: torch.device | str | None = None,
+        oversample: float = 1.0,
+        max_texels: int = 1 << 24,
+        chunk: int = 1 << 20,
+    ) -> None:
+        check_shape(rects, "C 4", "rects")
+        check_shape(min_footprint, "C", "min_footprint")
+        if not (len(noises) == rects.shape[0] == min_footprint.shape[0]):
+            raise ValueError(
+                f"TextureAtlas: {len(noises)} noises, {rects.shape[0]} rects, "
+                f"{min_footprint.shape[0]} footprints"
+            )
+        if not oversample > 0 or max_texels < 16:
+            raise ValueError("TextureAtlas: oversample must be positive and max_texels at least 16")
+        self.device = torch.device(device) if device is not None else torch.device("cpu")
+        self.oversample = float(oversample)
+        rect_list = rects.to(torch.float64).tolist()
+        fp_list = min_footprint.to(torch.float64).clamp_min(0.0).tolist()
+        growth = 1.0
+        while True:
+            layout = self._layout(noises, rect_list, fp_list, growth, self.oversample)
+            total = sum(nu * nv for chart in layout for (_, nu, nv) in chart[1])
+            if total <= max_texels:
+                break
+            growth *= math.sqrt(total / max_texels) * 1.05
+        self.growth = growth
+        self.num_texels = total
+        self._pack_and_bake(noises, rect_list, layout, chunk)
+
+    @staticmethod
+    def estimate_texels(
+        noises: list[BakedNoise | None],
+        rects: torch.Tensor,
+        min_footprint: torch.Tensor,
+        oversample: float = 1.0,
+    ) -> int:
+        """Texels an atlas with these arguments would hold (before any budget), without baking it."""
+        layout = TextureAtlas._layout(
+            noises,
+            rects.to(torch.float64).tolist(),
+            min_footprint.to(torch.float64).clamp_min(0.0).tolist(),
+            1.0,
+            float(oversample),
+        )
+        return sum(nu * nv for chart in layout for (_, nu, nv) in chart[1])
+
+    @staticmethod
+    def _layout(
+        noises: list[BakedNoise | None],
+        rects: list[list[float]],
+        fps: list[float],
+        growth: float,
+        oversample: float,
+    ) -> list[tuple[float, list[tuple[float, int, int]]]]:
+        """Per chart: ``(phi_0, [(phi_l, nu, nv) per level])``."""
+        out = []
+        for tex, (u0, v0, u1, v1), fp in zip(noises, rects, fps):
+            if tex is None:
+                out.append((1.0, [(1.0, 3, 3)]))
+                continue
+            lam_min, lam_max = tex.wavelength_range()
+            phi0 = max(fp, lam_min / 4.0) * growth
+            levels = []
+            phi = phi0
+            for _ in range(24):
+                s = phi / oversample
+                nu = int(math.ceil((u1 - u0) / s)) + 3
+                nv = int(math.ceil((v1 - v0) / s)) + 3
+                levels.append((phi, nu, nv))
+                if phi >= lam_max / 2.0 or (nu <= 3 and nv <= 3):
+                    break
+                phi *= 2.0
+            out.append((phi0, levels))
+        return out
+
+    def _pack_and_bake(
+        self,
+        noises: list[BakedNoise | None],
+        rects: list[list[float]],
+        layout: list[tuple[float, list[tuple[float, int, int]]]],
+        chunk: int,
+    ) -> None:
+        # shelf packing: rectangles sorted by height, rows of at most `width` texels
+        items = [(c, lv, nu, nv) for c, (_, lvs) in enumerate(layout) for lv, (_, nu, nv) in enumerate(lvs)]
+        width = max(max(nu for (_, _, nu, _) in items), int(math.ceil(math.sqrt(self.num_texels * 1.15))))
+        order = sorted(range(len(items)), key=lambda i: (-items[i][3], -items[i][2]))
+        pos: dict[int, tuple[int, int]] = {}
+        x = y = shelf = 0
+        for i in order:
+            _, _, nu, nv = items[i]
+            if x + nu > width:
+                x, y, shelf = 0, y + shelf, 0
+            pos[i] = (x, y)
+            x += nu
+            shelf = max(shelf, nv)
+        height = max(y + shelf, 2)
+        width = max(width, 2)
+        atlas = torch.zeros(height, width, dtype=torch.float32)
+        # per (chart, level) row: [x0 + 1, y0 + 1, u0, v0, 1 / s, x0, y0, x0 + nu - 1, y0 + nv - 1]
+        meta = torch.zeros(len(items), 9, dtype=torch.float64)
+        base = torch.zeros(len(layout), dtype=torch.int64)
+        top = torch.zeros(len(layout), dtype=torch.int64)
+        lphi0 = torch.zeros(len(layout), dtype=torch.float64)
+        row = 0
+        for c, (phi0, lvs) in enumerate(layout):
+            base[c], top[c], lphi0[c] = row, len(lvs) - 1, math.log2(phi0)
+            row += len(lvs)
+        for i, (c, lv, nu, nv) in enumerate(items):
+            x0, y0 = pos[i]
+            u0, v0 = rects[c][0], rects[c][1]
+            phi = layout[c][1][lv][0]
+            s = phi / self.oversample
+            meta[int(base[c]) + lv] = torch.tensor(
+                [x0 + 1, y0 + 1, u0, v0, 1.0 / s, x0, y0, x0 + nu - 1, y0 + nv - 1], dtype=torch.float64
+            )
+            tex = noises[c]
+            if tex is None:
+                continue
+            us = u0 + (torch.arange(nu, dtype=torch.float64) - 1.0) * s
+            vs = v0 + (torch.arange(nv, dtype=torch.float64) - 1.0) * s
+            gv, gu = torch.meshgrid(vs, us, indexing="ij")
+            uv = torch.stack((gu.reshape(-1), gv.reshape(-1)), -1).to(device=self.device, dtype=torch.float32)
+            vals = torch.cat([tex._albedo(uv[k : k + chunk], float(phi)) for k in range(0, len(uv), chunk)])
+            atlas[y0 : y0 + nv, x0 : x0 + nu] = vals.reshape(nv, nu).cpu()
+        self.image = atlas.to(self.device)[None, None]
+        self._meta = meta.to(device=self.device, dtype=torch.float32)
+        self._base = base.to(self.device)
+        self._top = top.to(self.device)
+        self._top_f = top.to(device=self.device, dtype=torch.float32)
+        self._lphi0 = lphi0.to(device=self.device, dtype=torch.float32)
+        self._scale = torch.tensor([2.0 / (width - 1), 2.0 / (height - 1)], device=self.device)
+
+    def nbytes(self) -> int:
+        """Memory of the atlas image, bytes."""
+        return int(self.image.numel() * self.image.element_size())
+
+    def sample(self, chart: torch.Tensor, uv: torch.Tensor, footprint: torch.Tensor | None) -> torch.Tensor:
+        """Trilinear lookup.
+
+        Args:
+            chart: ``(N,)`` int64 chart ids.
+            uv: ``(N, 2)`` float32 surface coordinates of each chart, metres.
+            footprint: ``(N,)`` footprints, metres; ``None`` reads level 0.
+
+        Returns:
+            ``(N,)`` float32 noise albedo.
+        """
+        n = chart.shape[0]
+        base = self._base[chart]
+        if footprint is None:
+            lvl = torch.zeros(n, device=uv.device, dtype=torch.float32)
+        else:
+            lvl = (torch.log2(footprint) - self._lphi0[chart]).clamp_min(0.0)
+            lvl = torch.minimum(lvl, self._top_f[chart])
+        l0 = lvl.floor()
+        frac = lvl - l0
+        l0i = l0.to(torch.int64)
+        l1i = torch.minimum(l0i + 1, self._top[chart])
+        m = self._meta.index_select(0, torch.cat((base + l0i, base + l1i)))
+        uv2 = uv.repeat(2, 1)
+        x = torch.minimum(torch.maximum(m[:, 0] + (uv2[:, 0] - m[:, 2]) * m[:, 4], m[:, 5]), m[:, 7])
+        y = torch.minimum(torch.maximum(m[:, 1] + (uv2[:, 1] - m[:, 3]) * m[:, 4], m[:, 6]), m[:, 8])
+        grid = torch.stack((x, y), -1) * self._scale - 1.0
+        vals = torch.nn.functional.grid_sample(
+            self.image, grid.view(1, 2 * n, 1, 2), mode="bilinear", padding_mode="border", align_corners=True
+        ).view(2 * n)
+        return torch.lerp(vals[:n], vals[n:], frac)
