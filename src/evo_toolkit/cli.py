@@ -281,8 +281,9 @@ def run_demo(
 ) -> dict[str, dict[str, float]]:
     """The main job on built-in data: simulate a sequence, its statistics, TartanEVO odometry, metrics.
 
-    Writes under ``output``: ``data/<sequence>/`` (rendered frames, depth, flow, poses, events.h5),
-    ``stats/`` (stats.json + plots) and ``odometry/`` (TUM trajectories, metrics.json, trajectory plot).
+    Writes under ``output``: ``data/<sequence>/`` (frames, depth, flow, poses, events.h5),
+    ``stats/`` (stats.json + plots), ``previews/`` (voxel grids, frames and ground-truth flow of a few
+    samples) and ``odometry/`` (TUM trajectories, metrics.json, trajectory plot).
     A rerun reuses the simulated sequence.
     """
     from evo_toolkit.odometry import default_checkpoint
@@ -301,7 +302,7 @@ def run_demo(
         lighting="bright",
     )
     print(
-        f"[1/3] simulating {spec.name}: {height}x{width}, {duration_s} s, "
+        f"[1/4] simulating {spec.name}: {height}x{width}, {duration_s} s, "
         f"frames at {spec.render_rate_hz:g} Hz"
     )
     summary = write_sequence(spec, out / "data", SimulatorSettings(), progress=progress)
@@ -310,15 +311,24 @@ def run_demo(
         f"Cn={summary['simulator']['cn']:.3f}), {summary['num_frames']} ground-truth frames"
         + (" (reused)" if summary["skipped"] else "")
     )
-    print("[2/3] dataset statistics")
+    print("[2/4] dataset statistics")
     stats = dataset_stats(out / "data", output=out / "stats", progress=False)
     for st in stats:
         print(
             f"      {st.name}: {st.events_per_pixel_per_s:.2f} events/px/s, "
             f"mean flow {st.flow_mean_px:.2f} px"
         )
+    print("[3/4] voxel-grid previews")
+    from evo_toolkit.data.datasets.tartanair import TartanAirV2
+    from evo_toolkit.viz import plot_sample_preview
+
+    dataset = TartanAirV2(out / "data", include_images=True)
+    for i in sorted({0, len(dataset) // 2, len(dataset) - 1}):
+        sample = dataset[i]
+        plot_sample_preview(sample, out / "previews" / f"{sample['sequence']}_{sample['index']:04d}.png")
+    print(f"      {out / 'previews'} (frame, voxel grids of both windows, ground-truth flow)")
     ckpt = checkpoint or default_checkpoint()
-    print(f"[3/3] TartanEVO odometry with {ckpt}")
+    print(f"[4/4] TartanEVO odometry with {ckpt}")
     metrics = run_odometry_command(str(out / "data"), str(ckpt), str(out / "odometry"), progress=progress)
     print(f"demo outputs: {out}")
     return metrics
@@ -509,16 +519,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _user_error(e: BaseException) -> BaseException | None:
+    """The first missing-file or toolkit error in ``e``'s cause/context chain (``None``: none there)."""
+    seen: set[int] = set()
+    cur: BaseException | None = e
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, (FileNotFoundError, EvoToolkitError)):
+            return cur
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``evo-toolkit`` console script."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args and args[0] in LIGHTNING_COMMANDS:
         try:
             _lightning_cli(args if argv is not None else None)
-        except (FileNotFoundError, EvoToolkitError) as e:
+        except Exception as e:
             # a missing data folder or checkpoint, a checkpoint that does not match: a message, not a
-            # traceback (anything else keeps its traceback: it is a bug to report)
-            print(f"evo-toolkit {args[0]}: error: {e}", file=sys.stderr)
+            # traceback. jsonargparse wraps errors raised while it instantiates the model, so the
+            # cause chain is searched; anything else keeps its traceback (it is a bug to report).
+            cause = _user_error(e)
+            if cause is None:
+                raise
+            print(f"evo-toolkit {args[0]}: error: {cause}", file=sys.stderr)
             return 2
         return 0
     parser = build_parser()

@@ -88,3 +88,23 @@ class TestStatisticsPlots:
             assert len(fig.axes) == 2  # image + colour bar
         with pytest.raises(ShapeError):
             plot_events_per_pixel_rate(np.zeros((2, 2, 2)))
+
+
+class TestSamplePreview:
+    def test_panels_and_file(self, tmp_path):
+        from evo_toolkit.viz import plot_sample_preview
+
+        sample = {
+            "voxel_t0": torch.randn(15, 16, 20),
+            "voxel_t1": torch.randn(15, 16, 20),
+            "image_t1": torch.rand(1, 16, 20),
+            "flow": torch.randn(2, 16, 20),
+            "flow_valid": torch.rand(16, 20) > 0.3,
+            "sequence": "s",
+            "index": 3,
+        }
+        fig = plot_sample_preview(sample, tmp_path / "p.png")
+        assert len(fig.axes) == 4 and (tmp_path / "p.png").stat().st_size > 1000
+        assert len(plot_sample_preview({"voxel_t1": sample["voxel_t1"]}).axes) == 1
+        with pytest.raises(KeyError, match="voxel_t1"):
+            plot_sample_preview({"flow": sample["flow"]})
