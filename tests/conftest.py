@@ -9,10 +9,16 @@ import torch
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
-    parser.addoption("--device", default=os.environ.get("EVO_TEST_DEVICE", "cpu"),
-                     help="device for device-parametrised tests: cpu | cuda | all")
-    parser.addoption("--dtype", default=os.environ.get("EVO_TEST_DTYPE", "float32"),
-                     help="dtype for dtype-parametrised tests: float32 | float64 | all")
+    parser.addoption(
+        "--device",
+        default=os.environ.get("EVO_TEST_DEVICE", "cpu"),
+        help="device for device-parametrised tests: cpu | cuda | all",
+    )
+    parser.addoption(
+        "--dtype",
+        default=os.environ.get("EVO_TEST_DTYPE", "float32"),
+        help="dtype for dtype-parametrised tests: float32 | float64 | all",
+    )
 
 
 def _devices(config: pytest.Config) -> list[str]:

@@ -67,7 +67,9 @@ def assert_same(a: Events, b: Events) -> None:
 @pytest.mark.parametrize("t_offset", [0, BIG_OFFSET])
 def test_round_trip(tmp_path: Path, compression: str | None, t_offset: int) -> None:
     ev = random_events(t0=t_offset)
-    path = write_events(tmp_path / "events.h5", ev, t_offset_us=t_offset, compression=compression, chunk_events=1000)
+    path = write_events(
+        tmp_path / "events.h5", ev, t_offset_us=t_offset, compression=compression, chunk_events=1000
+    )
     assert_same(read_events(path), ev)
     with h5py.File(path, "r") as f:
         assert f["events/t"].dtype == np.uint32 and f["events/x"].dtype == np.uint16
@@ -139,8 +141,14 @@ def test_streaming_iterators(tmp_path: Path) -> None:
 
 def test_rectified_coordinates(tmp_path: Path) -> None:
     g = np.random.default_rng(0)
-    ev = Events.from_numpy(g.uniform(-1, 640, 300).astype(np.float32), g.uniform(0, 480, 300).astype(np.float32),
-                           np.sort(g.integers(0, 10_000, 300)), g.choice([-1, 1], 300), 480, 640)
+    ev = Events.from_numpy(
+        g.uniform(-1, 640, 300).astype(np.float32),
+        g.uniform(0, 480, 300).astype(np.float32),
+        np.sort(g.integers(0, 10_000, 300)),
+        g.choice([-1, 1], 300),
+        480,
+        640,
+    )
     back = read_events(write_events(tmp_path / "r.h5", ev))
     assert back.is_rectified and torch.equal(back.x, ev.x) and torch.equal(back.t, ev.t)
 

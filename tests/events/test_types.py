@@ -37,8 +37,15 @@ class TestEvents:
         assert b.p.tolist() == [-1, 1, 1] and b.x.tolist() == [0, 1, 2]
         c = Events.from_numpy(np.array([0.5, 1.25], np.float64), np.array([0.0, 0.75]), [1, 2], [1, -1], 2, 2)
         assert c.is_rectified and c.x.dtype == torch.float32
-        d = Events.from_numpy(np.array([1], np.uint16), np.array([1], np.uint16), np.array([7], np.uint32),
-                              np.array([1], np.uint8), 2, 2, polarity="01")
+        d = Events.from_numpy(
+            np.array([1], np.uint16),
+            np.array([1], np.uint16),
+            np.array([7], np.uint32),
+            np.array([1], np.uint8),
+            2,
+            2,
+            polarity="01",
+        )
         assert d.t.dtype == torch.int64 and d.x.tolist() == [1]
         e = Events.empty(4, 5)
         assert len(e) == 0 and e.sensor_size == (4, 5)
@@ -61,23 +68,38 @@ class TestEvents:
 
     def test_exception_dtypes(self) -> None:
         with pytest.raises(EventFormatError, match="events.t: expected int64"):
-            Events(x=torch.zeros(1, dtype=torch.int32), y=torch.zeros(1, dtype=torch.int32),
-                   t=torch.zeros(1, dtype=torch.int32), p=torch.ones(1, dtype=torch.int8), height=1, width=1)
+            Events(
+                x=torch.zeros(1, dtype=torch.int32),
+                y=torch.zeros(1, dtype=torch.int32),
+                t=torch.zeros(1, dtype=torch.int32),
+                p=torch.ones(1, dtype=torch.int8),
+                height=1,
+                width=1,
+            )
         with pytest.raises(EventFormatError, match="events.x/y: dtypes differ"):
-            Events(x=torch.zeros(1, dtype=torch.int32), y=torch.zeros(1, dtype=torch.float32),
-                   t=torch.zeros(1, dtype=torch.int64), p=torch.ones(1, dtype=torch.int8), height=1, width=1)
+            Events(
+                x=torch.zeros(1, dtype=torch.int32),
+                y=torch.zeros(1, dtype=torch.float32),
+                t=torch.zeros(1, dtype=torch.int64),
+                p=torch.ones(1, dtype=torch.int8),
+                height=1,
+                width=1,
+            )
         with pytest.raises(EventFormatError, match="height and width"):
             Events.from_numpy([0], [0], [0], [1], 0, 3)
         with pytest.raises(EventFormatError, match="missing fields"):
             Events.from_structured(np.zeros(2, dtype=[("x", "i4"), ("t", "i8")]), 1, 1)
 
     def test_rectified_outside_sensor_allowed(self) -> None:
-        ev = Events.from_numpy(np.array([-0.5, 10.0], np.float32), np.array([0.2, 0.3], np.float32),
-                               [1, 2], [1, 1], 2, 3)
+        ev = Events.from_numpy(
+            np.array([-0.5, 10.0], np.float32), np.array([0.2, 0.3], np.float32), [1, 2], [1, 1], 2, 3
+        )
         assert len(ev) == 2
 
     def test_slice_time(self) -> None:
-        ev = Events.from_numpy([0, 1, 2, 0, 1], [0, 0, 0, 0, 0], [10, 20, 20, 30, 40], [1, 1, -1, 1, -1], 1, 3)
+        ev = Events.from_numpy(
+            [0, 1, 2, 0, 1], [0, 0, 0, 0, 0], [10, 20, 20, 30, 40], [1, 1, -1, 1, -1], 1, 3
+        )
         assert ev.slice_time(20, 30).t.tolist() == [20, 20]
         assert ev.slice_time(0, 10).t.tolist() == []
         assert ev.slice_time(41, 100).t.tolist() == []
@@ -100,7 +122,11 @@ class TestEvents:
     def test_windows(self) -> None:
         ev = Events.from_numpy([0] * 5, [0] * 5, [0, 5, 10, 15, 29], [1] * 5, 1, 1)
         wins = list(ev.iter_time_windows(10))
-        assert [(t0, t1, w.t.tolist()) for t0, t1, w in wins] == [(0, 10, [0, 5]), (10, 20, [10, 15]), (20, 30, [29])]
+        assert [(t0, t1, w.t.tolist()) for t0, t1, w in wins] == [
+            (0, 10, [0, 5]),
+            (10, 20, [10, 15]),
+            (20, 30, [29]),
+        ]
         counts = [w.t.tolist() for w in ev.iter_count_windows(2)]
         assert counts == [[0, 5], [10, 15], [29]]
         overlapping = [w.t.tolist() for w in ev.iter_count_windows(3, stride=2)]
@@ -121,7 +147,9 @@ class TestEvents:
     count=st.integers(1, 50),
     cuts=st.lists(st.integers(-100, 10_100), min_size=0, max_size=6),
 )
-def test_property_windows_never_lose_or_duplicate(ts: list[int], window: int, count: int, cuts: list[int]) -> None:
+def test_property_windows_never_lose_or_duplicate(
+    ts: list[int], window: int, count: int, cuts: list[int]
+) -> None:
     t = np.sort(np.array(ts, dtype=np.int64))
     n = t.size
     ev = Events.from_numpy(np.arange(n) % 7, np.zeros(n, np.int64), t, np.ones(n, np.int64), 1, 7)

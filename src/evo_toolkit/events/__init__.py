@@ -1,4 +1,4 @@
-"""Event streams: the :class:`Events` container and DSEC-layout HDF5 storage (:mod:`evo_toolkit.events.h5`)."""
+"""Event streams: the :class:`Events` container and DSEC-layout HDF5 storage (:mod:`.h5`)."""
 
 from __future__ import annotations
 

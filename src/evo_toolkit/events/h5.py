@@ -100,8 +100,9 @@ class EventWriter:
             k: group.create_dataset(k, shape=(0,), maxshape=(None,), dtype=dt, chunks=(chunk_events,), **kw)
             for k, dt in dtypes.items()
         }
-        self._ms = self._file.create_dataset("ms_to_idx", shape=(0,), maxshape=(None,), dtype=np.uint64,
-                                             chunks=(4096,), **kw)
+        self._ms = self._file.create_dataset(
+            "ms_to_idx", shape=(0,), maxshape=(None,), dtype=np.uint64, chunks=(4096,), **kw
+        )
         self._file.create_dataset("t_offset", data=np.int64(self.t_offset_us))
         self._n = 0
         self._next_ms = 0
@@ -141,7 +142,8 @@ class EventWriter:
         t_rel = arrays["t"] - self.t_offset_us
         if t_rel[0] < 0:
             raise EventFormatError(
-                f"{self.path}: events.t[0] = {int(arrays['t'][0])} µs is before t_offset_us = {self.t_offset_us}"
+                f"{self.path}: events.t[0] = {int(arrays['t'][0])} µs is before "
+                f"t_offset_us = {self.t_offset_us}"
             )
         if t_rel[-1] > _UINT32_MAX:
             raise EventFormatError(
@@ -155,8 +157,10 @@ class EventWriter:
             )
         coord = np.float32 if self.rectified else np.uint16
         data = {
-            "x": arrays["x"].astype(coord), "y": arrays["y"].astype(coord),
-            "p": (arrays["p"] > 0).astype(np.uint8), "t": t_rel.astype(np.uint32),
+            "x": arrays["x"].astype(coord),
+            "y": arrays["y"].astype(coord),
+            "p": (arrays["p"] > 0).astype(np.uint8),
+            "t": t_rel.astype(np.uint32),
         }
         for k, v in data.items():
             d = self._dsets[k]
@@ -210,8 +214,15 @@ def write_events(
     Returns:
         The path written.
     """
-    with EventWriter(path, events.height, events.width, t_offset_us=t_offset_us, compression=compression,
-                     chunk_events=chunk_events, rectified=events.is_rectified) as writer:
+    with EventWriter(
+        path,
+        events.height,
+        events.width,
+        t_offset_us=t_offset_us,
+        compression=compression,
+        chunk_events=chunk_events,
+        rectified=events.is_rectified,
+    ) as writer:
         step = max(chunk_events, 1) * 16
         for i0 in range(0, len(events), step):
             writer.append(events[i0 : i0 + step])
@@ -236,8 +247,8 @@ class EventReader:
     Example:
         >>> import tempfile, os
         >>> path = os.path.join(tempfile.mkdtemp(), "ev.h5")
-        >>> _ = write_events(path, Events.from_numpy([0, 1, 2], [0, 0, 1], [100, 1500, 3200], [1, 1, -1], 2, 3),
-        ...                  t_offset_us=10**9)
+        >>> ev = Events.from_numpy([0, 1, 2], [0, 0, 1], [100, 1500, 3200], [1, 1, -1], 2, 3).shift_time(10**9)
+        >>> _ = write_events(path, ev, t_offset_us=10**9)
         >>> EventReader(path).window(10**9 + 1000, 10**9 + 4000).t.tolist()
         [1000001500, 1000003200]
     """
@@ -310,8 +321,14 @@ class EventReader:
         else:
             size = DSEC_SENSOR_SIZE
         p_dtype = group["p"].dtype
-        return {"group": group.name, "n": n, "t_offset": t_offset, "ms_to_idx": ms_to_idx, "size": size,
-                "p_signed": np.issubdtype(p_dtype, np.signedinteger) or np.issubdtype(p_dtype, np.floating)}
+        return {
+            "group": group.name,
+            "n": n,
+            "t_offset": t_offset,
+            "ms_to_idx": ms_to_idx,
+            "size": size,
+            "p_signed": np.issubdtype(p_dtype, np.signedinteger) or np.issubdtype(p_dtype, np.floating),
+        }
 
     @property
     def meta(self) -> dict:
@@ -410,8 +427,14 @@ class EventReader:
                 raise DataFormatError(f"{self.path}: events/p[{i0 + i}] = {int(p[i])}, expected 0 or 1")
             pol = p.astype(np.int8) * 2 - 1
         try:
-            return Events(x=torch.from_numpy(x), y=torch.from_numpy(y), t=torch.from_numpy(t),
-                          p=torch.from_numpy(pol), height=h, width=w)
+            return Events(
+                x=torch.from_numpy(x),
+                y=torch.from_numpy(y),
+                t=torch.from_numpy(t),
+                p=torch.from_numpy(pol),
+                height=h,
+                width=w,
+            )
         except EventFormatError as e:
             raise DataFormatError(f"{self.path}: events [{i0}, {i1}) are invalid: {e}") from e
 

@@ -146,13 +146,15 @@ class Events:
         """Build from numpy arrays (or sequences).
 
         Args:
-            x, y: ``(N,)`` coordinates; floating arrays become float32 (rectified), integer arrays
+            x: ``(N,)`` column coordinates; floating arrays become float32 (rectified), integer arrays
                 keep an integer dtype.
+            y: ``(N,)`` row coordinates, same rules as ``x``.
             t: ``(N,)`` integer microseconds (floating input is rejected: convert seconds in the
                 reader with an explicit rounding rule).
             p: ``(N,)`` polarities, encoded as ``polarity`` says: ``"pm1"`` for {-1, +1} or
                 ``"01"`` for {0, 1} (0 becomes -1).
-            height, width: sensor size.
+            height: sensor height in pixels.
+            width: sensor width in pixels.
             polarity: the encoding of ``p``.
 
         Raises:
@@ -167,7 +169,8 @@ class Events:
         tt = _as_tensor(t, "t")
         if tt.is_floating_point():
             raise EventFormatError(
-                "events.t: expected integer microseconds, got floating values (convert seconds to µs in the reader)"
+                "events.t: expected integer microseconds, got floating values "
+                "(convert seconds to µs in the reader)"
             )
         tt = tt.to(torch.int64)
         tp = _as_tensor(p, "p")
@@ -198,7 +201,9 @@ class Events:
             bad = (p != 0) & (p != 1)
             if bool(bad.any()):
                 i = int(torch.nonzero(bad)[0])
-                raise EventFormatError(f"events.p[{i}] = {p[i].item()}: with polarity='01' values must be 0 or 1")
+                raise EventFormatError(
+                    f"events.p[{i}] = {p[i].item()}: with polarity='01' values must be 0 or 1"
+                )
             p = p.to(torch.int8) * 2 - 1
         else:
             p = p.to(torch.int8) if p.dtype != torch.int8 else p
@@ -224,12 +229,23 @@ class Events:
         return cls.from_numpy(array["x"], array["y"], array["t"], p, height, width, polarity=polarity)
 
     @classmethod
-    def empty(cls, height: int, width: int, coord_dtype: torch.dtype = torch.int16,
-              device: torch.device | str | None = None) -> Events:
+    def empty(
+        cls,
+        height: int,
+        width: int,
+        coord_dtype: torch.dtype = torch.int16,
+        device: torch.device | str | None = None,
+    ) -> Events:
         """An empty stream (N = 0) for a sensor of size ``(height, width)``."""
         z = torch.zeros(0, dtype=coord_dtype, device=device)
-        return cls(x=z, y=z.clone(), t=torch.zeros(0, dtype=torch.int64, device=device),
-                   p=torch.zeros(0, dtype=torch.int8, device=device), height=height, width=width)
+        return cls(
+            x=z,
+            y=z.clone(),
+            t=torch.zeros(0, dtype=torch.int64, device=device),
+            p=torch.zeros(0, dtype=torch.int8, device=device),
+            height=height,
+            width=width,
+        )
 
     # ------------------------------------------------------------------ basic properties
     def __len__(self) -> int:
@@ -237,8 +253,10 @@ class Events:
 
     def __repr__(self) -> str:
         span = f"t=[{self.t_start_us}, {self.t_end_us}] µs" if len(self) else "empty"
-        return (f"Events(n={len(self)}, size=({self.height}, {self.width}), {span}, "
-                f"coords={self.x.dtype}, device={self.device})")
+        return (
+            f"Events(n={len(self)}, size=({self.height}, {self.width}), {span}, "
+            f"coords={self.x.dtype}, device={self.device})"
+        )
 
     @property
     def device(self) -> torch.device:
@@ -323,9 +341,13 @@ class Events:
         h, w = streams[0].height, streams[0].width
         for i, s in enumerate(streams):
             if (s.height, s.width) != (h, w):
-                raise EventFormatError(f"Events.concat: stream {i} has size {(s.height, s.width)}, expected {(h, w)}")
+                raise EventFormatError(
+                    f"Events.concat: stream {i} has size {(s.height, s.width)}, expected {(h, w)}"
+                )
             if s.x.dtype != streams[0].x.dtype:
-                raise EventFormatError(f"Events.concat: stream {i} coords {s.x.dtype} != {streams[0].x.dtype}")
+                raise EventFormatError(
+                    f"Events.concat: stream {i} coords {s.x.dtype} != {streams[0].x.dtype}"
+                )
         nonempty = [s for s in streams if len(s)]
         for a, b in zip(nonempty, nonempty[1:]):
             if b.t_start_us < a.t_end_us:
@@ -335,8 +357,13 @@ class Events:
                 )
         cat = torch.cat
         return Events(
-            x=cat([s.x for s in streams]), y=cat([s.y for s in streams]), t=cat([s.t for s in streams]),
-            p=cat([s.p for s in streams]), height=h, width=w, validate=False,
+            x=cat([s.x for s in streams]),
+            y=cat([s.y for s in streams]),
+            t=cat([s.t for s in streams]),
+            p=cat([s.p for s in streams]),
+            height=h,
+            width=w,
+            validate=False,
         )
 
     # ------------------------------------------------------------------ windows

@@ -26,7 +26,9 @@ __all__ = ["NED_FROM_CAM", "cam_to_ned", "ned_to_cam", "ned_from_cam_matrix"]
 NED_FROM_CAM = torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], dtype=torch.float64)
 
 
-def ned_from_cam_matrix(dtype: torch.dtype = torch.float64, device: torch.device | str | None = None) -> torch.Tensor:
+def ned_from_cam_matrix(
+    dtype: torch.dtype = torch.float64, device: torch.device | str | None = None
+) -> torch.Tensor:
     """The homogeneous ``(4, 4)`` matrix ``C`` with ``p_ned = C @ p_cam``."""
     c = torch.eye(4, dtype=dtype, device=device)
     c[:3, :3] = NED_FROM_CAM.to(dtype=dtype, device=device)

@@ -1,4 +1,4 @@
-"""Dataset engine: procedural scenes and renderer, 6-DoF trajectories, the event simulator, dataset writer, stats.
+"""Dataset engine: scenes and renderer, 6-DoF trajectories, event simulator, dataset writer, statistics.
 
 * :mod:`~evo_toolkit.simulation.esim`: :class:`EventSimulator` / :func:`simulate` (ESIM / vid2e model).
 * :mod:`~evo_toolkit.simulation.sequence`: :class:`SequenceSpec` / :class:`SequenceRenderer` (frames,
@@ -22,10 +22,20 @@ from evo_toolkit.simulation.folder import simulate_folder
 from evo_toolkit.simulation.frame_camera import FrameCamera
 from evo_toolkit.simulation.lighting import LIGHTING_PRESETS, Lighting
 from evo_toolkit.simulation.scene import Scene
-from evo_toolkit.simulation.sequence import RESOLUTION_PRESETS, SequenceRenderer, SequenceSpec, resolution_preset
+from evo_toolkit.simulation.sequence import (
+    RESOLUTION_PRESETS,
+    SequenceRenderer,
+    SequenceSpec,
+    resolution_preset,
+)
 from evo_toolkit.simulation.stats import SequenceStats, dataset_stats, sequence_stats
 from evo_toolkit.simulation.trajectories import SPEED_PRESETS, random_trajectory
-from evo_toolkit.simulation.writer import SimulatorSettings, make_sequence_specs, simulate_dataset, write_sequence
+from evo_toolkit.simulation.writer import (
+    SimulatorSettings,
+    make_sequence_specs,
+    simulate_dataset,
+    write_sequence,
+)
 
 __all__ = [
     "LIGHTING_PRESETS",

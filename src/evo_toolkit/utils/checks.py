@@ -43,7 +43,9 @@ def check_shape(x: torch.Tensor | object, pattern: str | Sequence[str], name: st
     dims = pattern.split() if isinstance(pattern, str) else list(pattern)
     shape = tuple(getattr(x, "shape", ()))
     if not hasattr(x, "shape"):
-        raise ShapeError(f"{name}: expected an array/tensor of shape ({' '.join(dims)}), got {type(x).__name__}")
+        raise ShapeError(
+            f"{name}: expected an array/tensor of shape ({' '.join(dims)}), got {type(x).__name__}"
+        )
     lead = dims[0] == "*"
     trail = dims[-1] == "*" and len(dims) > 1
     fixed = dims[1 if lead else 0 : len(dims) - (1 if trail else 0)]
@@ -53,7 +55,8 @@ def check_shape(x: torch.Tensor | object, pattern: str | Sequence[str], name: st
     for i, d in enumerate(fixed):
         if d.isdigit() and shape[offset + i] != int(d):
             raise ShapeError(
-                f"{name}: expected shape ({' '.join(dims)}), got {tuple(shape)} (dim {offset + i} must be {d})"
+                f"{name}: expected shape ({' '.join(dims)}), got {tuple(shape)} "
+                f"(dim {offset + i} must be {d})"
             )
 
 
