@@ -247,7 +247,8 @@ class EventReader:
     Example:
         >>> import tempfile, os
         >>> path = os.path.join(tempfile.mkdtemp(), "ev.h5")
-        >>> ev = Events.from_numpy([0, 1, 2], [0, 0, 1], [100, 1500, 3200], [1, 1, -1], 2, 3).shift_time(10**9)
+        >>> ev = Events.from_numpy([0, 1, 2], [0, 0, 1], [100, 1500, 3200], [1, 1, -1], 2, 3)
+        >>> ev = ev.shift_time(10**9)
         >>> _ = write_events(path, ev, t_offset_us=10**9)
         >>> EventReader(path).window(10**9 + 1000, 10**9 + 4000).t.tolist()
         [1000001500, 1000003200]
