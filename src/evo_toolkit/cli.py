@@ -164,23 +164,20 @@ def _group_by_sequence(dataset) -> dict[str, list[dict]]:
     return groups
 
 
-def _print_metrics_table(rows: dict[str, dict[str, float]], scale_source: str) -> None:
-    cols = [
-        "ate_sim3_m",
-        "ate_se3_m",
-        "mpe_pct",
-        "normalized_ape_pct",
-        "rpe_trans_m",
-        "rpe_rot_deg",
-        "path_length_m",
-    ]
+METRIC_COLUMNS = ("ate_sim3_m", "ate_se3_m", "mpe_pct", "normalized_ape_pct", "rpe_trans_m", "rpe_rot_deg")
+
+
+def _print_metrics_table(rows: dict[str, dict[str, dict[str, float]]], scale_source: str) -> None:
+    """``rows``: sequence -> method -> metrics."""
     print(
-        f"translation scale: {scale_source}; MPE = thesis eq. 2.3-2.5 (delta 1 frame); "
-        "normalized_ape = mean APE (Sim(3)) / GT path length (HKU/DEVO 'MPE %/m')"
+        f"translation scale: {scale_source}; ATE after Sim(3)/SE(3) Umeyama; MPE = thesis eq. 2.3-2.5 "
+        "(delta 1 frame, after Sim(3)); normalized_ape = mean APE (Sim(3)) / GT path length "
+        "(HKU/DEVO 'MPE %/m'); RPE delta 1 frame"
     )
-    print(f"{'sequence':36s} " + " ".join(f"{c:>18s}" for c in cols))
-    for name, m in rows.items():
-        print(f"{name:36s} " + " ".join(f"{m[c]:18.4f}" for c in cols))
+    print(f"{'sequence':30s} {'method':18s} " + " ".join(f"{c:>18s}" for c in METRIC_COLUMNS))
+    for name, methods in rows.items():
+        for method, m in methods.items():
+            print(f"{name:30s} {method:18s} " + " ".join(f"{m[c]:18.4f}" for c in METRIC_COLUMNS))
 
 
 def run_odometry_command(
@@ -199,8 +196,10 @@ def run_odometry_command(
     import torch
 
     from evo_toolkit.data.datasets.tartanair import TartanAirV2
-    from evo_toolkit.lit.odometry_module import trajectory_metrics, write_odometry_outputs
+    from evo_toolkit.lit.odometry_module import baseline_metrics, trajectory_metrics, write_odometry_outputs
     from evo_toolkit.odometry import default_checkpoint, load_tartanevo, run_odometry
+    from evo_toolkit.trajectory import constant_velocity_trajectory, zero_motion_trajectory
+    from evo_toolkit.viz import plot_trajectories
 
     model, _ = load_tartanevo(checkpoint or default_checkpoint(), flow_iters=flow_iters)
     model.to(torch.device(device))
@@ -208,20 +207,35 @@ def run_odometry_command(
         data, camera=camera, num_bins=num_bins, require_flow=False, frame_rate_hz=frame_rate_hz
     )
     scale_from_gt = scale == "gt"
-    results, metrics = [], {}
+    results, metrics, table = [], {}, {}
+    out = Path(output)
     for name, samples in _group_by_sequence(dataset).items():
         result = run_odometry(model, samples, scale_from_gt=scale_from_gt, progress=progress)
         results.append(result)
         if result.reference is not None:
             metrics[name] = trajectory_metrics(result)
+            baselines = baseline_metrics(result.reference)
+            metrics[name]["baselines"] = baselines
+            table[name] = {"TartanEVO": metrics[name], **baselines}
+            ref = result.reference
+            plot_trajectories(
+                [
+                    result.estimate.positions,
+                    zero_motion_trajectory(ref).positions,
+                    constant_velocity_trajectory(ref).positions,
+                ],
+                ref.positions,
+                labels=("TartanEVO", "zero motion", "constant velocity", "ground truth"),
+                title=f"{name}: TartanEVO and the no-learning baselines",
+                path=out / f"{name}_vs_baselines.png",
+            )
     scale_source = "ground_truth" if scale_from_gt else "network"
-    out = Path(output)
     write_odometry_outputs(
         results, {"scale_source": scale_source, "checkpoint": str(checkpoint), "sequences": metrics}, out
     )
-    if metrics:
-        _print_metrics_table(metrics, scale_source)
-    print(f"written: {out} (TUM trajectories *_estimate.tum, metrics.json, *_trajectory.png)")
+    if table:
+        _print_metrics_table(table, scale_source)
+    print(f"written: {out} (TUM trajectories, metrics.json, *_trajectory.png, *_vs_baselines.png)")
     return metrics
 
 

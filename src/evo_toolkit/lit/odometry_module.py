@@ -19,21 +19,42 @@ import torch
 
 from evo_toolkit.lit.weights import load_submodule_weights
 from evo_toolkit.odometry import OdometryResult, TartanEVO, sample_reference_trajectory
-from evo_toolkit.trajectory import integrate
+from evo_toolkit.trajectory import Trajectory, integrate
 
-__all__ = ["OdometryModule", "SequenceAccumulator", "trajectory_metrics"]
+__all__ = [
+    "OdometryModule",
+    "SequenceAccumulator",
+    "baseline_metrics",
+    "compare_trajectories",
+    "trajectory_metrics",
+]
 
 
 def trajectory_metrics(
     result: OdometryResult, mpe_delta: int = 1, alignment: str = "sim3"
 ) -> dict[str, float]:
-    """The thesis' trajectory metrics of one run (needs ground truth).
+    """The thesis' trajectory metrics of one run (needs ground truth); see :func:`compare_trajectories`."""
+    if result.reference is None:
+        raise ValueError(f"trajectory_metrics: sequence {result.sequence!r} has no ground truth")
+    return compare_trajectories(result.estimate, result.reference, mpe_delta=mpe_delta, alignment=alignment)
+
+
+def compare_trajectories(
+    estimate: Trajectory, reference: Trajectory, mpe_delta: int = 1, alignment: str = "sim3"
+) -> dict[str, float]:
+    """Trajectory metrics of an estimate against its (associated) reference.
 
     Keys (protocol in the name): ``ate_sim3_m`` and ``ate_se3_m`` (evo APE translation RMSE after
     Umeyama Sim(3) / SE(3) alignment on all poses), ``mpe_pct`` (the thesis' MPE, eq. 2.3-2.5,
     Δ = ``mpe_delta`` frames, consecutive pairs, after ``alignment``), ``normalized_ape_pct`` (HKU/DEVO
     "MPE %/m": mean APE after Sim(3) / GT path length), ``rpe_trans_m`` / ``rpe_rot_deg`` (evo RPE RMSE,
     Δ = 1 frame, after ``alignment``), ``path_length_m``.
+
+    A motionless estimate (all positions equal, e.g. the zero-motion baseline) has no unique Umeyama
+    alignment (evo refuses it too); its metrics are then the closed-form optima: the best Sim(3) or
+    SE(3) fit puts every estimated position on the reference centroid, so ATE is the RMS distance of
+    the reference positions from their centroid, and relative errors (RPE, MPE) do not depend on any
+    alignment of an estimate without motion.
     """
     from evo_toolkit.metrics.functional import (
         absolute_trajectory_error,
@@ -42,9 +63,23 @@ def trajectory_metrics(
         relative_pose_error,
     )
 
-    if result.reference is None:
-        raise ValueError(f"trajectory_metrics: sequence {result.sequence!r} has no ground truth")
-    est, ref = result.estimate.poses, result.reference.poses
+    est, ref = estimate.poses, reference.poses
+    path = float(reference.path_length_m())
+    p = est[:, :3, 3]
+    if float((p - p[0]).abs().max()) < 1e-12:  # motionless estimate: closed form (see docstring)
+        q = ref[:, :3, 3]
+        dist = torch.linalg.vector_norm(q - q.mean(dim=0), dim=1)
+        ate = float(dist.square().mean().sqrt())
+        rpe = relative_pose_error(est, ref, delta=1, unit="frames", alignment="none")
+        return {
+            "ate_sim3_m": ate,
+            "ate_se3_m": ate,
+            "mpe_pct": float(mean_position_error(est, ref, delta=mpe_delta, alignment="none")),
+            "normalized_ape_pct": 100.0 * float(dist.mean()) / path if path > 0 else float("nan"),
+            "rpe_trans_m": float(rpe["trans"]["rmse"]),
+            "rpe_rot_deg": float(rpe["rot"]["rmse"]),
+            "path_length_m": path,
+        }
     rpe = relative_pose_error(est, ref, delta=1, unit="frames", alignment=alignment)
     return {
         "ate_sim3_m": float(absolute_trajectory_error(est, ref, alignment="sim3")),
@@ -53,7 +88,21 @@ def trajectory_metrics(
         "normalized_ape_pct": float(normalized_ape(est, ref, alignment="sim3")),
         "rpe_trans_m": float(rpe["trans"]["rmse"]),
         "rpe_rot_deg": float(rpe["rot"]["rmse"]),
-        "path_length_m": float(result.reference.path_length_m()),
+        "path_length_m": path,
+    }
+
+
+def baseline_metrics(reference: Trajectory, mpe_delta: int = 1, alignment: str = "sim3") -> dict[str, dict]:
+    """Metrics of the no-learning baselines (zero motion, constant velocity) on ``reference``."""
+    from evo_toolkit.trajectory import constant_velocity_trajectory, zero_motion_trajectory
+
+    return {
+        "zero_motion": compare_trajectories(
+            zero_motion_trajectory(reference), reference, mpe_delta, alignment
+        ),
+        "constant_velocity": compare_trajectories(
+            constant_velocity_trajectory(reference), reference, mpe_delta, alignment
+        ),
     }
 
 

@@ -15,6 +15,7 @@ from evo_toolkit.trajectory.align import (
     umeyama_alignment,
 )
 from evo_toolkit.trajectory.associate import AssociationError, associate, matching_time_indices
+from evo_toolkit.trajectory.baselines import constant_velocity_trajectory, zero_motion_trajectory
 from evo_toolkit.trajectory.integrate import integrate, relative_motions
 from evo_toolkit.trajectory.io import read_kitti, read_kitti_poses, read_tum, write_kitti, write_tum
 from evo_toolkit.trajectory.trajectory import Trajectory
@@ -28,6 +29,7 @@ __all__ = [
     "align_poses",
     "align_trajectory",
     "associate",
+    "constant_velocity_trajectory",
     "integrate",
     "matching_time_indices",
     "read_kitti",
@@ -37,4 +39,5 @@ __all__ = [
     "umeyama_alignment",
     "write_kitti",
     "write_tum",
+    "zero_motion_trajectory",
 ]
