@@ -57,8 +57,12 @@ METHOD_KINDS = ("flow", "odometry", "frames")
 def apply_overrides(recipe: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
     """Return a copy of ``recipe`` with ``key.sub=value`` overrides applied (values parsed as YAML).
 
+    A numeric part indexes a list, so ``methods.0.checkpoint=/ckpt/x.pt`` sets the first method's
+    checkpoint (``methods=[...]`` still replaces the whole list).
+
     Raises:
-        ValueError: for an override without ``=``.
+        ValueError: for an override without ``=``, or a list index that is out of range or follows
+            a value that is not a list.
     """
     out = copy.deepcopy(recipe)
     for item in overrides:
@@ -67,13 +71,29 @@ def apply_overrides(recipe: dict[str, Any], overrides: Sequence[str]) -> dict[st
                 f"override {item!r}: expected KEY=VALUE (e.g. dataset.init_args.root=/data/mvsec)"
             )
         key, value = item.split("=", 1)
-        node = out
         parts = key.strip().split(".")
-        for p in parts[:-1]:
-            if not isinstance(node.get(p), dict):
+        node: Any = out
+        for depth, p in enumerate(parts):
+            last = depth == len(parts) - 1
+            if isinstance(node, list):
+                if not p.lstrip("-").isdigit() or not -len(node) <= int(p) < len(node):
+                    raise ValueError(
+                        f"override {item!r}: {'.'.join(parts[:depth]) or 'recipe'} is a list of "
+                        f"{len(node)}; {p!r} is not an index into it"
+                    )
+                if last:
+                    node[int(p)] = yaml.safe_load(value)
+                    break
+                if not isinstance(node[int(p)], (dict, list)):
+                    node[int(p)] = {}
+                node = node[int(p)]
+                continue
+            if last:
+                node[p] = yaml.safe_load(value)
+                break
+            if not isinstance(node.get(p), (dict, list)):
                 node[p] = {}
             node = node[p]
-        node[parts[-1]] = yaml.safe_load(value)
     return out
 
 
