@@ -392,15 +392,15 @@ def _albedo(
     atlas: object | None,
 ) -> torch.Tensor:
     """Albedo of every ray: vectorised patterns + atlas noise, per-ray evaluation where needed."""
-    from evo_toolkit.simulation.textures import TextureAtlas, pattern_albedo
+    from evo_toolkit.simulation.textures import TextureAtlas, texture_albedo
 
     n = prim.shape[0]
     hit = prim >= 0
     pid = prim.clamp_min(0)
     if isinstance(atlas, TextureAtlas):
         table, known = scene.texture_table(prim.device)
-        noise = atlas.sample(chart, uv, footprint)
-        albedo = pattern_albedo(table[pid], uv, footprint, noise)
+        channels = atlas.sample(chart, uv, footprint)
+        albedo = texture_albedo(table[pid], uv, footprint, channels)
         albedo = torch.where(hit, albedo, torch.zeros_like(albedo))
         per_ray = [i for i, k in enumerate(known.tolist()) if not k]
     else:

@@ -373,7 +373,7 @@ class Scene:
         """Per-primitive texture rows for the fast renderer.
 
         Returns:
-            ``(P, 7)`` float32 pattern rows of :func:`texture_parts` and a ``(P,)`` bool mask of the
+            ``(P, 13)`` float32 rows of :func:`texture_parts` and a ``(P,)`` bool mask of the
             primitives whose texture is a built-in kind (the others are evaluated per ray).
         """
         dev = torch.device(device) if device is not None else torch.device("cpu")
@@ -383,9 +383,9 @@ class Scene:
             for tex in self.textures:
                 parts = texture_parts(tex)
                 known.append(parts is not None)
-                rows.append(parts[1] if parts is not None else (0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0))
+                rows.append(parts[1] if parts is not None else (0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0) + (0.0,) * 6)
             self._device_cache[key] = (
-                torch.tensor(rows, dtype=torch.float32, device=dev).reshape(-1, 7),
+                torch.tensor(rows, dtype=torch.float32, device=dev).reshape(-1, 13),
                 torch.tensor(known, dtype=torch.bool, device=dev),
             )
         return self._device_cache[key]

@@ -220,6 +220,11 @@ class GradientNoise:
         a = 0.5 + n / 5.0
         return (self.low + (self.high - self.low) * a).clamp(0.0, 1.0)
 
+    def _channels(self, uv: torch.Tensor, footprint: float) -> torch.Tensor:
+        """``(N, 2)`` the linear parts that :class:`TextureAtlas` bakes: (fBm, 0)."""
+        n = _fbm(uv, footprint, self.seed, self.scale_m, self.octaves, self.persistence, self.lacunarity)
+        return torch.stack((n, torch.zeros_like(n)), -1)
+
     def wavelength_range(self) -> tuple[float, float]:
         """``(finest, coarsest)`` octave wavelength, metres."""
         return self.scale_m / self.lacunarity ** (self.octaves - 1), self.scale_m
@@ -255,6 +260,12 @@ class Blobs:
         """Evaluate the albedo at ``uv`` ``(N, 2)`` metres -> ``(N,)``."""
         _check_uv(uv, footprint)
         return self._albedo(uv, footprint)
+
+    def _channels(self, uv: torch.Tensor, footprint: float) -> torch.Tensor:
+        """``(N, 2)`` the linear parts that :class:`TextureAtlas` bakes: (coarse fBm, detail fBm)."""
+        n = _fbm(uv, footprint, self.seed, self.scale_m, 4, 0.5, 2.0)
+        fine = _fbm(uv, footprint, self.seed + 1, self.scale_m / 8.0, 2, 0.5, 2.0)
+        return torch.stack((n, fine), -1)
 
     def _albedo(self, uv: torch.Tensor, footprint: torch.Tensor | float | None) -> torch.Tensor:
         n = _fbm(uv, footprint, self.seed, self.scale_m, 4, 0.5, 2.0)
@@ -427,55 +438,77 @@ BakedNoise = GradientNoise | Blobs
 PATTERN_NONE, PATTERN_STRIPES, PATTERN_CHECKERS = 0, 1, 2
 
 
+def _noise_row(tex: BakedNoise) -> tuple[float, ...]:
+    if isinstance(tex, GradientNoise):
+        return (0.0, tex.low, tex.high, 0.0, 1.0, 0.0)
+    return (1.0, tex.low, tex.high, tex.threshold, tex.softness, tex.detail)
+
+
 def texture_parts(tex: Texture) -> tuple[BakedNoise | None, tuple[float, ...]] | None:
     """Split a texture into its noise part (baked into an atlas) and its analytic pattern part.
 
     Every built-in texture is ``albedo = clamp(P * (1 - m + m * N), 0, 1)`` with ``N`` a noise albedo
-    (:class:`GradientNoise` or :class:`Blobs`, expensive: baked) and ``P`` a stripes/checkers pattern
-    (cheap: evaluated per ray). Noise textures are ``P = 1, m = 1``, patterns ``m = 0``, and
+    (:class:`GradientNoise` or :class:`Blobs`, expensive: its fBm sums are baked, the cheap
+    non-linear mapping to albedo is applied per ray) and ``P`` a stripes/checkers pattern (cheap:
+    evaluated per ray). Noise textures are ``P = 1, m = 1``, patterns ``m = 0``, and
     :class:`Modulated` is ``P = base, N = noise, m = amount``; each gives its own albedo exactly.
 
     Args:
         tex: the texture.
 
     Returns:
-        ``(noise or None, (kind, cos, sin, period_m, low, high, amount))`` with ``kind`` one of
-        ``PATTERN_NONE | PATTERN_STRIPES | PATTERN_CHECKERS``, or ``None`` for a texture type this
-        module does not know (the renderer then evaluates it per ray).
+        ``(noise or None, row)`` with the 13 floats of ``row`` = pattern ``(kind, cos, sin, period_m,
+        low, high, amount)`` (``kind``: ``PATTERN_NONE | PATTERN_STRIPES | PATTERN_CHECKERS``) and
+        noise ``(noise_kind (0 = GradientNoise, 1 = Blobs), low, high, threshold, softness, detail)``;
+        or ``None`` for a texture type this module does not know (the renderer then evaluates it per
+        ray).
     """
+    flat = (0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
     if isinstance(tex, (GradientNoise, Blobs)):
-        return tex, (float(PATTERN_NONE), 1.0, 0.0, 1.0, 1.0, 1.0, 1.0)
+        return tex, (float(PATTERN_NONE), 1.0, 0.0, 1.0, 1.0, 1.0, 1.0, *_noise_row(tex))
     if isinstance(tex, Stripes):
         c, s = math.cos(tex.angle_rad), math.sin(tex.angle_rad)
-        return None, (float(PATTERN_STRIPES), c, s, tex.period_m, tex.low, tex.high, 0.0)
+        return None, (float(PATTERN_STRIPES), c, s, tex.period_m, tex.low, tex.high, 0.0, *flat)
     if isinstance(tex, Checkers):
-        return None, (float(PATTERN_CHECKERS), 1.0, 0.0, tex.period_m, tex.low, tex.high, 0.0)
+        return None, (float(PATTERN_CHECKERS), 1.0, 0.0, tex.period_m, tex.low, tex.high, 0.0, *flat)
     if isinstance(tex, Modulated) and isinstance(tex.noise, (GradientNoise, Blobs)):
         base = texture_parts(tex.base)
         if base is None or base[0] is not None:
             return None
-        return tex.noise, (*base[1][:6], float(tex.amount))
+        return tex.noise, (*base[1][:6], float(tex.amount), *_noise_row(tex.noise))
     return None
 
 
-def pattern_albedo(
-    params: torch.Tensor, uv: torch.Tensor, footprint: torch.Tensor | None, noise: torch.Tensor
+def texture_albedo(
+    params: torch.Tensor, uv: torch.Tensor, footprint: torch.Tensor | None, channels: torch.Tensor
 ) -> torch.Tensor:
-    """Vectorised ``clamp(P * (1 - m + m * N), 0, 1)`` for rays on different primitives.
+    """Vectorised albedo of rays on different primitives, from baked noise channels.
+
+    ``N`` = the noise albedo from its fBm channels (GradientNoise: ``clamp(low + (high - low) (0.5 +
+    n / 5))``; Blobs: smoothstep of the coarse fBm plus detail), then ``clamp(P * (1 - m + m * N))``
+    with the stripes/checkers pattern ``P`` (see :func:`texture_parts`).
 
     Args:
-        params: ``(N, 7)`` per-ray rows of :func:`texture_parts` (kind, cos, sin, period, low, high, m).
+        params: ``(N, 13)`` per-ray rows of :func:`texture_parts`.
         uv: ``(N, 2)`` surface coordinates, metres.
         footprint: ``(N,)`` pixel footprint, metres (``None`` = point sampling).
-        noise: ``(N,)`` noise albedo ``N`` (ignored where ``m = 0``).
+        channels: ``(N, 2)`` baked fBm channels (:meth:`TextureAtlas.sample`).
 
     Returns:
-        ``(N,)`` albedo in [0, 1], equal to the textures' own ``__call__`` up to float rounding.
+        ``(N,)`` albedo in [0, 1]; with exact channels equal to the textures' own ``__call__`` up to
+        float rounding.
     """
-    kind, c, s, period, low, high, amount = params.unbind(-1)
+    kind, c, s, period, low, high, amount, nkind, nlow, nhigh, thr, soft, detail = params.unbind(-1)
+    n, fine = channels[:, 0], channels[:, 1]
+    # noise albedo
+    sm = ((n - thr) / soft * 0.5 + 0.5).clamp(0.0, 1.0)
+    sm = sm * sm * (3.0 - 2.0 * sm)
+    blobs = nlow + (nhigh - nlow) * sm + detail * fine / 2.5
+    grad = nlow + (nhigh - nlow) * (0.5 + n / 5.0)
+    noise = torch.where(nkind > 0.5, blobs, grad).clamp(0.0, 1.0)
+    # pattern
     u, v = uv[:, 0], uv[:, 1]
-    is_stripes = kind == PATTERN_STRIPES
-    x1 = torch.where(is_stripes, u * c + v * s, u) / period
+    x1 = torch.where(kind == PATTERN_STRIPES, u * c + v * s, u) / period
     w = None if footprint is None else footprint / period
     a = _box_square_wave(x1, w)
     b = _box_square_wave(v / period, w)
@@ -483,6 +516,9 @@ def pattern_albedo(
     val = torch.where(kind == PATTERN_CHECKERS, xor, a)
     pattern = low + (high - low) * val
     return (pattern * (1.0 - amount + amount * noise)).clamp(0.0, 1.0)
+
+
+_MARGIN = 2  # texels around each chart level: the 4 x 4 bicubic footprint stays inside it
 
 
 class TextureAtlas:
@@ -584,18 +620,21 @@ class TextureAtlas:
         out = []
         for tex, (u0, v0, u1, v1), fp in zip(noises, rects, fps):
             if tex is None:
-                out.append((1.0, [(1.0, 3, 3)]))
+                out.append((1.0, [(1.0, 2 * _MARGIN + 1, 2 * _MARGIN + 1)]))
                 continue
             lam_min, lam_max = tex.wavelength_range()
-            phi0 = max(fp, lam_min / 4.0) * growth
+            # levels on the octave lattice (phi_0 = lam_min / 4 * 2**m): between two levels exactly one
+            # octave fades, so blending them with the right weight reproduces the per-ray filter
+            quarter = lam_min / 4.0
+            phi0 = quarter * 2.0 ** round(math.log2(max(fp * growth, quarter) / quarter))
             levels = []
             phi = phi0
             for _ in range(24):
                 s = phi / oversample
-                nu = int(math.ceil((u1 - u0) / s)) + 3
-                nv = int(math.ceil((v1 - v0) / s)) + 3
+                nu = int(math.ceil((u1 - u0) / s)) + 2 * _MARGIN + 1
+                nv = int(math.ceil((v1 - v0) / s)) + 2 * _MARGIN + 1
                 levels.append((phi, nu, nv))
-                if phi >= lam_max / 2.0 or (nu <= 3 and nv <= 3):
+                if phi >= lam_max / 2.0 or max(nu, nv) <= 2 * _MARGIN + 1:
                     break
                 phi *= 2.0
             out.append((phi0, levels))
@@ -623,8 +662,8 @@ class TextureAtlas:
             shelf = max(shelf, nv)
         height = max(y + shelf, 2)
         width = max(width, 2)
-        atlas = torch.zeros(height, width, dtype=torch.float32)
-        # per (chart, level) row: [x0 + 1, y0 + 1, u0, v0, 1 / s, x0, y0, x0 + nu - 1, y0 + nv - 1]
+        atlas = torch.zeros(2, height, width, dtype=torch.float32)
+        # per (chart, level) row: [x0 + M, y0 + M, u0, v0, 1 / s, x lo, y lo, x hi, y hi] (M = margin)
         meta = torch.zeros(len(items), 9, dtype=torch.float64)
         base = torch.zeros(len(layout), dtype=torch.int64)
         top = torch.zeros(len(layout), dtype=torch.int64)
@@ -639,18 +678,19 @@ class TextureAtlas:
             phi = layout[c][1][lv][0]
             s = phi / self.oversample
             meta[int(base[c]) + lv] = torch.tensor(
-                [x0 + 1, y0 + 1, u0, v0, 1.0 / s, x0, y0, x0 + nu - 1, y0 + nv - 1], dtype=torch.float64
+                [x0 + _MARGIN, y0 + _MARGIN, u0, v0, 1.0 / s, x0 + 1, y0 + 1, x0 + nu - 2, y0 + nv - 2],
+                dtype=torch.float64,
             )
             tex = noises[c]
             if tex is None:
                 continue
-            us = u0 + (torch.arange(nu, dtype=torch.float64) - 1.0) * s
-            vs = v0 + (torch.arange(nv, dtype=torch.float64) - 1.0) * s
+            us = u0 + (torch.arange(nu, dtype=torch.float64) - _MARGIN) * s
+            vs = v0 + (torch.arange(nv, dtype=torch.float64) - _MARGIN) * s
             gv, gu = torch.meshgrid(vs, us, indexing="ij")
             uv = torch.stack((gu.reshape(-1), gv.reshape(-1)), -1).to(device=self.device, dtype=torch.float32)
-            vals = torch.cat([tex._albedo(uv[k : k + chunk], float(phi)) for k in range(0, len(uv), chunk)])
-            atlas[y0 : y0 + nv, x0 : x0 + nu] = vals.reshape(nv, nu).cpu()
-        self.image = atlas.to(self.device)[None, None]
+            vals = torch.cat([tex._channels(uv[k : k + chunk], float(phi)) for k in range(0, len(uv), chunk)])
+            atlas[:, y0 : y0 + nv, x0 : x0 + nu] = vals.T.reshape(2, nv, nu).cpu()
+        self.image = atlas.to(self.device)[None]
         self._meta = meta.to(device=self.device, dtype=torch.float32)
         self._base = base.to(self.device)
         self._top = top.to(self.device)
@@ -671,7 +711,7 @@ class TextureAtlas:
             footprint: ``(N,)`` footprints, metres; ``None`` reads level 0.
 
         Returns:
-            ``(N,)`` float32 noise albedo.
+            ``(N, 2)`` float32 fBm channels (see :func:`texture_albedo`).
         """
         n = chart.shape[0]
         base = self._base[chart]
@@ -681,7 +721,8 @@ class TextureAtlas:
             lvl = (torch.log2(footprint) - self._lphi0[chart]).clamp_min(0.0)
             lvl = torch.minimum(lvl, self._top_f[chart])
         l0 = lvl.floor()
-        frac = lvl - l0
+        # weight of level l0 + 1: the fading octave's per-ray weight is 2 phi_l0 / f - 1 (see _fbm)
+        frac = (2.0 - 2.0 * torch.exp2(l0 - lvl)).clamp(0.0, 1.0)
         l0i = l0.to(torch.int64)
         l1i = torch.minimum(l0i + 1, self._top[chart])
         m = self._meta.index_select(0, torch.cat((base + l0i, base + l1i)))
@@ -690,6 +731,6 @@ class TextureAtlas:
         y = torch.minimum(torch.maximum(m[:, 1] + (uv2[:, 1] - m[:, 3]) * m[:, 4], m[:, 6]), m[:, 8])
         grid = torch.stack((x, y), -1) * self._scale - 1.0
         vals = torch.nn.functional.grid_sample(
-            self.image, grid.view(1, 2 * n, 1, 2), mode="bilinear", padding_mode="border", align_corners=True
-        ).view(2 * n)
-        return torch.lerp(vals[:n], vals[n:], frac)
+            self.image, grid.view(1, 2 * n, 1, 2), mode="bicubic", padding_mode="border", align_corners=True
+        ).view(2, 2 * n)
+        return torch.lerp(vals[:, :n], vals[:, n:], frac).T
