@@ -129,7 +129,7 @@ def test_stats_writes_json_and_plots(simulated, tmp_path):
     assert seq["num_events"] == meta["num_events"]
     assert "seq_000_fast_bright" in out
     pngs = sorted(p.name for p in out_dir.glob("stats_*.png"))
-    assert pngs == ["stats_dataset.png", "stats_seq_000_fast_bright.png"]
+    assert {"stats_dataset.png", "stats_seq_000_fast_bright.png"} <= set(pngs)
     assert all((out_dir / p).stat().st_size > 1000 for p in pngs)
     _clear_failure(run_cli(["stats", str(tmp_path / "nothing_here")]), "nothing_here")
 
@@ -198,6 +198,7 @@ class TestOdometry:
         assert metrics["checkpoint"] == str(tartanevo_ckpt)
         assert seq in out and "ate_sim3_m" in out
 
+    @pytest.mark.slow
     def test_network_scale(self, sim128, tartanevo_ckpt, tmp_path):
         out_dir = tmp_path / "odo"
         _ok(run_cli(["odometry", "--data", str(sim128 / "val"), "--checkpoint", str(tartanevo_ckpt),

@@ -158,6 +158,7 @@ def dsec_test(tmp_path_factory) -> Path:
     return root
 
 
+@pytest.mark.slow  # E-RAFT at the full 480x640 benchmark size (~5 s on one core)
 def test_flow_dsec_submission(dsec_test, tmp_path):
     ckpt, net = _eraft_file(tmp_path / "dsec_official.tar", seed=1)
     out_dir = tmp_path / "eval"
