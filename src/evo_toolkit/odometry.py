@@ -14,7 +14,7 @@ per-step translation length taken from ground truth; ``scale_from_gt=True`` does
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -72,12 +72,15 @@ class TartanEVO(nn.Module):
         - Output: :class:`OdometryOutput`
     """
 
+    #: Sample keys of the two flow inputs, in the order ``forward`` takes them.
+    input_keys: tuple[str, str] = ("voxel_t0", "voxel_t1")
+
     def __init__(
         self, flow_net: nn.Module, pose_head: FlowPoseHead | None = None, flow_iters: int = 12
     ) -> None:
         super().__init__()
         if flow_iters < 1:
-            raise ValueError(f"TartanEVO: flow_iters must be >= 1, got {flow_iters}")
+            raise ValueError(f"{type(self).__name__}: flow_iters must be >= 1, got {flow_iters}")
         self.flow_net = flow_net
         self.pose_head = pose_head if pose_head is not None else FlowPoseHead()
         self.flow_iters = flow_iters
@@ -90,17 +93,25 @@ class TartanEVO(nn.Module):
         scale: torch.Tensor | float | None = None,
         flow_init: torch.Tensor | None = None,
     ) -> OdometryOutput:
-        """Run the network on a batch."""
+        """Run the network on a batch of voxel-grid pairs."""
+        return self._step(voxel_t0, voxel_t1, intrinsics, scale, flow_init)
+
+    def _step(
+        self,
+        input_t0: torch.Tensor,
+        input_t1: torch.Tensor,
+        intrinsics: torch.Tensor,
+        scale: torch.Tensor | float | None,
+        flow_init: torch.Tensor | None,
+    ) -> OdometryOutput:
         from evo_toolkit.flow.predict import predict_flow
 
-        check_shape(voxel_t0, "B C H W", "voxel_t0")
-        check_shape(voxel_t1, "B C H W", "voxel_t1")
+        k0, k1 = self.input_keys
+        check_shape(input_t0, "B C H W", k0)
+        check_shape(input_t1, "B C H W", k1)
         check_shape(intrinsics, "B 4", "intrinsics")
         preds, flow_low = predict_flow(
-            self.flow_net,
-            {"voxel_t0": voxel_t0, "voxel_t1": voxel_t1},
-            iters=self.flow_iters,
-            flow_init=flow_init,
+            self.flow_net, {k0: input_t0, k1: input_t1}, iters=self.flow_iters, flow_init=flow_init
         )
         flow = preds[-1]
         pose = self.pose_head(flow, intrinsics.to(flow.dtype), scale=scale)
@@ -150,11 +161,18 @@ def _timestamps(samples: list[Mapping[str, Any]]) -> torch.Tensor:
     return torch.tensor([t0] + [int(s["timestamp_us"]) for s in samples], dtype=torch.int64)
 
 
-def _batch_of_one(sample: Mapping[str, Any], device: torch.device) -> dict[str, torch.Tensor]:
+#: Sample keys :func:`run_odometry` drops after use (the trajectory needs only times and poses).
+_DROPPED_KEYS = ("flow", "flow_valid", "event_mask", "histogram")
+
+
+def _batch_of_one(
+    sample: Mapping[str, Any], keys: Sequence[str], device: torch.device
+) -> dict[str, torch.Tensor]:
     out = {}
-    for k in ("voxel_t0", "voxel_t1", "intrinsics"):
+    for k in (*keys, "intrinsics"):
         if k not in sample:
-            raise KeyError(f"run_odometry: sample {sample.get('index', '?')} has no {k!r}")
+            hint = " (build the dataset with include_images=True)" if k.startswith("image") else ""
+            raise KeyError(f"run_odometry: sample {sample.get('index', '?')} has no {k!r}{hint}")
         out[k] = torch.as_tensor(sample[k]).unsqueeze(0).to(device)
     return out
 
@@ -194,7 +212,8 @@ def run_odometry(
     try:
         n = total if total is not None else (len(samples) if hasattr(samples, "__len__") else None)
         for sample in tqdm(samples, total=n, desc="odometry", unit="pair", disable=not progress):
-            batch = _batch_of_one(sample, device)
+            keys = model.input_keys
+            batch = _batch_of_one(sample, keys, device)
             scale = None
             if scale_from_gt:
                 if "T_prev_curr" not in sample:
@@ -204,9 +223,9 @@ def run_odometry(
                     )
                 t_gt = torch.as_tensor(sample["T_prev_curr"], dtype=torch.float64)[:3, 3]
                 scale = torch.linalg.vector_norm(t_gt).reshape(1).to(device)
-            out = model(batch["voxel_t0"], batch["voxel_t1"], batch["intrinsics"], scale=scale)
+            out = model(batch[keys[0]], batch[keys[1]], batch["intrinsics"], scale=scale)
             motions.append(out.pose.T_prev_curr[0].double().cpu())
-            kept.append({k: v for k, v in sample.items() if not k.startswith("voxel") and k != "flow"})
+            kept.append({k: v for k, v in sample.items() if k not in keys and k not in _DROPPED_KEYS})
     finally:
         model.train(was_training)
     if not kept:
@@ -394,7 +413,7 @@ __all__ += [  # extended here so the frame baseline stays in one block
 ]
 
 
-class FrameTartanVO(nn.Module):
+class FrameTartanVO(TartanEVO):
     """The frame baseline: :class:`~evo_toolkit.flow.FrameRAFT` on two grayscale frames + TartanVO pose head.
 
     The same pose head, scale protocol and trajectory integration as :class:`TartanEVO`, with RAFT on
@@ -418,19 +437,16 @@ class FrameTartanVO(nn.Module):
         ValueError: ``flow_iters < 1``.
     """
 
+    input_keys: tuple[str, str] = ("image_t0", "image_t1")
+
     def __init__(
         self, flow_net: nn.Module, pose_head: FlowPoseHead | None = None, flow_iters: int = 12
     ) -> None:
-        super().__init__()
         from evo_toolkit.flow.frames import FrameRAFT
 
         if not isinstance(flow_net, FrameRAFT):
             raise TypeError(f"FrameTartanVO: flow_net must be a FrameRAFT, got {type(flow_net).__name__}")
-        if flow_iters < 1:
-            raise ValueError(f"FrameTartanVO: flow_iters must be >= 1, got {flow_iters}")
-        self.flow_net = flow_net
-        self.pose_head = pose_head if pose_head is not None else FlowPoseHead()
-        self.flow_iters = flow_iters
+        super().__init__(flow_net, pose_head, flow_iters)
 
     def forward(
         self,
@@ -441,104 +457,16 @@ class FrameTartanVO(nn.Module):
         flow_init: torch.Tensor | None = None,
     ) -> OdometryOutput:
         """Run the network on a batch of frame pairs."""
-        from evo_toolkit.flow.predict import predict_flow
-
-        check_shape(image_t0, "B C H W", "image_t0")
-        check_shape(image_t1, "B C H W", "image_t1")
-        check_shape(intrinsics, "B 4", "intrinsics")
-        preds, flow_low = predict_flow(
-            self.flow_net,
-            {"image_t0": image_t0, "image_t1": image_t1},
-            iters=self.flow_iters,
-            flow_init=flow_init,
-        )
-        flow = preds[-1]
-        pose = self.pose_head(flow, intrinsics.to(flow.dtype), scale=scale)
-        return OdometryOutput(flow=flow, flow_predictions=preds, flow_low=flow_low, pose=pose)
+        return self._step(image_t0, image_t1, intrinsics, scale, flow_init)
 
 
-_FRAME_SAMPLE_KEYS = ("image_t0", "image_t1", "intrinsics")
-_DROPPED_KEYS = ("flow", "flow_valid", "event_mask", "histogram")
-
-
-@torch.no_grad()
 def run_frame_odometry(
-    model: FrameTartanVO,
-    samples: Iterable[Mapping[str, Any]],
-    scale_from_gt: bool = True,
-    device: torch.device | str | None = None,
-    progress: bool = True,
-    total: int | None = None,
+    model: FrameTartanVO, samples: Iterable[Mapping[str, Any]], **kwargs: Any
 ) -> OdometryResult:
-    """Run the frame baseline over the samples of one sequence (in time order), like :func:`run_odometry`.
-
-    Args:
-        model: a :class:`FrameTartanVO` (put in eval mode here; restored afterwards).
-        samples: sample dicts with ``image_t0``, ``image_t1`` (datasets: ``include_images=True``),
-            ``intrinsics``, ``timestamp_us`` and ``dt_us`` (or ``t0_us``); ``T_prev_curr`` /
-            ``T_world_cam`` when ground truth exists.
-        scale_from_gt: rescale each translation to ``||t_gt||`` (TartanVO's test protocol).
-        device: where to run (default: the model's device).
-        progress: show a progress bar.
-        total: number of samples for the progress bar.
-
-    Returns:
-        :class:`OdometryResult` (same trajectory conventions as :func:`run_odometry`).
-
-    Raises:
-        KeyError: a sample lacks a frame or the intrinsics (named).
-        ValueError: no samples, or ``scale_from_gt`` without ground truth.
-    """
-    device = torch.device(device) if device is not None else next(model.parameters()).device
-    was_training = model.training
-    model.eval()
-    kept: list[Mapping[str, Any]] = []
-    motions = []
-    try:
-        n = total if total is not None else (len(samples) if hasattr(samples, "__len__") else None)
-        for sample in tqdm(samples, total=n, desc="frame odometry", unit="pair", disable=not progress):
-            batch = {}
-            for k in _FRAME_SAMPLE_KEYS:
-                if k not in sample:
-                    hint = " (build the dataset with include_images=True)" if k.startswith("image") else ""
-                    raise KeyError(
-                        f"run_frame_odometry: sample {sample.get('index', '?')} has no {k!r}{hint}"
-                    )
-                batch[k] = torch.as_tensor(sample[k]).unsqueeze(0).to(device)
-            scale = None
-            if scale_from_gt:
-                if "T_prev_curr" not in sample:
-                    raise ValueError(
-                        "run_frame_odometry: scale_from_gt=True but sample "
-                        f"{sample.get('index', '?')} has no T_prev_curr"
-                    )
-                t_gt = torch.as_tensor(sample["T_prev_curr"], dtype=torch.float64)[:3, 3]
-                scale = torch.linalg.vector_norm(t_gt).reshape(1).to(device)
-            out = model(batch["image_t0"], batch["image_t1"], batch["intrinsics"], scale=scale)
-            motions.append(out.pose.T_prev_curr[0].double().cpu())
-            kept.append(
-                {
-                    k: v
-                    for k, v in sample.items()
-                    if not k.startswith(("voxel", "image")) and k not in _DROPPED_KEYS
-                }
-            )
-    finally:
-        model.train(was_training)
-    if not kept:
-        raise ValueError("run_frame_odometry: no samples")
-    reference = sample_reference_trajectory(kept)
-    T_prev_curr = torch.stack(motions)
-    estimate = integrate(
-        T_prev_curr, reference.poses[0] if reference is not None else None, timestamps_us=_timestamps(kept)
-    )
-    return OdometryResult(
-        estimate=estimate,
-        reference=reference,
-        T_prev_curr=T_prev_curr,
-        scale_source="ground_truth" if scale_from_gt else "network",
-        sequence=str(kept[0].get("sequence", "")),
-    )
+    """:func:`run_odometry` for the frame baseline (samples need ``image_t0`` / ``image_t1``)."""
+    if not isinstance(model, FrameTartanVO):
+        raise TypeError(f"run_frame_odometry: expected a FrameTartanVO, got {type(model).__name__}")
+    return run_odometry(model, samples, **kwargs)
 
 
 def _frame_raft_config(net: FrameRAFT) -> dict[str, Any]:
