@@ -10,6 +10,7 @@ protocol whose task matches their methods.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
@@ -43,6 +44,7 @@ def _rel(p: Path) -> str:
 def _in_repo(monkeypatch):
     # recipes use relative paths (runs/, outputs/): resolve them against the repository, write nothing
     monkeypatch.chdir(REPO)
+    monkeypatch.setattr(sys, "argv", ["evo-toolkit"])  # EvoCLI(args=...) below: no pytest argv mixed in
 
 
 def test_recipe_inventory():
