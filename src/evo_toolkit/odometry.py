@@ -300,6 +300,23 @@ def _pose_head_from_state_dict(sd: Mapping[str, torch.Tensor], where: str) -> Fl
     )
 
 
+def _atomic_torch_save(obj: Any, path: Path) -> Path:
+    """``torch.save`` to a temporary file next to ``path``, renamed on success."""
+    import os
+    import tempfile
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
 def save_tartanevo(
     model: TartanEVO, path: str | Path, metadata: Mapping[str, Any] | None = None, half: bool = False
 ) -> Path:
@@ -316,9 +333,6 @@ def save_tartanevo(
         half: store floating-point tensors as float16 (half the size; :func:`load_tartanevo` converts
             them back to float32, so a reloaded model differs from the original by float16 rounding).
     """
-    import os
-    import tempfile
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
 
@@ -336,15 +350,7 @@ def save_tartanevo(
         "flow_iters": int(model.flow_iters),
         "metadata": dict(metadata or {}),
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(blob, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return _atomic_torch_save(blob, path)
 
 
 def load_tartanevo(path: str | Path, flow_iters: int | None = None) -> tuple[TartanEVO, dict[str, Any]]:
@@ -516,9 +522,6 @@ def save_frame_tartanvo(
     Raises:
         TypeError: if ``model`` is not a :class:`FrameTartanVO`.
     """
-    import os
-    import tempfile
-
     if not isinstance(model, FrameTartanVO):
         raise TypeError(f"save_frame_tartanvo: expected a FrameTartanVO, got {type(model).__name__}")
     path = Path(path)
@@ -531,15 +534,7 @@ def save_frame_tartanvo(
         "flow_iters": int(model.flow_iters),
         "metadata": dict(metadata or {}),
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(blob, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return _atomic_torch_save(blob, path)
 
 
 def load_frame_tartanvo(
