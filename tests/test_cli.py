@@ -282,8 +282,6 @@ class TestFit:
                             "--trainer.logger.init_args.save_dir", str(tmp_path)]))
         assert not list(tmp_path.rglob("metrics.csv")) and not list(tmp_path.rglob("wandb"))
 
-    @pytest.mark.xfail(strict=True, reason="recipes/base/debug.yaml sets logger: false, and the recipe's "
-                       "LearningRateMonitor refuses a Trainer without a logger (reported to the lead)")
     def test_debug_preset_smoke_run(self, sim128, tmp_path):
         debug = str(REPO / "recipes" / "base" / "debug.yaml")
         _ok(_fit(tmp_path, ["--config", FLOW_RECIPE, "--config", debug, *sim_data_args(sim128), *FLOW_FAST]))

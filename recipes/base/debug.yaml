@@ -1,5 +1,5 @@
-# One batch of train/val/test, no checkpoints or logs: a smoke run of any recipe.
+# One batch of train/val/test, no checkpoints: a smoke run of any recipe
+# (fast_dev_run swaps in a dummy logger, so recipes with a LearningRateMonitor still run).
 trainer:
   fast_dev_run: true
-  logger: false
   enable_checkpointing: false

@@ -17,6 +17,7 @@ translation scale from ground truth as in TartanVO's test protocol).
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Literal
 
 import lightning as L
@@ -29,6 +30,7 @@ from evo_toolkit.lit.odometry_module import SequenceAccumulator, trajectory_metr
 from evo_toolkit.lit.weights import load_flow_weights, load_submodule_weights
 from evo_toolkit.pose import FlowPoseHead, UpToScaleLoss, matrix_to_motion, motion_to_matrix, normalize_motion
 from evo_toolkit.pose.postprocessing import postprocess_pose
+from evo_toolkit.utils.errors import EvoToolkitError
 
 __all__ = ["PoseModule"]
 
@@ -154,11 +156,14 @@ class PoseModule(L.LightningModule):
         """Log the epoch-level metrics."""
         if self.trainer.sanity_checking or self.trainer.world_size > 1:
             return
-        metrics = [
-            trajectory_metrics(r, self.hparams.mpe_delta)
-            for r in self.accumulator.results("ground_truth")
-            if r.reference is not None
-        ]
+        metrics = []
+        for r in self.accumulator.results("ground_truth"):
+            if r.reference is None:
+                continue
+            try:
+                metrics.append(trajectory_metrics(r, self.hparams.mpe_delta))
+            except EvoToolkitError as e:  # e.g. a 2-pose sequence: no unique alignment
+                warnings.warn(f"val trajectory metrics skipped for {r.sequence!r}: {e}", stacklevel=1)
         if metrics:
             for k in ("ate_sim3_m", "mpe_pct", "rpe_trans_m", "rpe_rot_deg"):
                 self.log(f"val/{k}", sum(m[k] for m in metrics) / len(metrics))
