@@ -191,7 +191,7 @@ _RAYS: OrderedDict[tuple[object, ...], torch.Tensor] = OrderedDict()
 
 
 def _camera_rays(camera: PinholeCamera, k: int, device: torch.device) -> torch.Tensor:
-    """``(k*k, H, W, 3)`` camera-frame ray directions (z = 1), sample-major; cached (read-only)."""
+    """``(3, k*k, H, W)`` camera-frame ray directions (z = 1), component- then sample-major; cached."""
     key = (camera.height, camera.width, camera.fx, camera.fy, camera.cx, camera.cy, k, str(device))
     if key in _RAYS:
         _RAYS.move_to_end(key)
@@ -204,8 +204,8 @@ def _camera_rays(camera: PinholeCamera, k: int, device: torch.device) -> torch.T
     gy, gx = torch.meshgrid(ys, xs, indexing="ij")
     px = (gx.reshape(1, -1) + ox.reshape(-1, 1)).reshape(-1)
     py = (gy.reshape(1, -1) + oy.reshape(-1, 1)).reshape(-1)
-    dirs = torch.stack(((px - camera.cx) / camera.fx, (py - camera.cy) / camera.fy, torch.ones_like(px)), -1)
-    dirs = dirs.reshape(k * k, h, w, 3)
+    dirs = torch.stack(((px - camera.cx) / camera.fx, (py - camera.cy) / camera.fy, torch.ones_like(px)))
+    dirs = dirs.reshape(3, k * k, h, w)
     _RAYS[key] = dirs
     while len(_RAYS) > 8:
         _RAYS.popitem(last=False)
@@ -258,19 +258,48 @@ def _screen_rects(
 
 
 def _fast_tensors(scene: Scene, o: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Per-frame box-frame origins (``R_b^T (o - c_b)``) and slab numerators, on ``o``'s device."""
+    """Per-frame constants on ``o``'s device, component-major.
+
+    Box-frame origins ``R_b^T (o - c_b)``, slab numerators, sphere terms, per-chart surface normals.
+    """
     tt = scene._tensors(o.device)
     out = dict(tt)
+    key = f"fast:{o.device}"
+    if key not in scene._device_cache:
+        nb = scene.num_boxes
+        normals = torch.zeros(3, scene.num_charts, dtype=torch.float32)
+        for plane in range(6):
+            normals[plane // 2, plane] = 1.0 if plane % 2 == 0 else -1.0  # inward
+        for b in range(nb):
+            for f in range(6):
+                normals[:, 6 + 6 * b + f] = scene.box_rotations[b, :, f // 2] * (1.0 if f % 2 else -1.0)
+        scene._device_cache[key] = {
+            "chart_normals": normals.to(o.device),
+            "box_rt9": tt["box_r"].transpose(1, 2).reshape(nb, 9).T.contiguous(),  # (9, B) rows of R^T
+        }
+    out.update(scene._device_cache[key])
     if scene.num_boxes:
         ol = torch.einsum("bji,bj->bi", tt["box_r"], o[None, :] - tt["box_c"])
-        out["box_ol"] = ol
-        out["box_n1"] = -tt["box_h"] - ol
-        out["box_n2"] = tt["box_h"] - ol
+        out["box_ol"] = ol.T.contiguous()  # (3, B)
+        out["box_n1"] = (-tt["box_h"] - ol).T.contiguous()
+        out["box_n2"] = (tt["box_h"] - ol).T.contiguous()
+        # IEEE division handles rays parallel to a slab unless the origin lies exactly on its plane
+        out["box_exact_zero"] = torch.tensor(bool((out["box_n1"] == 0).any() or (out["box_n2"] == 0).any()))
     if scene.num_spheres:
         oc = o[None, :] - tt["sph_c"]
         out["sph_oc"] = oc
         out["sph_cc"] = (oc * oc).sum(-1) - tt["sph_r"] ** 2
     return out
+
+
+def _min_update(t_best: torch.Tensor, prim: torch.Tensor, t: torch.Tensor, pid: torch.Tensor | int) -> None:
+    """In place: where ``t < t_best``, take ``t`` and ``pid`` (ties keep the earlier primitive)."""
+    better = t < t_best
+    t_best.copy_(torch.where(better, t, t_best))
+    if isinstance(pid, int):
+        prim.masked_fill_(better, pid)
+    else:
+        prim.copy_(torch.where(better, pid, prim))
 
 
 def _cast_band(
@@ -281,16 +310,29 @@ def _cast_band(
     rects: list[tuple[int, int, int, int] | None],
     row0: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Nearest hit ``t`` and primitive id of the rays ``d`` ``(S, hb, W, 3)`` (rows ``row0 ...``)."""
-    s_, hb, w, _ = d.shape
-    d_safe = torch.where(d.abs() < 1e-12, torch.full_like(d, 1e-12), d)
-    t_lo = (tf["room_min"] - o) / d_safe
-    t_hi = (tf["room_max"] - o) / d_safe
-    t_planes = torch.stack((t_lo, t_hi), dim=-1).reshape(s_, hb, w, 6)
-    t_planes = torch.where(t_planes > _EPS, t_planes, torch.full_like(t_planes, math.inf))
-    t_best, prim = t_planes.min(dim=-1)
+    """Nearest hit ``t`` ``(S, hb, W)`` and primitive id of the rays ``d`` ``(3, S, hb, W)``."""
+    lo, hi = tf["room_min"], tf["room_max"]
+    inside = bool(((o - lo).min() > 1e-3) & ((hi - o).min() > 1e-3))
+    if inside and float(d.abs().amax()) < 1e3:
+        # from inside the room the exit plane of each axis is the one the ray points to: t > 0
+        # (>= 1e-3 / 1e3 > EPS); the order x, y, z with strict < keeps the reference's tie-breaking
+        def exit_plane(a: int) -> tuple[torch.Tensor, torch.Tensor]:
+            pos = d[a] >= 0
+            t_a = torch.where(pos, hi[a] - o[a], o[a] - lo[a]) / d[a].abs()
+            return t_a, pos.to(torch.int64) + 2 * a
+
+        t_best, prim = exit_plane(0)
+        for a in (1, 2):
+            _min_update(t_best, prim, *exit_plane(a))
+    else:
+        d_safe = torch.where(d.abs() < 1e-12, torch.full_like(d, 1e-12), d)
+        t_all = torch.cat(((lo - o)[:, None, None, None] / d_safe, (hi - o)[:, None, None, None] / d_safe))
+        t_all = torch.where(t_all > _EPS, t_all, torch.full_like(t_all, math.inf))
+        t_planes = t_all[[0, 3, 1, 4, 2, 5]]  # order x-, x+, y-, y+, z-, z+
+        t_best, prim = t_planes.min(dim=0)
     a_all: torch.Tensor | None = None
     nb = scene.num_boxes
+    hb = d.shape[2]
     for i, rect in enumerate(rects):
         if rect is None:
             continue
@@ -298,29 +340,32 @@ def _cast_band(
         if y0 >= y1:
             continue
         x0, x1 = rect[2], rect[3]
-        ds = d[:, y0:y1, x0:x1]
+        ds = d[:, :, y0:y1, x0:x1]
+        sub_shape = ds.shape[1:]
+        ds = ds.reshape(3, -1)
         if i < nb:
-            dl = ds @ tf["box_r"][i]  # R^T d
-            dl = torch.where(dl.abs() < 1e-12, torch.full_like(dl, 1e-12), dl)
-            t1 = tf["box_n1"][i] / dl
-            t2 = tf["box_n2"][i] / dl
-            tmin = torch.minimum(t1, t2).amax(-1)
-            tmax = torch.maximum(t1, t2).amin(-1)
+            dl = tf["box_rt9"][:, i].reshape(3, 3) @ ds  # R^T d, (3, m)
+            if bool(tf["box_exact_zero"]):
+                dl = torch.where(dl.abs() < 1e-12, torch.full_like(dl, 1e-12), dl)
+            t1 = tf["box_n1"][:, i : i + 1] / dl
+            t2 = tf["box_n2"][:, i : i + 1] / dl
+            near = torch.minimum(t1, t2)
+            far = torch.maximum(t1, t2)
+            tmin = torch.maximum(torch.maximum(near[0], near[1]), near[2])
+            tmax = torch.minimum(torch.minimum(far[0], far[1]), far[2])
             hit = (tmin <= tmax) & (tmin > _EPS)
         else:
             j = i - nb
             if a_all is None:
-                a_all = (d * d).sum(-1)
-            a = a_all[:, y0:y1, x0:x1]
-            b = ds @ tf["sph_oc"][j]
+                a_all = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+            a = a_all[:, y0:y1, x0:x1].reshape(-1)
+            oc = tf["sph_oc"][j]
+            b = oc[0] * ds[0] + oc[1] * ds[1] + oc[2] * ds[2]
             disc = b * b - a * tf["sph_cc"][j]
             tmin = (-b - disc.clamp_min(0).sqrt()) / a
             hit = (disc >= 0) & (tmin > _EPS)
-        t_cand = torch.where(hit, tmin, torch.full_like(tmin, math.inf))
-        t_sub = t_best[:, y0:y1, x0:x1]
-        better = t_cand < t_sub
-        t_sub.copy_(torch.where(better, t_cand, t_sub))
-        prim[:, y0:y1, x0:x1].masked_fill_(better, 6 + i)
+        t_cand = torch.where(hit, tmin, torch.full_like(tmin, math.inf)).reshape(sub_shape)
+        _min_update(t_best[:, y0:y1, x0:x1], prim[:, y0:y1, x0:x1], t_cand, 6 + i)
     return t_best.reshape(-1), prim.reshape(-1)
 
 
@@ -331,56 +376,57 @@ def _surface(
     d: torch.Tensor,
     t: torch.Tensor,
     prim: torch.Tensor,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Hit points, uv, normals (facing the origin), chart ids and finite t of flat rays ``d`` ``(N, 3)``."""
-    n = d.shape[0]
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Surface quantities of flat component-major rays ``d`` ``(3, N)``.
+
+    Returns points ``(3, N)``, uv ``(2, N)``, normals ``(3, N)`` (not yet facing the origin), chart
+    ids, primitive ids (-1: no hit) and finite ``t``.
+    """
     hit_any = torch.isfinite(t)
     prim = torch.where(hit_any, prim, torch.full_like(prim, -1))
     t_fin = torch.where(hit_any, t, torch.zeros_like(t))
-    p = o + t_fin[:, None] * d
+    p = o[:, None] + t_fin[None] * d
     # planes (the default; boxes and spheres overwrite their rays)
     axis_p = prim.clamp(0, 5) // 2
     u_idx = torch.tensor([2, 0, 0], device=d.device)[axis_p]
     v_idx = torch.tensor([1, 2, 1], device=d.device)[axis_p]
-    uv = torch.stack((p.gather(1, u_idx[:, None])[:, 0], p.gather(1, v_idx[:, None])[:, 0]), -1)
-    sign = torch.where(prim % 2 == 0, 1.0, -1.0)
-    normal = torch.nn.functional.one_hot(axis_p, 3).to(torch.float32) * sign[:, None]
+    uv = torch.cat((p.gather(0, u_idx[None]), p.gather(0, v_idx[None])))
     chart = prim.clamp_min(0)
     nb, ns = scene.num_boxes, scene.num_spheres
+    sph: tuple[torch.Tensor, torch.Tensor] | None = None
     if nb:
         idx = ((prim >= 6) & (prim < 6 + nb)).nonzero().squeeze(1)
         if idx.numel():
             bi = prim[idx] - 6
-            rb = tf["box_r"][bi]
-            dl = torch.einsum("mji,mj->mi", rb, d[idx])
+            rt = tf["box_rt9"].index_select(1, bi)  # (9, m)
+            dd = d[:, idx]
+            rows_ = [rt[3 * r] * dd[0] + rt[3 * r + 1] * dd[1] + rt[3 * r + 2] * dd[2] for r in range(3)]
+            dl = torch.stack(rows_)
             dl = torch.where(dl.abs() < 1e-12, torch.full_like(dl, 1e-12), dl)
-            t1 = tf["box_n1"][bi] / dl
-            t2 = tf["box_n2"][bi] / dl
-            _, ax = torch.minimum(t1, t2).max(dim=-1)
-            lp = tf["box_ol"][bi] + t_fin[idx][:, None] * dl
-            a1, a2 = (ax + 1) % 3, (ax + 2) % 3
-            face_sign = torch.sign(lp.gather(1, ax[:, None])[:, 0])
-            uv_box = torch.stack((lp.gather(1, a1[:, None])[:, 0], lp.gather(1, a2[:, None])[:, 0]), -1)
-            uv_box = uv_box + (ax.to(torch.float32) * 2.0 + face_sign)[:, None] * 3.1
-            n_local = torch.nn.functional.one_hot(ax, 3).to(torch.float32) * face_sign[:, None]
-            uv[idx] = uv_box
-            normal[idx] = torch.einsum("mij,mj->mi", rb, n_local)
+            t1 = tf["box_n1"].index_select(1, bi) / dl
+            t2 = tf["box_n2"].index_select(1, bi) / dl
+            _, ax = torch.minimum(t1, t2).max(dim=0)
+            lp = tf["box_ol"].index_select(1, bi) + t_fin[idx][None] * dl
+            face_sign = torch.sign(lp.gather(0, ax[None])[0])
+            off = (ax.to(torch.float32) * 2.0 + face_sign) * 3.1
+            uv_box = torch.cat((lp.gather(0, ((ax + 1) % 3)[None]), lp.gather(0, ((ax + 2) % 3)[None]))) + off
+            uv[:, idx] = uv_box
             chart[idx] = 6 + 6 * bi + 2 * ax + (face_sign > 0).to(torch.int64)
     if ns:
         idx = (prim >= 6 + nb).nonzero().squeeze(1)
         if idx.numel():
             si = prim[idx] - 6 - nb
             rad = tf["sph_r"][si]
-            nv = (p[idx] - tf["sph_c"][si]) / rad[:, None]
-            az = torch.atan2(nv[:, 0], nv[:, 2])
-            el = torch.asin(nv[:, 1].clamp(-1.0, 1.0))
-            uv[idx] = torch.stack((az * rad, el * rad), -1)
-            normal[idx] = nv
+            nv = (p[:, idx] - tf["sph_c"][si].T) / rad[None]
+            az = torch.atan2(nv[0], nv[2])
+            el = torch.asin(nv[1].clamp(-1.0, 1.0))
+            uv[:, idx] = torch.stack((az * rad, el * rad))
             chart[idx] = 6 + 6 * nb + si
-    flip = (normal * d).sum(-1) > 0
-    normal = torch.where(flip[:, None], -normal, normal)
-    del n
-    return p, uv, normal, chart, t_fin
+            sph = (idx, nv)
+    normal = tf["chart_normals"].index_select(1, chart)
+    if sph is not None:
+        normal[:, sph[0]] = sph[1]
+    return p, uv, normal, chart, prim, t_fin
 
 
 def _albedo(
@@ -391,16 +437,16 @@ def _albedo(
     footprint: torch.Tensor | None,
     atlas: object | None,
 ) -> torch.Tensor:
-    """Albedo of every ray: vectorised patterns + atlas noise, per-ray evaluation where needed."""
-    from evo_toolkit.simulation.textures import TextureAtlas, texture_albedo
+    """Albedo of every ray (``uv`` ``(2, N)``): vectorised patterns + atlas noise, per ray where needed."""
+    from evo_toolkit.simulation.textures import TextureAtlas, _texture_albedo_planar
 
     n = prim.shape[0]
     hit = prim >= 0
-    pid = prim.clamp_min(0)
     if isinstance(atlas, TextureAtlas):
         table, known = scene.texture_table(prim.device)
-        channels = atlas.sample(chart, uv, footprint)
-        albedo = texture_albedo(table[pid], uv, footprint, channels)
+        channels = atlas._sample_planar(chart, uv[0], uv[1], footprint)
+        params = table.T.index_select(1, prim.clamp_min(0))
+        albedo = _texture_albedo_planar(params, uv[0], uv[1], footprint, channels)
         albedo = torch.where(hit, albedo, torch.zeros_like(albedo))
         per_ray = [i for i, k in enumerate(known.tolist()) if not k]
     else:
@@ -416,7 +462,7 @@ def _albedo(
                 continue
             idx = order[starts[pid_] : starts[pid_] + cnt]
             fp = footprint[idx] if footprint is not None else None
-            albedo[idx] = scene.textures[pid_](uv[idx], fp).to(torch.float32)
+            albedo[idx] = scene.textures[pid_](uv[:, idx].T.contiguous(), fp).to(torch.float32)
     return albedo
 
 
@@ -436,8 +482,7 @@ def _render_fast(
     h, w = camera.height, camera.width
     k = supersample
     kk = k * k
-    dirs_cam = _camera_rays(camera, k, device)
-    dirs = (dirs_cam.reshape(-1, 3) @ R.T).reshape(kk, h, w, 3)
+    dirs = (R @ _camera_rays(camera, k, device).reshape(3, -1)).reshape(3, kk, h, w)
     rects = _screen_rects(scene, T_world_cam[:3, :3], T_world_cam[:3, 3], camera)
     tf = _fast_tensors(scene, c)
     atlas = None
@@ -450,28 +495,30 @@ def _render_fast(
     rows = max(1, chunk_rays // (kk * w))
     for r0 in range(0, h, rows):
         r1 = min(h, r0 + rows)
-        d_img = dirs[:, r0:r1]
+        d_img = dirs[:, :, r0:r1].contiguous()
         t, prim = _cast_band(scene, tf, c, d_img, rects, r0)
-        d = d_img.reshape(-1, 3)
-        p, uv, normal, chart, t_fin = _surface(scene, tf, c, d, t, prim)
-        prim = torch.where(torch.isfinite(t), prim, torch.full_like(prim, -1))
-        dn = d / d.norm(dim=-1, keepdim=True)
-        cos_inc = (-(dn * normal).sum(-1)).abs().clamp_min(0.2)
+        d = d_img.reshape(3, -1)
+        p, uv, normal, chart, prim, t_fin = _surface(scene, tf, c, d, t, prim)
+        dot = normal[0] * d[0] + normal[1] * d[1] + normal[2] * d[2]
+        sgn = torch.where(dot > 0, -1.0, 1.0)  # normals face the ray origin
+        dlen = torch.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        cos_inc = (dot.abs() / dlen).clamp_min(0.2)
         footprint = t_fin / camera.fx / cos_inc if antialias else None
         albedo = _albedo(scene, prim, chart, uv, footprint, atlas)
-        to_light = light[None, :] - p
-        dist = to_light.norm(dim=-1).clamp_min(1e-6)
-        ndotl = ((normal * to_light).sum(-1) / dist).clamp_min(0.0)
+        to_light = light[:, None] - p
+        dist = torch.sqrt(to_light[0] ** 2 + to_light[1] ** 2 + to_light[2] ** 2).clamp_min(1e-6)
+        ndl = normal[0] * to_light[0] + normal[1] * to_light[1] + normal[2] * to_light[2]
+        ndotl = (sgn * ndl / dist).clamp_min(0.0)
         falloff = 1.0 / (1.0 + (dist / lighting.light_falloff_m) ** 2)
         radiance = albedo * (lighting.ambient + lighting.diffuse * ndotl * falloff)
         if scene.window is not None and lighting.window_radiance > 0:
             wall, u0, u1, v0, v1 = scene.window
-            uu, vv = uv[:, 0], uv[:, 1]
+            uu, vv = uv[0], uv[1]
             in_win = (prim == wall) & (uu >= u0) & (uu <= u1) & (vv >= v0) & (vv <= v1)
             radiance = radiance + lighting.window_radiance * in_win.to(radiance.dtype)
         shape = (kk, r1 - r0, w)
         rad[:, r0:r1] = radiance.reshape(shape)
-        tz[:, r0:r1] = torch.where(torch.isfinite(t), t, torch.full_like(t, math.inf)).reshape(shape)
+        tz[:, r0:r1] = torch.where(prim >= 0, t, torch.full_like(t, math.inf)).reshape(shape)
         prim_out[:, r0:r1] = prim.reshape(shape)
     centre = kk // 2
     image = rad.mean(0) if kk > 1 else rad[0]
@@ -479,5 +526,5 @@ def _render_fast(
     image = apply_sensor_noise(image, lighting)
     depth = tz[centre]
     depth_f = torch.where(torch.isfinite(depth), depth, torch.zeros_like(depth))
-    points = c + depth_f[..., None] * dirs[centre]
+    points = c + depth_f[..., None] * dirs[:, centre].permute(1, 2, 0)
     return {"image": image, "depth": depth, "points": points, "primitive": prim_out[centre]}

@@ -383,7 +383,8 @@ class Scene:
             for tex in self.textures:
                 parts = texture_parts(tex)
                 known.append(parts is not None)
-                rows.append(parts[1] if parts is not None else (0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0) + (0.0,) * 6)
+                flat = (0.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0) + (0.0,) * 6
+                rows.append(parts[1] if parts is not None else flat)
             self._device_cache[key] = (
                 torch.tensor(rows, dtype=torch.float32, device=dev).reshape(-1, 13),
                 torch.tensor(known, dtype=torch.bool, device=dev),

@@ -498,8 +498,19 @@ def texture_albedo(
         ``(N,)`` albedo in [0, 1]; with exact channels equal to the textures' own ``__call__`` up to
         float rounding.
     """
-    kind, c, s, period, low, high, amount, nkind, nlow, nhigh, thr, soft, detail = params.unbind(-1)
-    n, fine = channels[:, 0], channels[:, 1]
+    return _texture_albedo_planar(params.T, uv[:, 0], uv[:, 1], footprint, channels.T)
+
+
+def _texture_albedo_planar(
+    params: torch.Tensor,
+    u: torch.Tensor,
+    v: torch.Tensor,
+    footprint: torch.Tensor | None,
+    channels: torch.Tensor,
+) -> torch.Tensor:
+    """:func:`texture_albedo` on component-major inputs: params ``(13, N)``, channels ``(2, N)``."""
+    kind, c, s, period, low, high, amount, nkind, nlow, nhigh, thr, soft, detail = params.unbind(0)
+    n, fine = channels[0], channels[1]
     # noise albedo
     sm = ((n - thr) / soft * 0.5 + 0.5).clamp(0.0, 1.0)
     sm = sm * sm * (3.0 - 2.0 * sm)
@@ -507,7 +518,6 @@ def texture_albedo(
     grad = nlow + (nhigh - nlow) * (0.5 + n / 5.0)
     noise = torch.where(nkind > 0.5, blobs, grad).clamp(0.0, 1.0)
     # pattern
-    u, v = uv[:, 0], uv[:, 1]
     x1 = torch.where(kind == PATTERN_STRIPES, u * c + v * s, u) / period
     w = None if footprint is None else footprint / period
     a = _box_square_wave(x1, w)
@@ -691,12 +701,11 @@ class TextureAtlas:
             vals = torch.cat([tex._channels(uv[k : k + chunk], float(phi)) for k in range(0, len(uv), chunk)])
             atlas[:, y0 : y0 + nv, x0 : x0 + nu] = vals.T.reshape(2, nv, nu).cpu()
         self.image = atlas.to(self.device)[None]
-        self._meta = meta.to(device=self.device, dtype=torch.float32)
-        self._base = base.to(self.device)
-        self._top = top.to(self.device)
-        self._top_f = top.to(device=self.device, dtype=torch.float32)
-        self._lphi0 = lphi0.to(device=self.device, dtype=torch.float32)
-        self._scale = torch.tensor([2.0 / (width - 1), 2.0 / (height - 1)], device=self.device)
+        self._meta_t = meta.T.contiguous().to(device=self.device, dtype=torch.float32)
+        self._chart_table = torch.stack((base.double(), top.double(), lphi0)).to(
+            device=self.device, dtype=torch.float32
+        )
+        self._sx, self._sy = 2.0 / (width - 1), 2.0 / (height - 1)
 
     def nbytes(self) -> int:
         """Memory of the atlas image, bytes."""
@@ -713,24 +722,31 @@ class TextureAtlas:
         Returns:
             ``(N, 2)`` float32 fBm channels (see :func:`texture_albedo`).
         """
+        check_shape(uv, "N 2", "uv")
+        return self._sample_planar(chart, uv[:, 0], uv[:, 1], footprint).T
+
+    def _sample_planar(
+        self, chart: torch.Tensor, u: torch.Tensor, v: torch.Tensor, footprint: torch.Tensor | None
+    ) -> torch.Tensor:
+        """:meth:`sample` with separate ``u``, ``v`` ``(N,)``; returns ``(2, N)``."""
         n = chart.shape[0]
-        base = self._base[chart]
+        ct = self._chart_table.index_select(1, chart)  # (3, N): base row, top level, log2 phi_0
+        top = ct[1]
         if footprint is None:
-            lvl = torch.zeros(n, device=uv.device, dtype=torch.float32)
+            lvl = torch.zeros(n, device=u.device, dtype=torch.float32)
         else:
-            lvl = (torch.log2(footprint) - self._lphi0[chart]).clamp_min(0.0)
-            lvl = torch.minimum(lvl, self._top_f[chart])
+            lvl = torch.minimum((torch.log2(footprint) - ct[2]).clamp_min(0.0), top)
         l0 = lvl.floor()
         # weight of level l0 + 1: the fading octave's per-ray weight is 2 phi_l0 / f - 1 (see _fbm)
         frac = (2.0 - 2.0 * torch.exp2(l0 - lvl)).clamp(0.0, 1.0)
-        l0i = l0.to(torch.int64)
-        l1i = torch.minimum(l0i + 1, self._top[chart])
-        m = self._meta.index_select(0, torch.cat((base + l0i, base + l1i)))
-        uv2 = uv.repeat(2, 1)
-        x = torch.minimum(torch.maximum(m[:, 0] + (uv2[:, 0] - m[:, 2]) * m[:, 4], m[:, 5]), m[:, 7])
-        y = torch.minimum(torch.maximum(m[:, 1] + (uv2[:, 1] - m[:, 3]) * m[:, 4], m[:, 6]), m[:, 8])
-        grid = torch.stack((x, y), -1) * self._scale - 1.0
+        row0 = ct[0] + l0
+        rows = torch.cat((row0, torch.minimum(row0 + 1.0, ct[0] + top))).to(torch.int64)
+        m = self._meta_t.index_select(1, rows)  # (9, 2N)
+        u2, v2 = torch.cat((u, u)), torch.cat((v, v))
+        x = torch.minimum(torch.maximum(m[0] + (u2 - m[2]) * m[4], m[5]), m[7])
+        y = torch.minimum(torch.maximum(m[1] + (v2 - m[3]) * m[4], m[6]), m[8])
+        grid = torch.stack((x * self._sx - 1.0, y * self._sy - 1.0), -1)
         vals = torch.nn.functional.grid_sample(
             self.image, grid.view(1, 2 * n, 1, 2), mode="bicubic", padding_mode="border", align_corners=True
         ).view(2, 2 * n)
-        return torch.lerp(vals[:, :n], vals[:, n:], frac).T
+        return torch.lerp(vals[:, :n], vals[:, n:], frac)
