@@ -95,3 +95,33 @@ class TestScene:
         torch.testing.assert_close(a.box_centers, b.box_centers)
         assert a.to_dict() == b.to_dict()
         assert Scene.random(43, "room").to_dict() != a.to_dict()
+
+    def test_feature_charts_bound_uv(self, rng: torch.Generator) -> None:
+        s = Scene.random(7, "room")
+        rects, prims = s.chart_rects()
+        assert rects.shape == (s.num_charts, 4) and prims.shape == (s.num_charts,)
+        assert (rects[:, 2] > rects[:, 0]).all() and (rects[:, 3] > rects[:, 1]).all()
+        pts = torch.rand(4000, 3, generator=rng) * (s.free_max - s.free_min) + s.free_min
+        hit = s.intersect(pts, torch.randn(4000, 3, generator=rng))
+        # every hit's uv lies in (at least) one chart of its primitive
+        inside = (
+            (hit.uv[:, None, 0] >= rects[None, :, 0].float() - 1e-4)
+            & (hit.uv[:, None, 0] <= rects[None, :, 2].float() + 1e-4)
+            & (hit.uv[:, None, 1] >= rects[None, :, 1].float() - 1e-4)
+            & (hit.uv[:, None, 1] <= rects[None, :, 3].float() + 1e-4)
+            & (prims[None, :] == hit.primitive[:, None])
+        )
+        assert inside.any(1).all()
+
+    def test_feature_view_distance_is_lower_bound(self, rng: torch.Generator) -> None:
+        s = Scene.random(8, "room")
+        bound = s.primitive_view_distance()
+        assert bound.shape == (s.num_primitives,) and (bound >= 0).all()
+        pts = torch.rand(2000, 3, generator=rng) * (s.free_max - s.free_min) + s.free_min
+        d = torch.randn(2000, 3, generator=rng)
+        d = d / d.norm(dim=-1, keepdim=True)
+        hit = s.intersect(pts, d)
+        dist = hit.t
+        assert (dist >= bound[hit.primitive].float() - 1e-5).all()
+        corners = s.primitive_corners()
+        assert corners.shape == (s.num_boxes + s.num_spheres, 8, 3)

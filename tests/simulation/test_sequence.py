@@ -99,3 +99,17 @@ class TestSequenceRenderer:
         assert dist.median() < 5e-3 and (dist < 0.01).float().mean() > 0.8
         # pose bookkeeping: T_world_cam of the ground truth is the trajectory pose at its timestamp
         torch.testing.assert_close(g1["T_world_cam"], r.pose(g1["timestamp_us"]))
+
+    def test_feature_texture_modes(self) -> None:
+        spec = _spec(duration_s=0.01)
+        auto = SequenceRenderer(spec)
+        assert not auto.bake_textures  # 11 tiny frames: baking would not pay for itself
+        long = SequenceRenderer(_spec(duration_s=60.0))
+        assert long.bake_textures
+        ana = SequenceRenderer(spec, textures="analytic").render_image(3000)
+        ref = SequenceRenderer(spec, reference=True).render_image(3000)
+        torch.testing.assert_close(ana, ref, atol=1e-4, rtol=0)
+        baked = SequenceRenderer(spec, textures="baked").render_image(3000)
+        assert (baked - ref).abs().mean() < 0.01
+        with pytest.raises(ValueError, match="textures"):
+            SequenceRenderer(spec, textures="fancy")  # type: ignore[arg-type]

@@ -559,8 +559,8 @@ class TextureAtlas:
         min_footprint: ``(C,)`` smallest expected footprint per chart, metres (0 = full detail).
         device: where the atlas lives.
         oversample: texels per footprint (1 = texel size equals the level's footprint).
-        max_texels: budget; if the atlas would be larger, every ``phi_0`` grows by the same factor
-            (coarser textures) until it fits.
+        max_texels: budget; if the atlas would be larger, every ``phi_0`` doubles (coarser textures)
+            until it fits (``growth`` records the factor).
         chunk: texels evaluated per batch while baking (memory bound).
 
     Raises:
@@ -596,7 +596,7 @@ class TextureAtlas:
             total = sum(nu * nv for chart in layout for (_, nu, nv) in chart[1])
             if total <= max_texels:
                 break
-            growth *= math.sqrt(total / max_texels) * 1.05
+            growth *= 2.0  # stays on the octave lattice; about 4x fewer texels per step
         self.growth = growth
         self.num_texels = total
         self._pack_and_bake(noises, rect_list, layout, chunk)
@@ -636,7 +636,7 @@ class TextureAtlas:
             # levels on the octave lattice (phi_0 = lam_min / 4 * 2**m): between two levels exactly one
             # octave fades, so blending them with the right weight reproduces the per-ray filter
             quarter = lam_min / 4.0
-            phi0 = quarter * 2.0 ** round(math.log2(max(fp * growth, quarter) / quarter))
+            phi0 = quarter * 2.0 ** round(math.log2(max(fp, quarter) / quarter)) * growth
             levels = []
             phi = phi0
             for _ in range(24):
