@@ -111,5 +111,7 @@ class TestSequenceRenderer:
         torch.testing.assert_close(ana, ref, atol=1e-4, rtol=0)
         baked = SequenceRenderer(spec, textures="baked").render_image(3000)
         assert (baked - ref).abs().mean() < 0.01
+        again = SequenceRenderer(spec, textures="baked").render_image(3000)
+        torch.testing.assert_close(baked, again, atol=0, rtol=0)  # the bake is deterministic
         with pytest.raises(ValueError, match="textures"):
             SequenceRenderer(spec, textures="fancy")  # type: ignore[arg-type]

@@ -14,6 +14,12 @@ footprint. Without it the textures are point-sampled.
 Kinds: :class:`GradientNoise` (multi-octave Perlin-style gradient noise, fBm), :class:`Blobs`
 (thresholded noise: soft-edged natural-looking patches), :class:`Stripes`, :class:`Checkers` and
 :class:`Modulated` (a pattern whose albedo is modulated by noise, like worn paint).
+
+Fast path (used by :mod:`~evo_toolkit.simulation.render` when ``bake_textures=True``):
+:func:`texture_parts` splits every built-in texture into a noise part and an analytic
+stripes/checkers part; :class:`TextureAtlas` bakes the noise parts' fBm sums once into a mip-mapped
+atlas (levels on the octave lattice, so that blending two levels reproduces the per-point octave
+fading), and :func:`texture_albedo` turns the sampled channels back into albedo per ray.
 """
 
 from __future__ import annotations
