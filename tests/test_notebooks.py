@@ -160,6 +160,10 @@ def test_02_flow(sim_output: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert all(math.isfinite(v) and v >= 0 for v in s["aee_per_iteration"] + s["aee_per_sample"])
     assert min(s["aee_per_sample"]) <= s["aee"] <= max(s["aee_per_sample"])
     assert s["aee_zero_flow"] > 0  # the sequence moves, so the zero-flow baseline has an error
+    if s["model_source"] == "shipped_checkpoint":
+        # a trained E-RAFT must beat predicting no motion on this (in-distribution) simulated sequence;
+        # the checkpoint of this session gave 2.33 px against 4.69 px. A random model need not.
+        assert s["aee"] < 0.75 * s["aee_zero_flow"], (s["aee"], s["aee_zero_flow"])
     assert s["aee_matches_functional"] is True
     assert 0 <= s["npe3_pct"] <= 100 and 0 <= s["accuracy_1px_pct"] <= 100
     assert (sim_output / "02_flow" / "flow_sample.png").is_file()
