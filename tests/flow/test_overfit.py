@@ -66,10 +66,10 @@ def _epe(pred: torch.Tensor, flow: torch.Tensor, valid: torch.Tensor) -> float:
 
 
 class TestOverfitERAFT:
-    def test_feature(self, rng: torch.Generator) -> None:
-        old, new, flow, valid = _translated_pair(15, 128, rng)
+    def test_feature(self, rng: torch.Generator, device: torch.device) -> None:
+        old, new, flow, valid = (t.to(device) for t in _translated_pair(15, 128, rng))
         torch.manual_seed(0)
-        model = ERAFT.small(iters=2)
+        model = ERAFT.small(iters=2).to(device)
         # before and after are measured the same way: eval mode (BatchNorm running statistics), no grad;
         # the loss sees every iteration (gamma 0.8, RAFT's mean reduction)
         with torch.no_grad():
@@ -90,12 +90,12 @@ class TestOverfitERAFT:
 
 
 class TestOverfitEVFlowNet:
-    def test_feature(self, rng: torch.Generator) -> None:
-        old, new, flow, valid = _translated_pair(1, 64, rng)
+    def test_feature(self, rng: torch.Generator, device: torch.device) -> None:
+        old, new, flow, valid = (t.to(device) for t in _translated_pair(1, 64, rng))
         # two input channels as EV-FlowNet's count image: here the older and the newer texture
         x = torch.cat((old, new), dim=1)
         torch.manual_seed(0)
-        model = EVFlowNet(in_channels=2, base_channels=8)  # no normalisation layers: train == eval
+        model = EVFlowNet(in_channels=2, base_channels=8).to(device)  # no norm layers: train == eval
         with torch.no_grad():
             first = model(x)
         start, epe_start = float(multiscale_flow_loss(first, flow, valid)), _epe(first[-1], flow, valid)
