@@ -175,7 +175,8 @@ def _check_odometry_outputs(out_dir: Path, sequence: str) -> dict:
     # the numbers in metrics.json are the metrics of the written trajectories (TUM keeps ~1e-9 m)
     ate = float(absolute_trajectory_error(est.poses, ref.poses, alignment="sim3"))
     assert m["ate_sim3_m"] == pytest.approx(ate, rel=1e-5, abs=1e-7)
-    rpe = relative_pose_error(est.poses, ref.poses, delta=1, unit="frames", alignment="sim3")
+    # GT scale: the steps are metric, so no alignment before relative metrics
+    rpe = relative_pose_error(est.poses, ref.poses, delta=1, unit="frames", alignment="none")
     assert m["rpe_trans_m"] == pytest.approx(float(rpe["trans"]["rmse"]), rel=1e-5, abs=1e-7)
     assert m["path_length_m"] == pytest.approx(float(ref.path_length_m()), rel=1e-6)
     # scale from ground truth (TartanVO's protocol): every estimated step has the GT step length

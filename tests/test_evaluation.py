@@ -285,12 +285,13 @@ def test_odometry_vector(vector_root, tmp_path):
     direct = {
         "ate_sim3_m": absolute_trajectory_error(e, g, alignment="sim3"),
         "ate_se3_m": absolute_trajectory_error(e, g, alignment="se3"),
-        "mpe_pct": mean_position_error(e, g, delta=1, alignment="sim3"),
+        # scale from GT (vector_vo): the steps are metric, so relative metrics use no alignment
+        "mpe_pct": mean_position_error(e, g, delta=1, alignment="none"),
         "normalized_ape_pct": normalized_ape(e, g, alignment="sim3"),
     }
     for k, v in direct.items():
         assert row[k] == pytest.approx(float(v), rel=1e-6), k
-    rpe = relative_pose_error(e, g, delta=1, unit="frames", alignment="sim3")
+    rpe = relative_pose_error(e, g, delta=1, unit="frames", alignment="none")
     assert row["rpe_trans_m"] == pytest.approx(float(rpe["trans"]["rmse"]), rel=1e-6)
     assert row["rpe_rot_deg"] == pytest.approx(float(rpe["rot"]["rmse"]), rel=1e-6)
     assert row["ate_sim3_m"] > 0

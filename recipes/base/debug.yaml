@@ -1,5 +1,4 @@
-# One batch of train/val/test, no checkpoints: a smoke run of any recipe
-# (fast_dev_run swaps in a dummy logger, so recipes with a LearningRateMonitor still run).
+# One batch of train/val/test: a smoke run of any recipe. fast_dev_run itself swaps in a dummy logger
+# and skips checkpoint saving, so the recipe's logger and callbacks can stay as they are.
 trainer:
   fast_dev_run: true
-  enable_checkpointing: false

@@ -348,7 +348,7 @@ def evaluate_odometry(
         results.append(res)
         if res.reference is None:
             raise KeyError(f"sequence {name}: no ground-truth poses, so no trajectory metrics")
-        table[name] = trajectory_metrics(res, mpe_delta=mpe_delta, alignment=protocol.alignment)
+        table[name] = trajectory_metrics(res, mpe_delta=mpe_delta)
     write_odometry_outputs(results, {"protocol": protocol.to_dict(), "sequences": table}, output_dir)
     table = dict(sorted(table.items()))
     table["mean"] = _mean_row(table)
@@ -450,8 +450,7 @@ def run_evaluation(
                 if res.reference is None:
                     raise KeyError(f"sequence {name}: no ground-truth poses, so no trajectory metrics")
                 runs.append(res)
-                table[name] = trajectory_metrics(res, mpe_delta=int(recipe.get("mpe_delta", 1)),
-                                                 alignment=protocol.alignment)
+                table[name] = trajectory_metrics(res, mpe_delta=int(recipe.get("mpe_delta", 1)))
             write_odometry_outputs(runs, {"protocol": protocol.to_dict(), "sequences": table},
                                    out_dir / m["name"].replace(" ", "_").replace("/", "_"))
             results[m["name"]] = {**dict(sorted(table.items())), "mean": _mean_row(table)}

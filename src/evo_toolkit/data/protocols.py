@@ -208,7 +208,8 @@ _MVSEC_NOTE = (
 _VO_NOTE = (
     "Monocular: ATE = evo APE translation RMSE after Sim(3) Umeyama on all poses (evo -as; DEVO's ATE); "
     "the pose head's translation is rescaled per step to the GT step norm (TartanVO evaluation) before "
-    "integration. RPE / seed MPE use the same alignment, Delta = 1 frame, consecutive pairs."
+    "integration. RPE / seed MPE: Delta = 1 frame, consecutive pairs, no alignment when the scale comes "
+    "from GT (the steps are metric; a Sim(3) fit would rescale them), Sim(3) for up-to-scale runs."
 )
 
 PROTOCOLS: dict[str, EvalProtocol] = {}

@@ -31,11 +31,19 @@ __all__ = [
 
 
 def trajectory_metrics(
-    result: OdometryResult, mpe_delta: int = 1, alignment: str = "sim3"
+    result: OdometryResult, mpe_delta: int = 1, alignment: str | None = None
 ) -> dict[str, float]:
-    """The thesis' trajectory metrics of one run (needs ground truth); see :func:`compare_trajectories`."""
+    """The thesis' trajectory metrics of one run (needs ground truth); see :func:`compare_trajectories`.
+
+    ``alignment`` is the one applied before the *relative* metrics (RPE, MPE); ``None`` picks it from
+    the run: ``"none"`` when the translation scale came from ground truth (the steps are already
+    metric, and a Sim(3) fit would rescale them), ``"sim3"`` for up-to-scale runs. ATE is always
+    reported after both Sim(3) and SE(3) alignment.
+    """
     if result.reference is None:
         raise ValueError(f"trajectory_metrics: sequence {result.sequence!r} has no ground truth")
+    if alignment is None:
+        alignment = "none" if result.scale_source == "ground_truth" else "sim3"
     return compare_trajectories(result.estimate, result.reference, mpe_delta=mpe_delta, alignment=alignment)
 
 
@@ -46,7 +54,8 @@ def compare_trajectories(
 
     Keys (protocol in the name): ``ate_sim3_m`` and ``ate_se3_m`` (evo APE translation RMSE after
     Umeyama Sim(3) / SE(3) alignment on all poses), ``mpe_pct`` (the thesis' MPE, eq. 2.3-2.5,
-    Δ = ``mpe_delta`` frames, consecutive pairs, after ``alignment``), ``normalized_ape_pct`` (HKU/DEVO
+    Δ = ``mpe_delta`` frames, consecutive pairs, after ``alignment``: ``"none"`` for metric
+    estimates, ``"sim3"`` for up-to-scale ones), ``normalized_ape_pct`` (HKU/DEVO
     "MPE %/m": mean APE after Sim(3) / GT path length), ``rpe_trans_m`` / ``rpe_rot_deg`` (evo RPE RMSE,
     Δ = 1 frame, after ``alignment``), ``path_length_m``.
 
@@ -92,8 +101,12 @@ def compare_trajectories(
     }
 
 
-def baseline_metrics(reference: Trajectory, mpe_delta: int = 1, alignment: str = "sim3") -> dict[str, dict]:
-    """Metrics of the no-learning baselines (zero motion, constant velocity) on ``reference``."""
+def baseline_metrics(reference: Trajectory, mpe_delta: int = 1, alignment: str = "none") -> dict[str, dict]:
+    """Metrics of the no-learning baselines (zero motion, constant velocity) on ``reference``.
+
+    Both baselines are metric (they take their step from ground truth), so the relative metrics use
+    no alignment by default, as for TartanEVO with ground-truth scale.
+    """
     from evo_toolkit.trajectory import constant_velocity_trajectory, zero_motion_trajectory
 
     return {
