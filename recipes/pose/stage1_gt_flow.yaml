@@ -8,7 +8,7 @@ seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
-  max_epochs: 10
+  max_epochs: 12
   log_every_n_steps: 5
   gradient_clip_val: 1.0
   default_root_dir: runs/stage1_gt_flow
@@ -28,19 +28,22 @@ model:
           class_path: evo_toolkit.pose.TartanVOPoseNet
           init_args: {preset: small}
     flow_source: ground_truth
-    lr: 1.0e-4
+    lr: 1.0e-3
     weight_decay: 1.0e-5
     scheduler: cosine
 data:
+  # Ground-truth-only sequences (no events: stage 1 reads flow and poses), so many more trajectories
+  # fit the CPU budget than with events.
   class_path: evo_toolkit.data.SimulatedDataModule
   init_args:
-    root: outputs/data/sim_small
-    train_sequences: 8
-    val_sequences: 1
-    test_sequences: 1
-    duration_s: 1.0
+    root: outputs/data/sim_gtflow
+    simulate_events: false
+    train_sequences: 60
+    val_sequences: 4
+    test_sequences: 0
+    duration_s: 2.0
     height: 120
     width: 160
     num_bins: 15
-    batch_size: 4
+    batch_size: 8
     num_workers: 0

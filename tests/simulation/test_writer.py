@@ -121,3 +121,21 @@ class TestSimulateDataset:
         assert all((tmp_path / s.name / "meta.json").is_file() for s in specs)
         again = simulate_dataset(specs, tmp_path, SETTINGS, progress=False)
         assert all(r["skipped"] for r in again)
+
+
+def test_ground_truth_only_sequence(tmp_path):
+    from evo_toolkit.data.datasets.tartanair import TartanAirV2
+
+    settings = SimulatorSettings(frames_per_segment=10, simulate_events=False)
+    summary = write_sequence(SPEC, tmp_path, settings, progress=False)
+    seq = tmp_path / "tiny"
+    assert summary["num_events"] == 0 and summary["events_file"] is None
+    assert not (seq / "events_lcam_front").exists() and (seq / "flow_lcam_front").is_dir()
+    ds = TartanAirV2(tmp_path, include_events=False)
+    sample = ds[0]
+    assert "voxel_t0" not in sample and "event_mask" not in sample
+    assert {"flow", "flow_valid", "T_prev_curr", "intrinsics"} <= set(sample)
+    with pytest.raises(FileNotFoundError, match="event file"):
+        TartanAirV2(tmp_path)  # events are the default: a clear error, not a silent empty grid
+    # settings stored before a field existed still match (defaults fill the gap)
+    assert write_sequence(SPEC, tmp_path, settings, progress=False)["skipped"]

@@ -33,6 +33,7 @@ class _FlowDataModuleBase(L.LightningDataModule):
         require_flow: bool = True,
         include_histogram: bool = False,
         include_images: bool = False,
+        include_events: bool = True,
     ) -> None:
         super().__init__()
         if batch_size < 1:
@@ -47,6 +48,7 @@ class _FlowDataModuleBase(L.LightningDataModule):
         self.require_flow = require_flow
         self.include_histogram = include_histogram
         self.include_images = include_images
+        self.include_events = include_events
         self.datasets: dict[str, Dataset] = {}
 
     def _train_transform(self):
@@ -65,6 +67,7 @@ class _FlowDataModuleBase(L.LightningDataModule):
             require_flow=self.require_flow,
             include_histogram=self.include_histogram,
             include_images=self.include_images,
+            include_events=self.include_events,
         )
 
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
@@ -123,6 +126,8 @@ class SimulatedDataModule(_FlowDataModuleBase):
             flow window; needed to train :class:`~evo_toolkit.flow.EVFlowNet` on counts).
         include_images: samples also carry ``image_t0`` / ``image_t1`` (grayscale frames at ``t0`` /
             ``t1``; needed by the frame baseline :class:`~evo_toolkit.flow.FrameRAFT`).
+        simulate_events: ``False`` writes and reads ground truth only (no events, no voxel grids;
+            about 50x cheaper to generate): enough for stage 1 of the pose fine-tuning.
     """
 
     def __init__(
@@ -151,9 +156,18 @@ class SimulatedDataModule(_FlowDataModuleBase):
         progress: bool = True,
         include_histogram: bool = False,
         include_images: bool = False,
+        simulate_events: bool = True,
     ) -> None:
-        super().__init__(num_bins, batch_size, num_workers, crop_size, flip,
-                         include_histogram=include_histogram, include_images=include_images)
+        super().__init__(
+            num_bins,
+            batch_size,
+            num_workers,
+            crop_size,
+            flip,
+            include_histogram=include_histogram,
+            include_images=include_images,
+            include_events=simulate_events,
+        )
         self.save_hyperparameters()
         self.root = Path(root)
         self.split_sizes = {"train": train_sequences, "val": val_sequences, "test": test_sequences}
@@ -186,7 +200,10 @@ class SimulatedDataModule(_FlowDataModuleBase):
 
         low, high = self.hparams.contrast_range
         settings = SimulatorSettings(
-            contrast_low=low, contrast_high=high, refractory_us=self.hparams.refractory_us
+            contrast_low=low,
+            contrast_high=high,
+            refractory_us=self.hparams.refractory_us,
+            simulate_events=self.hparams.simulate_events,
         )
         for split, n in self.split_sizes.items():
             if n <= 0:
@@ -226,8 +243,16 @@ class FolderDataModule(_FlowDataModuleBase):
         include_histogram: bool = False,
         include_images: bool = False,
     ) -> None:
-        super().__init__(num_bins, batch_size, num_workers, crop_size, flip, require_flow,
-                         include_histogram=include_histogram, include_images=include_images)
+        super().__init__(
+            num_bins,
+            batch_size,
+            num_workers,
+            crop_size,
+            flip,
+            require_flow,
+            include_histogram=include_histogram,
+            include_images=include_images,
+        )
         self.save_hyperparameters()
         self.roots = {"train": train_root, "val": val_root, "test": test_root}
 

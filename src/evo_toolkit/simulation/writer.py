@@ -87,6 +87,9 @@ class SimulatorSettings:
         leak_rate_hz: reference-level leak rate (positive leak events), per pixel per second.
         frames_per_segment: rendered frames per resumable segment (and per render batch).
         compression: HDF5 compression of ``events.h5`` (DSEC's Blosc-zstd, or ``None``).
+        simulate_events: ``False`` writes ground truth only (frames, depth, flow, poses; no
+            ``events.h5``), about 50x cheaper at 1 kHz sampling: for stage 1 of the pose fine-tuning,
+            which trains on ground-truth flow.
     """
 
     contrast_low: float = 0.15
@@ -101,6 +104,7 @@ class SimulatorSettings:
     leak_rate_hz: float = 0.0
     frames_per_segment: int = 50
     compression: Literal["blosc-zstd"] | None = "blosc-zstd"
+    simulate_events: bool = True
 
     def __post_init__(self) -> None:
         if (self.cp is None) != (self.cn is None):
@@ -166,6 +170,14 @@ def _atomic_torch_save(path: Path, obj: Any) -> None:
     os.close(fd)
     torch.save(obj, tmp)
     os.replace(tmp, path)
+
+
+def _same_settings(stored: Any, settings: SimulatorSettings) -> bool:
+    """Whether stored settings (a dict, possibly written before a field existed) equal ``settings``."""
+    try:
+        return isinstance(stored, dict) and SimulatorSettings.from_dict(stored) == settings
+    except (TypeError, ValueError):
+        return False
 
 
 def read_meta(sequence_dir: str | os.PathLike) -> dict[str, Any]:
@@ -304,7 +316,7 @@ def write_sequence(
     final_dir = Path(root) / spec.name
     if (final_dir / "meta.json").is_file():
         meta = read_meta(final_dir)
-        same = meta.get("spec") == spec.to_dict() and meta.get("settings") == settings.to_dict()
+        same = meta.get("spec") == spec.to_dict() and _same_settings(meta.get("settings"), settings)
         if same and meta.get("complete"):
             return {**meta, "path": str(final_dir), "skipped": True}
         if not overwrite:
@@ -326,7 +338,13 @@ def write_sequence(
     renderer = SequenceRenderer(spec)
     cp, cn = settings.thresholds(spec.seed)
     _write_ground_truth(renderer, seq_dir, progress)
-    events_path, count = _simulate_events(renderer, seq_dir, settings, cp, cn, spec.seed, device, progress)
+    if settings.simulate_events:
+        events_path, count = _simulate_events(
+            renderer, seq_dir, settings, cp, cn, spec.seed, device, progress
+        )
+        events_file: str | None = str(events_path.relative_to(seq_dir))
+    else:
+        count, events_file = 0, None
     duration_s = (int(renderer.render_timestamps_us[-1]) - int(renderer.render_timestamps_us[0])) * 1e-6
     meta = {
         "complete": True,
@@ -348,12 +366,12 @@ def write_sequence(
         "num_events": count,
         "duration_s": duration_s,
         "events_per_pixel_per_s": count / max(duration_s, 1e-9) / (spec.height * spec.width),
-        "events_file": str(events_path.relative_to(seq_dir)),
+        "events_file": events_file,
         "images": "frame camera (exposure blur, shot/read noise, 8-bit); events from ideal renders",
     }
     tfmt.write_meta(seq_dir / "meta.json", meta)
     meta = read_meta(seq_dir)
-    shutil.rmtree(seq_dir / "_sim")
+    shutil.rmtree(seq_dir / "_sim", ignore_errors=True)
     if final_dir.exists():  # overwrite=True of a different finished sequence
         shutil.rmtree(final_dir)
     os.replace(seq_dir, final_dir)

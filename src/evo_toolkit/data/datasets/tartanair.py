@@ -106,9 +106,11 @@ class TartanAirSequence:
 
 
 def _is_sequence_dir(d: Path, camera: str) -> bool:
-    return (d / "meta.json").is_file() or (d / tfmt.pose_name(camera)).is_file() or (
-        d / tfmt.timestamps_name(camera)
-    ).is_file()
+    return (
+        (d / "meta.json").is_file()
+        or (d / tfmt.pose_name(camera)).is_file()
+        or (d / tfmt.timestamps_name(camera)).is_file()
+    )
 
 
 def find_sequences(root: str | os.PathLike, camera: str = "lcam_front") -> list[Path]:
@@ -180,6 +182,9 @@ class TartanAirV2(Dataset):
         intrinsics: ``[fx, fy, cx, cy]`` overriding ``meta.json`` / the TartanAir-v2 default.
         include_histogram: add ``histogram`` (EV-FlowNet's 2-channel counts of ``[t0, t1)``).
         include_images: add ``image_t0`` / ``image_t1`` (grayscale frames at ``t0`` / ``t1``).
+        include_events: read events and build ``voxel_t0`` / ``voxel_t1`` / ``event_mask`` (default).
+            ``False`` gives ground-truth-only samples (flow, poses, intrinsics, images) and needs no
+            event file: stage 1 of the pose fine-tuning trains on ground-truth flow alone.
 
     Raises:
         FileNotFoundError: root, a requested sequence, or a required file (named) is missing.
@@ -207,6 +212,7 @@ class TartanAirV2(Dataset):
         intrinsics: Sequence[float] | None = None,
         include_histogram: bool = False,
         include_images: bool = False,
+        include_events: bool = True,
     ) -> None:
         super().__init__()
         if window != "gt_frame":
@@ -230,6 +236,9 @@ class TartanAirV2(Dataset):
         self.frame_rate_hz = frame_rate_hz
         self.include_histogram = bool(include_histogram)
         self.include_images = bool(include_images)
+        self.include_events = bool(include_events)
+        if not self.include_events and self.include_histogram:
+            raise ValueError("include_histogram=True needs include_events=True")
         self._intrinsics_override = tuple(float(v) for v in intrinsics) if intrinsics is not None else None
 
         dirs = find_sequences(self.root, camera)
@@ -250,7 +259,7 @@ class TartanAirV2(Dataset):
         self.has_flow = all(s.has_flow for s in self.sequences)
         self.has_poses = all(s.poses is not None for s in self.sequences)
         self._readers: dict[str, EventReader] = {}
-        if events_source == "h5":
+        if events_source == "h5" and self.include_events:
             for s in self.sequences:
                 self._readers[s.name] = EventReader(self._h5_path(s), sensor_size=(s.height, s.width))
         self._cum = np.cumsum([0] + [len(s.pairs) for s in self.sequences]).tolist()
@@ -307,8 +316,11 @@ class TartanAirV2(Dataset):
             img_d = d / tfmt.image_dir(self.camera)
             have_img = set(os.listdir(img_d)) if img_d.is_dir() else set()
             frames = sorted({k for i in pairs for k in (i, i + 1)})
-            absent = [tfmt.image_name(k, self.camera) for k in frames
-                      if tfmt.image_name(k, self.camera) not in have_img]
+            absent = [
+                tfmt.image_name(k, self.camera)
+                for k in frames
+                if tfmt.image_name(k, self.camera) not in have_img
+            ]
             if absent:
                 raise FileNotFoundError(
                     f"{name}: {len(absent)} frame(s) missing for include_images=True, "
@@ -322,8 +334,16 @@ class TartanAirV2(Dataset):
             if lost:
                 raise FileNotFoundError(f"{name}: {len(lost)} event file(s) missing, first: {ev_d / lost[0]}")
         return TartanAirSequence(
-            name=name, path=d, timestamps_us=ts, height=height, width=width, intrinsics=intr, poses=poses,
-            has_flow=not missing, pairs=pairs, simulated=meta is not None,
+            name=name,
+            path=d,
+            timestamps_us=ts,
+            height=height,
+            width=width,
+            intrinsics=intr,
+            poses=poses,
+            has_flow=not missing,
+            pairs=pairs,
+            simulated=meta is not None,
         )
 
     def _count_frames(self, d: Path) -> int:
@@ -377,8 +397,10 @@ class TartanAirV2(Dataset):
         k0 = max(int(np.searchsorted(ts, t0_us, side="right")) - 1, 0)
         k1 = min(int(np.searchsorted(ts, t1_us, side="left")), len(ts) - 1)
         ev_d = seq.path / tfmt.events_dir(self.camera)
-        parts = [tfmt.read_event_npz(ev_d / tfmt.event_npz_name(k, k + 1), seq.height, seq.width)
-                 for k in range(k0, k1)]
+        parts = [
+            tfmt.read_event_npz(ev_d / tfmt.event_npz_name(k, k + 1), seq.height, seq.width)
+            for k in range(k0, k1)
+        ]
         parts = [p.slice_time(int(t0_us), int(t1_us)) for p in parts]
         if not parts:
             return Events.empty(seq.height, seq.width, coord_dtype=torch.int32)
@@ -389,15 +411,19 @@ class TartanAirV2(Dataset):
         ts = seq.timestamps_us
         t0, t1 = int(ts[i]), int(ts[i + 1])
         dt = t1 - t0
-        ev_prev = self.events(seq, t0 - dt, t0)
-        ev_curr = self.events(seq, t0, t1)
         import evo_toolkit.representations as rep  # lazy: keeps the dataset importable on its own
 
-        sample: Sample = {
-            "voxel_t0": rep.events_to_voxel_grid(ev_prev, num_bins=self.num_bins, normalize=self.normalize),
-            "voxel_t1": rep.events_to_voxel_grid(ev_curr, num_bins=self.num_bins, normalize=self.normalize),
-            "event_mask": _event_mask(ev_curr),
-        }
+        sample: Sample = {}
+        if self.include_events:
+            ev_prev = self.events(seq, t0 - dt, t0)
+            ev_curr = self.events(seq, t0, t1)
+            sample["voxel_t0"] = rep.events_to_voxel_grid(
+                ev_prev, num_bins=self.num_bins, normalize=self.normalize
+            )
+            sample["voxel_t1"] = rep.events_to_voxel_grid(
+                ev_curr, num_bins=self.num_bins, normalize=self.normalize
+            )
+            sample["event_mask"] = _event_mask(ev_curr)
         if self.include_histogram:
             sample["histogram"] = rep.events_to_histogram(ev_curr)
         if self.include_images:
@@ -429,6 +455,8 @@ class TartanAirV2(Dataset):
         return self.transform(sample) if self.transform is not None else sample
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(root={str(self.root)!r}, sequences={len(self.sequences)}, "
-                f"samples={len(self)}, events_source={self.events_source!r}, flow={self.has_flow}, "
-                f"poses={self.has_poses})")
+        return (
+            f"{type(self).__name__}(root={str(self.root)!r}, sequences={len(self.sequences)}, "
+            f"samples={len(self)}, events_source={self.events_source!r}, flow={self.has_flow}, "
+            f"poses={self.has_poses})"
+        )
