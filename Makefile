@@ -55,7 +55,9 @@ format: $(STAMP)  ## ruff format + autofix
 bench: $(STAMP)  ## run the throughput benchmarks (ours vs a straightforward reference)
 	$(PY) benchmarks/bench_representations.py
 	$(PY) benchmarks/bench_simulation.py
+	$(PY) benchmarks/bench_render.py
 	$(PY) benchmarks/bench_flow.py
+	$(PY) benchmarks/bench_metrics.py
 
 demo: $(STAMP)  ## the main job on built-in synthetic data, results under outputs/demo/
 	$(CLI) demo --output outputs/demo $(ARGS)
