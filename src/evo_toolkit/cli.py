@@ -289,11 +289,16 @@ def run_demo(
     height: int = 120,
     width: int = 160,
     duration_s: float = 2.0,
-    seed: int = 7,
+    seed: int = 7_000_001,
     checkpoint: str | None = None,
     progress: bool = True,
+    speed: str = "slow",
+    lighting: str = "bright",
 ) -> dict[str, dict[str, float]]:
     """The main job on built-in data: simulate a sequence, its statistics, TartanEVO odometry, metrics.
+
+    The sequence (seed ``seed``, default 7000001) is held out: the built-in training splits use seeds
+    below 300000 (train k, val 100003 + k, test 200006 + k), so its scene and trajectory are new.
 
     Writes under ``output``: ``data/<sequence>/`` (frames, depth, flow, poses, events.h5),
     ``stats/`` (stats.json + plots), ``previews/`` (voxel grids, frames and ground-truth flow of a few
@@ -307,13 +312,13 @@ def run_demo(
 
     out = Path(output)
     spec = SequenceSpec(
-        name="demo_room_slow_bright",
+        name=f"demo_room_{speed}_{lighting}",
         seed=seed,
         height=height,
         width=width,
         duration_s=duration_s,
-        speed="slow",
-        lighting="bright",
+        speed=speed,
+        lighting=lighting,
     )
     print(
         f"[1/4] simulating {spec.name}: {height}x{width}, {duration_s} s, "
@@ -356,6 +361,8 @@ def _cmd_demo(ns: argparse.Namespace) -> int:
         duration_s=ns.duration_s,
         seed=ns.seed,
         checkpoint=ns.checkpoint,
+        speed=ns.speed,
+        lighting=ns.lighting,
     )
     return 0
 
@@ -368,7 +375,11 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--height", type=int, default=120)
     p.add_argument("--width", type=int, default=160)
     p.add_argument("--duration-s", type=float, default=2.0)
-    p.add_argument("--seed", type=int, default=7)
+    p.add_argument(
+        "--seed", type=int, default=7_000_001, help="scene and trajectory seed (held out from training)"
+    )
+    p.add_argument("--speed", choices=["slow", "fast", "aggressive"], default="slow")
+    p.add_argument("--lighting", choices=["bright", "dim", "low_light", "flicker", "hdr"], default="bright")
     p.add_argument(
         "--checkpoint", default=None, help="default: the small checkpoint shipped with the package"
     )
