@@ -170,9 +170,10 @@ METRIC_COLUMNS = ("ate_sim3_m", "ate_se3_m", "mpe_pct", "normalized_ape_pct", "r
 def _print_metrics_table(rows: dict[str, dict[str, dict[str, float]]], scale_source: str) -> None:
     """``rows``: sequence -> method -> metrics."""
     print(
-        f"translation scale: {scale_source}; ATE after Sim(3)/SE(3) Umeyama; MPE = thesis eq. 2.3-2.5 "
-        "(delta 1 frame, after Sim(3)); normalized_ape = mean APE (Sim(3)) / GT path length "
-        "(HKU/DEVO 'MPE %/m'); RPE delta 1 frame"
+        f"translation scale: {scale_source}; ATE after Sim(3)/SE(3) Umeyama; MPE = thesis eq. 2.3-2.5 and "
+        "RPE, delta 1 frame, "
+        + ("no alignment (metric steps)" if scale_source == "ground_truth" else "after Sim(3)")
+        + "; normalized_ape = mean APE (Sim(3)) / GT path length (HKU/DEVO 'MPE %/m')"
     )
     print(f"{'sequence':30s} {'method':18s} " + " ".join(f"{c:>18s}" for c in METRIC_COLUMNS))
     for name, methods in rows.items():
