@@ -41,6 +41,7 @@ SIM_KWARGS: dict[str, Any] = {
     "num_workers": 0,
     "crop_size": None,
     "flip": False,
+    "simulate_events": True,  # the stage-1 recipe writes ground truth only; the shared data has events
     "progress": False,
 }
 
