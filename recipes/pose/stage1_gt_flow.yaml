@@ -8,7 +8,7 @@ seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
-  max_epochs: 12
+  max_epochs: 8
   log_every_n_steps: 5
   gradient_clip_val: 1.0
   default_root_dir: runs/stage1_gt_flow
@@ -38,7 +38,7 @@ data:
   init_args:
     root: outputs/data/sim_gtflow
     simulate_events: false
-    train_sequences: 60
+    train_sequences: 200
     val_sequences: 4
     test_sequences: 0
     duration_s: 2.0
