@@ -332,7 +332,8 @@ def iter_folder_events(
                     if warper is None:
                         sample = prev + s * (cur - prev)
                     else:
-                        assert poses is not None and prev_pts is not None and cur_pts is not None
+                        if poses is None or prev_pts is None or cur_pts is None:  # set with the warper
+                            raise RuntimeError("reprojection upsampling lost its poses or depth points")
                         T_w_t = interpolate_pose(poses[i - 1], poses[i], s)
                         w0 = warper.warp(prev, prev_pts[0], prev_pts[1], np.linalg.inv(poses[i - 1]) @ T_w_t)
                         w1 = warper.warp(cur, cur_pts[0], cur_pts[1], np.linalg.inv(poses[i]) @ T_w_t)
