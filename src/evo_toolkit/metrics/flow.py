@@ -107,7 +107,41 @@ class EndPointError(_FlowMetric):
         return self.total / self.count
 
 
-class NPixelAccuracy(_FlowMetric):
+class _ThresholdCounts(_FlowMetric):
+    """Per-threshold pixel counts: pixels whose EPE is strictly below (or above) each threshold."""
+
+    _above: bool = False  # count EPE > threshold (outliers) instead of EPE < threshold
+    _percent: bool = False  # report percent instead of a fraction
+    _key_format = "{}"
+
+    def __init__(self, thresholds: Sequence[float], **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.thresholds = _check_thresholds(thresholds, "thresholds")
+        self.keys = tuple(self._key_format.format(_fmt(t)) for t in self.thresholds)
+        self._sum_count_states(len(self.thresholds))
+
+    def update(
+        self,
+        pred: torch.Tensor,
+        gt: torch.Tensor,
+        valid: torch.Tensor | None = None,
+        event_mask: torch.Tensor | None = None,
+    ) -> None:
+        """Add a batch."""
+        epe = endpoint_error_map(pred.detach(), gt)
+        mask = flow_pixel_mask(gt, valid, event_mask)
+        th = torch.tensor(self.thresholds, dtype=epe.dtype, device=epe.device)[:, None, None, None]
+        hits = ((epe[None] > th) if self._above else (epe[None] < th)) & mask[None]
+        self.total += hits.flatten(1).sum(dim=1).to(torch.float64)
+        self.count += mask.sum()
+
+    def compute(self) -> dict[str, torch.Tensor]:
+        """``{key: fraction}`` (or percent, see the class)."""
+        value = self.total / self.count * (100.0 if self._percent else 1.0)
+        return {k: value[i] for i, k in enumerate(self.keys)}
+
+
+class NPixelAccuracy(_ThresholdCounts):
     """Fractions of evaluated pixels with EPE strictly below each threshold (the seed's N-px accuracy).
 
     ``update(pred, gt, valid=None, event_mask=None)``; ``compute()`` returns
@@ -121,35 +155,13 @@ class NPixelAccuracy(_FlowMetric):
     """
 
     higher_is_better = True
+    _key_format = "acc_{}px"
 
     def __init__(self, thresholds: Sequence[float] = (1, 3, 5), **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.thresholds = _check_thresholds(thresholds, "thresholds")
-        self.keys = tuple(f"acc_{_fmt(t)}px" for t in self.thresholds)
-        self._sum_count_states(len(self.thresholds))
-
-    def update(
-        self,
-        pred: torch.Tensor,
-        gt: torch.Tensor,
-        valid: torch.Tensor | None = None,
-        event_mask: torch.Tensor | None = None,
-    ) -> None:
-        """Add a batch."""
-        epe = endpoint_error_map(pred.detach(), gt)
-        mask = flow_pixel_mask(gt, valid, event_mask)
-        th = torch.tensor(self.thresholds, dtype=epe.dtype, device=epe.device)
-        hits = (epe[None] < th[:, None, None, None]) & mask[None]
-        self.total += hits.flatten(1).sum(dim=1).to(torch.float64)
-        self.count += mask.sum()
-
-    def compute(self) -> dict[str, torch.Tensor]:
-        """``{key: fraction}``."""
-        frac = self.total / self.count
-        return {k: frac[i] for i, k in enumerate(self.keys)}
+        super().__init__(thresholds, **kwargs)
 
 
-class FlowOutlierPercentage(_FlowMetric):
+class FlowOutlierPercentage(_ThresholdCounts):
     """DSEC's nPE: percent of evaluated pixels with EPE strictly above each threshold (lower is better).
 
     ``compute()`` returns ``{"npe1": ..., "npe2": ..., "npe3": ...}`` in percent.
@@ -162,32 +174,12 @@ class FlowOutlierPercentage(_FlowMetric):
     """
 
     higher_is_better = False
+    _above = True
+    _percent = True
+    _key_format = "npe{}"
 
     def __init__(self, thresholds: Sequence[float] = (1, 2, 3), **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self.thresholds = _check_thresholds(thresholds, "thresholds")
-        self.keys = tuple(f"npe{_fmt(t)}" for t in self.thresholds)
-        self._sum_count_states(len(self.thresholds))
-
-    def update(
-        self,
-        pred: torch.Tensor,
-        gt: torch.Tensor,
-        valid: torch.Tensor | None = None,
-        event_mask: torch.Tensor | None = None,
-    ) -> None:
-        """Add a batch."""
-        epe = endpoint_error_map(pred.detach(), gt)
-        mask = flow_pixel_mask(gt, valid, event_mask)
-        th = torch.tensor(self.thresholds, dtype=epe.dtype, device=epe.device)
-        hits = (epe[None] > th[:, None, None, None]) & mask[None]
-        self.total += hits.flatten(1).sum(dim=1).to(torch.float64)
-        self.count += mask.sum()
-
-    def compute(self) -> dict[str, torch.Tensor]:
-        """``{key: percent}``."""
-        pct = 100.0 * self.total / self.count
-        return {k: pct[i] for i, k in enumerate(self.keys)}
+        super().__init__(thresholds, **kwargs)
 
 
 class MVSECOutlier(_FlowMetric):
