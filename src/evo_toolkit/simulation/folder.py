@@ -44,6 +44,7 @@ import torch.nn.functional as F
 
 from evo_toolkit.events.types import Events
 from evo_toolkit.formats import tartanair as ta
+from evo_toolkit.geometry.se3 import interpolate_pose as se3_interpolate_pose
 from evo_toolkit.simulation.esim import EventSimulator, SimulatorInputError, _coord_dtype, log_intensity
 from evo_toolkit.utils.errors import DataFormatError
 
@@ -151,41 +152,16 @@ def _hat(w: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
 
 
-def _so3_exp(w: np.ndarray) -> np.ndarray:
-    theta = float(np.linalg.norm(w))
-    k = _hat(w)
-    if theta < 1e-9:
-        return np.eye(3) + k + 0.5 * k @ k
-    return np.eye(3) + math.sin(theta) / theta * k + (1 - math.cos(theta)) / theta**2 * k @ k
-
-
-def _so3_log(r: np.ndarray) -> np.ndarray:
-    cos = min(max((float(np.trace(r)) - 1.0) / 2.0, -1.0), 1.0)
-    theta = math.acos(cos)
-    v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    if theta < 1e-6:
-        return 0.5 * v
-    if math.pi - theta < 1e-4:  # near pi: axis from the symmetric part
-        b = (r + np.eye(3)) / 2.0
-        axis = np.sqrt(np.clip(np.diag(b), 0.0, None))
-        i = int(np.argmax(axis))
-        axis = b[i] / axis[i]
-        axis /= np.linalg.norm(axis)
-        if np.dot(axis, v) < 0:
-            axis = -axis
-        return theta * axis
-    return theta / (2.0 * math.sin(theta)) * v
-
-
 def interpolate_pose(T0: np.ndarray, T1: np.ndarray, s: float) -> np.ndarray:
     """Pose between ``T0`` and ``T1`` (``(4, 4)`` float64): linear translation, geodesic rotation.
 
-    ``R(s) = R0 exp(s log(R0^T R1))`` and ``t(s) = (1 - s) t0 + s t1``, for ``s`` in ``[0, 1]``.
+    ``R(s) = R0 exp(s log(R0^T R1))`` and ``t(s) = (1 - s) t0 + s t1``, for ``s`` in ``[0, 1]``
+    (:func:`evo_toolkit.geometry.se3.interpolate_pose` on numpy arrays).
     """
-    out = np.eye(4)
-    out[:3, :3] = T0[:3, :3] @ _so3_exp(s * _so3_log(T0[:3, :3].T @ T1[:3, :3]))
-    out[:3, 3] = (1.0 - s) * T0[:3, 3] + s * T1[:3, 3]
-    return out
+    out = se3_interpolate_pose(
+        torch.from_numpy(np.asarray(T0, np.float64)), torch.from_numpy(np.asarray(T1, np.float64)), float(s)
+    )
+    return out.numpy()
 
 
 class _Warper:
