@@ -411,3 +411,22 @@ def _small_pose_head():
     from evo_toolkit.pose import FlowPoseHead, TartanVOPoseNet
 
     return FlowPoseHead(TartanVOPoseNet("small"))
+
+
+def test_simulate_folder_writes_events(tmp_path):
+    import numpy as np
+
+    from evo_toolkit.events.h5 import read_events
+    from evo_toolkit.formats import tartanair as ta
+
+    folder = tmp_path / "P000"
+    for i, v in enumerate([60, 120, 200]):
+        ta.write_image(folder / ta.image_dir() / ta.image_name(i), np.full((8, 12), v, np.uint8))
+    code, out, err = run_cli(["simulate-folder", str(folder), "--refractory-us", "0", "--seed", "3"])
+    assert code == 0, err
+    ev = read_events(folder / "events_lcam_front" / "events.h5")
+    assert (ev.height, ev.width) == (8, 12) and len(ev) > 0 and bool((ev.p == 1).all())  # brightening only
+    settings = json.loads((folder / "events_lcam_front" / "simulator.json").read_text())
+    assert settings["num_events"] == len(ev) and 0.15 <= settings["cp"] <= 1.0
+    code, _, err = run_cli(["simulate-folder", str(tmp_path / "missing")])
+    assert code == 2 and "not found" in err

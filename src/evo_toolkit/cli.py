@@ -449,6 +449,101 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_export)
 
 
+def simulate_tartanair_folder(
+    folder: str,
+    camera: str = "lcam_front",
+    fps_in: float = 10.0,
+    sample_rate_hz: float = 1000.0,
+    upsample: str = "linear",
+    seed: int = 0,
+    refractory_us: int = 1000,
+    contrast_range: tuple[float, float] = (0.15, 1.0),
+    compression: str | None = "blosc-zstd",
+) -> Path:
+    """Simulate the events of a TartanAir-v2 trajectory folder into ``<folder>/events_<camera>/events.h5``.
+
+    Streams one frame interval at a time (:func:`evo_toolkit.simulation.folder.iter_folder_events`) into
+    the atomic DSEC-layout writer; the thresholds are drawn from ``seed`` as for built-in sequences and
+    stored, with every other setting, in ``events_<camera>/simulator.json``.
+    """
+    import json
+
+    from tqdm.auto import tqdm
+
+    from evo_toolkit.events.h5 import EventWriter
+    from evo_toolkit.simulation.esim import sample_contrast_thresholds
+    from evo_toolkit.simulation.folder import FolderFrames, iter_folder_events
+
+    cp, cn = sample_contrast_thresholds(seed, low=contrast_range[0], high=contrast_range[1])
+    frames = FolderFrames(folder, camera=camera, fps_in=fps_in)
+    height, width = frames.image(0).shape[:2]
+    out = Path(folder) / f"events_{camera}" / "events.h5"
+    stream = iter_folder_events(
+        folder,
+        cp=cp,
+        cn=cn,
+        camera=camera,
+        fps_in=fps_in,
+        sample_rate_hz=sample_rate_hz,
+        upsample=upsample,
+        refractory_us=refractory_us,
+    )
+    with EventWriter(out, height=height, width=width, compression=compression) as w:
+        for _, _, ev in tqdm(
+            stream, total=len(frames) - 1, desc=f"{Path(folder).name}: events", unit="frame"
+        ):
+            w.append(ev)
+        count = len(w)
+    settings = {
+        "cp": cp,
+        "cn": cn,
+        "seed": seed,
+        "refractory_us": refractory_us,
+        "fps_in": fps_in,
+        "sample_rate_hz": sample_rate_hz,
+        "upsample": upsample,
+        "num_events": count,
+    }
+    tmp = out.with_name(".simulator.json.tmp")
+    tmp.write_text(json.dumps(settings, indent=2))
+    tmp.replace(out.with_name("simulator.json"))
+    print(
+        f"{out}: {count:,} events (Cp={cp:.3f}, Cn={cn:.3f}, {upsample} upsampling to {sample_rate_hz:g} Hz)"
+    )
+    return out
+
+
+def _cmd_simulate_folder(ns: argparse.Namespace) -> int:
+    simulate_tartanair_folder(
+        ns.folder,
+        camera=ns.camera,
+        fps_in=ns.fps_in,
+        sample_rate_hz=ns.sample_rate_hz,
+        upsample=ns.upsample,
+        seed=ns.seed,
+        refractory_us=ns.refractory_us,
+        contrast_range=tuple(ns.contrast_range),
+        compression=None if ns.no_compression else "blosc-zstd",
+    )
+    return 0
+
+
+def _add_simulate_folder(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "simulate-folder", help="simulate events for a TartanAir-v2 trajectory folder's images"
+    )
+    p.add_argument("folder", help="trajectory folder with image_<camera>/ (and depth/poses for reprojection)")
+    p.add_argument("--camera", default="lcam_front")
+    p.add_argument("--fps-in", type=float, default=10.0, help="frame rate when there is no timestamps file")
+    p.add_argument("--sample-rate-hz", type=float, default=1000.0)
+    p.add_argument("--upsample", choices=["none", "linear", "reprojection"], default="linear")
+    p.add_argument("--seed", type=int, default=0, help="draws Cp/Cn from the contrast range")
+    p.add_argument("--refractory-us", type=int, default=1000)
+    p.add_argument("--contrast-range", type=float, nargs=2, default=[0.15, 1.0], metavar=("LOW", "HIGH"))
+    p.add_argument("--no-compression", action="store_true")
+    p.set_defaults(func=_cmd_simulate_folder)
+
+
 def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "simulate", help="write a simulated event dataset (TartanAir-v2-style folders + events.h5)"
@@ -515,6 +610,7 @@ def _add_check_data(sub: argparse._SubParsersAction) -> None:
 
 TOOL_PARSERS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_simulate,
+    _add_simulate_folder,
     _add_stats,
     _add_check_data,
     _add_odometry,
