@@ -45,6 +45,7 @@ __all__ = [
     "load_flow_backbone",
     "load_recipe",
     "run_evaluation",
+    "score_odometry",
     "write_dsec_submission",
     "write_tables",
 ]
@@ -52,6 +53,7 @@ __all__ = [
 
 #: Method kinds of an evaluation recipe.
 METHOD_KINDS = ("flow", "odometry", "frames")
+
 
 # ----------------------------------------------------------------------------------------- recipes
 def apply_overrides(recipe: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
@@ -330,12 +332,32 @@ def evaluate_odometry(
     mpe_delta: int = 1,
 ) -> dict[str, dict[str, float]]:
     """TartanEVO trajectory metrics per sequence under ``protocol``; writes TUM files and plots."""
+    from evo_toolkit.odometry import default_checkpoint, load_tartanevo
+
+    model, _ = load_tartanevo(checkpoint if checkpoint is not None else default_checkpoint())
+    return score_odometry(model, datasets, protocol, output_dir, device, progress, mpe_delta)
+
+
+def score_odometry(
+    model: torch.nn.Module,
+    datasets: Sequence[Dataset],
+    protocol: EvalProtocol,
+    output_dir: Path,
+    device: torch.device | str = "cpu",
+    progress: bool = True,
+    mpe_delta: int = 1,
+) -> dict[str, dict[str, float]]:
+    """Run an odometry network (TartanEVO or the frame baseline) over every sequence; metrics + outputs.
+
+    Returns:
+        ``{sequence: metrics, ..., "mean": metrics}``; TUM files, plots and ``metrics.json`` go to
+        ``output_dir``.
+    """
     from evo_toolkit.lit.odometry_module import trajectory_metrics, write_odometry_outputs
-    from evo_toolkit.odometry import default_checkpoint, load_tartanevo, run_odometry
+    from evo_toolkit.odometry import run_odometry
 
     if protocol.task != "odometry":
         raise ValueError(f"protocol {protocol.name} is a {protocol.task} protocol, not odometry")
-    model, _ = load_tartanevo(checkpoint if checkpoint is not None else default_checkpoint())
     model.to(torch.device(device))
     groups: dict[str, list[dict]] = defaultdict(list)
     for ds in datasets:
@@ -345,14 +367,18 @@ def evaluate_odometry(
     results, table = [], {}
     for name, samples in groups.items():
         res = run_odometry(model, samples, scale_from_gt=protocol.scale_from_gt, progress=progress)
-        results.append(res)
         if res.reference is None:
             raise KeyError(f"sequence {name}: no ground-truth poses, so no trajectory metrics")
+        results.append(res)
         table[name] = trajectory_metrics(res, mpe_delta=mpe_delta)
     write_odometry_outputs(results, {"protocol": protocol.to_dict(), "sequences": table}, output_dir)
     table = dict(sorted(table.items()))
     table["mean"] = _mean_row(table)
     return table
+
+
+def _method_dir(out_dir: Path, name: str) -> Path:
+    return out_dir / name.replace(" ", "_").replace("/", "_")
 
 
 # ----------------------------------------------------------------------------------------- output
@@ -409,7 +435,7 @@ def run_evaluation(
                 raise ValueError(f"method {m['name']!r}: kind 'flow' under odometry protocol {protocol.name}")
             net = load_flow_backbone(m.get("checkpoint"), m.get("backbone"))
             if recipe.get("submission"):
-                sub = out_dir / "submission" / m["name"].replace(" ", "_").replace("/", "_")
+                sub = _method_dir(out_dir / "submission", m["name"])
                 n = write_dsec_submission(
                     net, datasets, sub, device=device, iters=m.get("iters"), progress=progress
                 )
@@ -427,35 +453,29 @@ def run_evaluation(
         elif m["kind"] == "frames":
             # The frame baseline (FrameRAFT + TartanVO head), scored like kind 'odometry'. The dataset
             # must give frames (include_images: true); checkpoint = a save_frame_tartanvo file.
-            from evo_toolkit.lit.odometry_module import trajectory_metrics, write_odometry_outputs
-            from evo_toolkit.odometry import load_frame_tartanvo, run_frame_odometry
+            from evo_toolkit.odometry import load_frame_tartanvo
 
             if protocol.task != "odometry":
-                raise ValueError(f"method {m['name']!r}: kind 'frames' under {protocol.task} protocol "
-                                 f"{protocol.name}")
+                raise ValueError(
+                    f"method {m['name']!r}: kind 'frames' under {protocol.task} protocol {protocol.name}"
+                )
             if not m.get("checkpoint"):
-                raise ValueError(f"method {m['name']!r}: kind 'frames' needs a checkpoint "
-                                 "(a save_frame_tartanvo file; there is no shipped frame model)")
+                raise ValueError(
+                    f"method {m['name']!r}: kind 'frames' needs a checkpoint "
+                    "(a save_frame_tartanvo file; there is no shipped frame model)"
+                )
             frame_model, _ = load_frame_tartanvo(m["checkpoint"])
-            frame_model.to(torch.device(device))
-            groups: dict[str, list[dict]] = defaultdict(list)
-            for ds in datasets:
-                for i in range(len(ds)):
-                    s = ds[i]
-                    groups[str(s.get("sequence", type(ds).__name__))].append(s)
-            runs, table = [], {}
-            for name, samples in groups.items():
-                res = run_frame_odometry(frame_model, samples, scale_from_gt=protocol.scale_from_gt,
-                                         progress=progress)
-                if res.reference is None:
-                    raise KeyError(f"sequence {name}: no ground-truth poses, so no trajectory metrics")
-                runs.append(res)
-                table[name] = trajectory_metrics(res, mpe_delta=int(recipe.get("mpe_delta", 1)))
-            write_odometry_outputs(runs, {"protocol": protocol.to_dict(), "sequences": table},
-                                   out_dir / m["name"].replace(" ", "_").replace("/", "_"))
-            results[m["name"]] = {**dict(sorted(table.items())), "mean": _mean_row(table)}
+            results[m["name"]] = score_odometry(
+                frame_model,
+                datasets,
+                protocol,
+                _method_dir(out_dir, m["name"]),
+                device=device,
+                progress=progress,
+                mpe_delta=int(recipe.get("mpe_delta", 1)),
+            )
         else:
-            sub = out_dir / m["name"].replace(" ", "_").replace("/", "_")
+            sub = _method_dir(out_dir, m["name"])
             results[m["name"]] = evaluate_odometry(
                 m.get("checkpoint"),
                 datasets,

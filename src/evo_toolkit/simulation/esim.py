@@ -271,8 +271,7 @@ class EventSimulator:
     def device(self) -> torch.device:
         """Device of the pixel state."""
         self._require_init("device")
-        assert self._ref is not None  # for type checkers; guaranteed by _require_init
-        return self._ref.device
+        return self._ref.device  # type: ignore[union-attr]  (set by reset, checked just above)
 
     @property
     def reference(self) -> torch.Tensor:
