@@ -10,7 +10,7 @@ data:
     duration_s: 5.0
     height: 480
     width: 640
-    gt_rate_hz: 20.0
+    gt_rate_hz: 10.0
     render_rate_hz: 1000.0
     num_bins: 15
     batch_size: 6

@@ -1,16 +1,17 @@
-# The built-in simulated dataset at the CPU size (120x160, 1 s sequences, 20 Hz ground truth).
-# Written on first use under outputs/data/sim_small (reused afterwards).
+# The built-in simulated dataset at the CPU size (120x160, 2 s sequences, 10 Hz ground truth = DSEC's
+# 100 ms flow windows). Written on first use under outputs/data/sim_cpu_events (reused afterwards);
+# the flow pretraining and stage-2 recipes use this dataset.
 data:
   class_path: evo_toolkit.data.SimulatedDataModule
   init_args:
-    root: outputs/data/sim_small
-    train_sequences: 8
-    val_sequences: 1
+    root: outputs/data/sim_cpu_events
+    train_sequences: 60
+    val_sequences: 2
     test_sequences: 1
-    duration_s: 1.0
+    duration_s: 2.0
     height: 120
     width: 160
-    gt_rate_hz: 20.0
+    gt_rate_hz: 10.0
     render_rate_hz: 1000.0
     num_bins: 15
     batch_size: 2

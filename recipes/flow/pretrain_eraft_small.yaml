@@ -32,11 +32,11 @@ model:
 data:
   class_path: evo_toolkit.data.SimulatedDataModule
   init_args:
-    root: outputs/data/sim_small
-    train_sequences: 8
-    val_sequences: 1
+    root: outputs/data/sim_cpu_events
+    train_sequences: 60
+    val_sequences: 2
     test_sequences: 1
-    duration_s: 1.0
+    duration_s: 2.0
     height: 120
     width: 160
     num_bins: 15

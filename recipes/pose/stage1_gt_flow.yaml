@@ -36,9 +36,9 @@ data:
   # fit the CPU budget than with events.
   class_path: evo_toolkit.data.SimulatedDataModule
   init_args:
-    root: outputs/data/sim_gtflow
+    root: outputs/data/sim_cpu_gt
     simulate_events: false
-    train_sequences: 200
+    train_sequences: 500
     val_sequences: 4
     test_sequences: 0
     duration_s: 2.0

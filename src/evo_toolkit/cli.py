@@ -557,7 +557,7 @@ def _add_simulate(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--render-rate-hz", type=float, default=1000.0, help="simulator frame sampling (thesis: 1 kHz)"
     )
-    p.add_argument("--gt-rate-hz", type=float, default=20.0, help="ground-truth rate (flow, depth, poses)")
+    p.add_argument("--gt-rate-hz", type=float, default=10.0, help="ground-truth rate (flow, depth, poses)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--prefix", default="seq")
     p.add_argument(

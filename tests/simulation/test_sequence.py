@@ -16,7 +16,8 @@ from evo_toolkit.simulation.sequence import (
 
 
 def _spec(**kw: object) -> SequenceSpec:
-    base = {"name": "seq", "seed": 7, "height": 24, "width": 32, "duration_s": 0.1, "speed": "fast"}
+    base = {"name": "seq", "seed": 7, "height": 24, "width": 32, "duration_s": 0.1, "speed": "fast",
+            "gt_rate_hz": 20.0}
     base.update(kw)
     return SequenceSpec(**base)  # type: ignore[arg-type]
 
@@ -28,6 +29,8 @@ class TestSequenceSpec:
         assert json.loads(json.dumps(d)) == d
         assert SequenceSpec.from_dict(d) == spec
         assert SequenceSpec("a", 1, duration_s=2.0).height == 480
+        # default ground-truth rate: DSEC's 10 Hz (100 ms flow windows)
+        assert SequenceSpec("a", 1, duration_s=2.0).gt_rate_hz == 10.0
         s2 = SequenceSpec.with_resolution("160x120", name="x", seed=0, duration_s=1.0)
         assert (s2.height, s2.width) == (120, 160)
         assert resolution_preset("640x480") == (480, 640) and "320x240" in RESOLUTION_PRESETS

@@ -111,7 +111,8 @@ class SimulatedDataModule(_FlowDataModuleBase):
         duration_s: length of each sequence in s.
         height, width: sensor size in px (default 120x160: the CPU preset; 480x640 for full size).
         fov_deg: horizontal field of view of the pinhole camera.
-        gt_rate_hz: ground-truth frame rate (flow, poses): one sample per pair of GT frames.
+        gt_rate_hz: ground-truth frame rate (flow, poses): one sample per pair of GT frames (default
+            10 Hz, i.e. DSEC's 100 ms flow windows).
         render_rate_hz: frame sampling rate of the simulator (thesis: 1 kHz).
         seed: dataset seed (each split and sequence gets its own derived seed).
         contrast_range: ``(low, high)`` range of the positive threshold.
@@ -141,7 +142,7 @@ class SimulatedDataModule(_FlowDataModuleBase):
         height: int = 120,
         width: int = 160,
         fov_deg: float = 90.0,
-        gt_rate_hz: float = 20.0,
+        gt_rate_hz: float = 10.0,
         render_rate_hz: float = 1000.0,
         seed: int = 0,
         contrast_range: tuple[float, float] = (0.15, 1.0),

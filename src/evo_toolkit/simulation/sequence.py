@@ -81,7 +81,9 @@ class SequenceSpec:
         lighting: lighting preset ``"bright" | "dim" | "low_light" | "flicker" | "hdr"``.
         scene: scene generator ``"room" | "corridor" | "empty_room"``.
         render_rate_hz: rate of the intensity renders fed to the event simulator.
-        gt_rate_hz: rate of the ground-truth frames (image, depth, flow, pose).
+        gt_rate_hz: rate of the ground-truth frames (image, depth, flow, pose). Default 10 Hz: DSEC's
+            flow ground truth is at 10 Hz (E-RAFT's 100 ms event windows) and vid2e treats TartanAir
+            as 10 Hz; one sample (voxel-grid pair, flow, relative pose) per pair of GT frames.
     """
 
     name: str
@@ -95,7 +97,7 @@ class SequenceSpec:
     lighting: LightingPreset = "bright"
     scene: SceneKind = "room"
     render_rate_hz: float = 1000.0
-    gt_rate_hz: float = 20.0
+    gt_rate_hz: float = 10.0
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name:

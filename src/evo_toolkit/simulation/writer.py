@@ -389,7 +389,7 @@ def make_sequence_specs(
     speeds: Sequence[str] = ("slow", "fast", "aggressive"),
     lightings: Sequence[str] = ("bright", "dim", "low_light", "flicker", "hdr"),
     render_rate_hz: float = 1000.0,
-    gt_rate_hz: float = 20.0,
+    gt_rate_hz: float = 10.0,
     prefix: str = "seq",
 ) -> list[SequenceSpec]:
     """Specs for a varied dataset: speed and lighting presets cycled, one seed per sequence.
