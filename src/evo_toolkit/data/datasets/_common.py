@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from evo_toolkit.events import Events
+from evo_toolkit.geometry.se3 import interpolate_pose as se3_interpolate_pose
 from evo_toolkit.utils.errors import DataFormatError
 
 VoxelMode = Literal["dsec", "mvsec"]
@@ -96,38 +97,10 @@ def apply_rectify_map(events: Events, rectify_map: np.ndarray | torch.Tensor, wh
                   t=events.t, p=events.p, height=h, width=w, validate=False)
 
 
-def _quat_wxyz_from_matrix(r: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of one rotation matrix (Shepperd)."""
-    tr = np.trace(r)
-    diag = [tr, r[0, 0], r[1, 1], r[2, 2]]
-    c = int(np.argmax(diag))
-    if c == 0:
-        s = 2.0 * np.sqrt(max(1.0 + tr, 0.0))
-        q = [0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
-    elif c == 1:
-        s = 2.0 * np.sqrt(max(1.0 + r[0, 0] - r[1, 1] - r[2, 2], 0.0))
-        q = [(r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
-    elif c == 2:
-        s = 2.0 * np.sqrt(max(1.0 - r[0, 0] + r[1, 1] - r[2, 2], 0.0))
-        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(max(1.0 - r[0, 0] - r[1, 1] + r[2, 2], 0.0))
-        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s]
-    q = np.asarray(q, np.float64)
-    return q / np.linalg.norm(q)
-
-
-def _matrix_from_quat_wxyz(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 def interpolate_pose(timestamps_us: np.ndarray, poses: np.ndarray, t_us: int) -> np.ndarray | None:
     """Pose at ``t_us`` from a sorted pose track: linear in translation, slerp in rotation (float64).
+
+    The bracketing samples are interpolated with :func:`evo_toolkit.geometry.se3.interpolate_pose`.
 
     Args:
         timestamps_us: ``(P,)`` int64 µs, sorted.
@@ -148,19 +121,8 @@ def interpolate_pose(timestamps_us: np.ndarray, poses: np.ndarray, t_us: int) ->
     if ts[i] == t_us:
         return poses[i].copy()
     a = (t_us - ts[i]) / float(ts[j] - ts[i])
-    q0, q1 = _quat_wxyz_from_matrix(poses[i, :3, :3]), _quat_wxyz_from_matrix(poses[j, :3, :3])
-    dot = float(q0 @ q1)
-    if dot < 0:
-        q1, dot = -q1, -dot
-    if dot > 1.0 - 1e-12:  # (nearly) identical rotations: slerp is 0/0, lerp is exact enough
-        q = (1 - a) * q0 + a * q1
-    else:
-        th = np.arccos(min(dot, 1.0))
-        q = (np.sin((1 - a) * th) * q0 + np.sin(a * th) * q1) / np.sin(th)
-    out = np.eye(4)
-    out[:3, :3] = _matrix_from_quat_wxyz(q)
-    out[:3, 3] = (1 - a) * poses[i, :3, 3] + a * poses[j, :3, 3]
-    return out
+    out = se3_interpolate_pose(torch.from_numpy(poses[i]), torch.from_numpy(poses[j]), a)
+    return out.numpy()
 
 
 def relative_pose(T_world_a: np.ndarray, T_world_b: np.ndarray) -> np.ndarray:

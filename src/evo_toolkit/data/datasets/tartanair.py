@@ -63,7 +63,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from evo_toolkit.data.datasets._common import gray_frame
+from evo_toolkit.data.datasets._common import event_mask, gray_frame
 from evo_toolkit.events import Events
 from evo_toolkit.events.h5 import EventReader
 from evo_toolkit.formats import tartanair as tfmt
@@ -144,20 +144,6 @@ def _pairs_with_previous_window(ts: np.ndarray) -> tuple[int, ...]:
     t0, t1 = ts[:-1], ts[1:]
     ok = (t0 - (t1 - t0)) >= ts[0]
     return tuple(int(i) for i in np.nonzero(ok)[0])
-
-
-def _event_mask(events: Events) -> torch.Tensor:
-    """``(H, W)`` bool: pixels with >= 1 event (float coordinates rounded; outside the sensor ignored)."""
-    h, w = events.height, events.width
-    mask = torch.zeros(h * w, dtype=torch.bool, device=events.device)
-    if len(events):
-        if events.is_rectified:
-            x, y = torch.round(events.x).long(), torch.round(events.y).long()
-        else:
-            x, y = events.x.long(), events.y.long()
-        keep = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-        mask[y[keep] * w + x[keep]] = True
-    return mask.view(h, w)
 
 
 class TartanAirV2(Dataset):
@@ -423,7 +409,7 @@ class TartanAirV2(Dataset):
             sample["voxel_t1"] = rep.events_to_voxel_grid(
                 ev_curr, num_bins=self.num_bins, normalize=self.normalize
             )
-            sample["event_mask"] = _event_mask(ev_curr)
+            sample["event_mask"] = event_mask(ev_curr)
         if self.include_histogram:
             sample["histogram"] = rep.events_to_histogram(ev_curr)
         if self.include_images:
