@@ -6,7 +6,7 @@ seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
-  max_epochs: 10
+  max_epochs: 6
   log_every_n_steps: 5
   gradient_clip_val: 1.0
   default_root_dir: runs/pretrain_eraft_small

@@ -8,7 +8,7 @@ seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
-  max_epochs: 8
+  max_epochs: 12
   log_every_n_steps: 5
   gradient_clip_val: 1.0
   default_root_dir: runs/stage1_gt_flow

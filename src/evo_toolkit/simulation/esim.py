@@ -59,7 +59,7 @@ import numpy as np
 import torch
 
 from evo_toolkit.events.types import Events
-from evo_toolkit.utils.errors import EvoToolkitError, ShapeError
+from evo_toolkit.utils.errors import ShapeError, SimulatorInputError
 from evo_toolkit.utils.seeding import make_generator
 
 __all__ = [
@@ -73,10 +73,6 @@ __all__ = [
 
 _NO_EVENT_US = -(2**62)  # "no event yet" (far in the past; t - _NO_EVENT_US cannot overflow)
 _STATE_VERSION = 1
-
-
-class SimulatorInputError(EvoToolkitError, ValueError):
-    """A simulator input (image dtype/range, timestamp order, parameter value) is invalid."""
 
 
 # ---------------------------------------------------------------------------------------------- inputs

@@ -9,6 +9,7 @@ from evo_toolkit.utils.errors import (
     EventFormatError,
     EvoToolkitError,
     ShapeError,
+    SimulatorInputError,
 )
 from evo_toolkit.utils.seeding import make_generator
 
@@ -18,6 +19,7 @@ __all__ = [
     "EventFormatError",
     "EvoToolkitError",
     "ShapeError",
+    "SimulatorInputError",
     "check_same_device",
     "check_shape",
     "checks_enabled",

@@ -26,3 +26,7 @@ class DataFormatError(EvoToolkitError, ValueError):
 
 class CheckpointError(EvoToolkitError, ValueError):
     """A checkpoint does not match the model (missing/unexpected keys or shape mismatch)."""
+
+
+class SimulatorInputError(EvoToolkitError, ValueError):
+    """A simulator input (image dtype/range, timestamp order, parameter value) is invalid."""
