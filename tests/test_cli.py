@@ -18,6 +18,7 @@ import pytest
 import torch
 import yaml
 
+from evo_toolkit.cli import METRIC_COLUMNS, demo_summary
 from evo_toolkit.flow import ERAFT
 from evo_toolkit.lit import FlowModule, PoseModule
 from evo_toolkit.metrics.functional import absolute_trajectory_error, relative_pose_error
@@ -227,6 +228,50 @@ class TestOdometry:
         torch.save({"model": ERAFT(preset="small").state_dict()}, other)  # an E-RAFT file, no pose head
         _clear_failure(run_cli(["odometry", "--data", str(sim128 / "val"), "--checkpoint", str(other),
                                 "--output", str(tmp_path / "o")]), "flow_only.pt")
+
+
+# ============================================================================================ demo
+def _row(ate: float, mpe: float) -> dict[str, float]:
+    return {c: 0.0 for c in METRIC_COLUMNS} | {"ate_sim3_m": ate, "mpe_pct": mpe, "rpe_rot_deg": ate + 1}
+
+
+def test_demo_summary_means_and_ratios():
+    metrics = {
+        "a": _row(0.1, 40.0) | {"baselines": {"zero_motion": _row(0.4, 100.0), "constant_velocity": _row(0.2, 50.0)}},
+        "b": _row(0.3, 60.0) | {"baselines": {"zero_motion": _row(0.8, 100.0), "constant_velocity": _row(0.6, 150.0)}},
+    }
+    s = demo_summary(metrics)
+    assert s["TartanEVO"]["ate_sim3_m"] == pytest.approx(0.2)
+    assert s["TartanEVO"]["rpe_rot_deg"] == pytest.approx(1.2)
+    assert s["constant_velocity"]["mpe_pct"] == pytest.approx(100.0)
+    assert s["ratio"]["ate_sim3_m/zero_motion"] == pytest.approx(0.2 / 0.6)
+    assert s["ratio"]["mpe_pct/constant_velocity"] == pytest.approx(0.5)
+    assert set(s["ratio"]) == {f"{c}/{b}" for c in ("ate_sim3_m", "mpe_pct")
+                               for b in ("zero_motion", "constant_velocity")}
+    with pytest.raises(ValueError, match="no sequence"):
+        demo_summary({})
+
+
+def test_demo_end_to_end_on_two_held_out_sequences(tmp_path):
+    """``evo-toolkit demo`` (tiny size): one sequence per speed, stats, previews, odometry, summary."""
+    out_dir = tmp_path / "demo"
+    args = ["demo", "--output", str(out_dir), "--height", "128", "--width", "128", "--duration-s", "0.5",
+            "--speed", "slow", "fast"]
+    out = _ok(run_cli(args))
+    seqs = ["demo_room_slow_bright", "demo_room_fast_bright"]
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert sorted(summary["sequences"]) == sorted(seqs)
+    for name in ("TartanEVO", "zero_motion", "constant_velocity"):
+        rows = [m if name == "TartanEVO" else m["baselines"][name] for m in summary["sequences"].values()]
+        for c in METRIC_COLUMNS:
+            assert summary["summary"][name][c] == pytest.approx(sum(r[c] for r in rows) / 2)
+    assert "mean over 2 held-out sequences" in out and "TartanEVO / baseline" in out
+    for seq in seqs:
+        assert (out_dir / "odometry" / f"{seq}_vs_baselines.png").is_file()
+        assert list((out_dir / "previews").glob(f"{seq}_*.png"))
+    assert (out_dir / "stats" / "stats.json").is_file()
+    # a rerun reuses the simulated sequences
+    assert "(reused)" in _ok(run_cli(args))
 
 
 # ============================================================================================= fit

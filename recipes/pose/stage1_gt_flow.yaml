@@ -8,7 +8,7 @@ seed_everything: 0
 trainer:
   accelerator: cpu
   devices: 1
-  max_epochs: 12
+  max_epochs: 8
   log_every_n_steps: 5
   gradient_clip_val: 1.0
   default_root_dir: runs/stage1_gt_flow
@@ -28,6 +28,12 @@ model:
           class_path: evo_toolkit.pose.TartanVOPoseNet
           init_args: {preset: small}
     flow_source: ground_truth
+    # Our choice for the short CPU schedule (TartanVO's sum has weight 1): the rotation term is in
+    # units of pose_std 0.013 rad, so 1 deg of rotation error (1.34 units) costs as much as 84 deg of
+    # translation direction (2 sin(theta/2)); weighting the direction by 10 balances the two.
+    loss:
+      class_path: evo_toolkit.pose.UpToScaleLoss
+      init_args: {trans_weight: 10.0}
     lr: 1.0e-3
     weight_decay: 1.0e-5
     scheduler: cosine

@@ -32,6 +32,9 @@ model:
     flow_checkpoint: null   # required: --model.init_args.flow_checkpoint PATH
     pose_checkpoint: null   # stage-1 checkpoint: --model.init_args.pose_checkpoint PATH
     flow_iters: 6
+    loss:   # as in stage 1 (see recipes/pose/stage1_gt_flow.yaml)
+      class_path: evo_toolkit.pose.UpToScaleLoss
+      init_args: {trans_weight: 10.0}
     lr: 5.0e-5
     weight_decay: 1.0e-5
     scheduler: cosine

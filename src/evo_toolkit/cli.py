@@ -13,6 +13,7 @@ Two families of subcommands:
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -285,52 +286,101 @@ def _add_odometry(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_odometry)
 
 
+DEMO_SPEEDS = ("slow", "fast")
+DEMO_COMPARED = ("ate_sim3_m", "mpe_pct")
+
+
+def demo_summary(metrics: dict[str, dict]) -> dict[str, dict[str, float]]:
+    """Mean of each method's metrics over the demo sequences, and TartanEVO's ratio to each baseline.
+
+    Args:
+        metrics: what :func:`run_odometry_command` returns (sequence -> TartanEVO metrics with a
+            ``"baselines"`` entry: method -> metrics).
+
+    Returns:
+        ``{"TartanEVO": {...}, "zero_motion": {...}, "constant_velocity": {...}}`` (means over the
+        sequences, :data:`METRIC_COLUMNS`) plus ``"ratio"``: ``"<metric>/<baseline>"`` -> mean of
+        TartanEVO / mean of the baseline (below 1: TartanEVO is better), for ATE Sim(3) and MPE.
+    """
+    if not metrics:
+        raise ValueError("demo_summary: no sequence with ground truth")
+    per_method: dict[str, list[dict[str, float]]] = {}
+    for m in metrics.values():
+        per_method.setdefault("TartanEVO", []).append(m)
+        for name, b in m["baselines"].items():
+            per_method.setdefault(name, []).append(b)
+    out: dict[str, dict[str, float]] = {
+        name: {c: sum(r[c] for r in rows) / len(rows) for c in METRIC_COLUMNS}
+        for name, rows in per_method.items()
+    }
+    out["ratio"] = {
+        f"{c}/{name}": out["TartanEVO"][c] / out[name][c]
+        for name in per_method
+        if name != "TartanEVO"
+        for c in DEMO_COMPARED
+        if out[name][c] > 0
+    }
+    return out
+
+
 def run_demo(
     output: str,
     height: int = 120,
     width: int = 160,
-    duration_s: float = 2.0,
+    duration_s: float = 4.0,
     seed: int = 7_000_001,
     checkpoint: str | None = None,
     progress: bool = True,
-    speed: str = "slow",
+    speeds: Sequence[str] = DEMO_SPEEDS,
     lighting: str = "bright",
-) -> dict[str, dict[str, float]]:
-    """The main job on built-in data: simulate a sequence, its statistics, TartanEVO odometry, metrics.
+) -> dict[str, dict]:
+    """The main job on built-in data: simulate held-out sequences, statistics, TartanEVO odometry, metrics.
 
-    The sequence (seed ``seed``, default 7000001) is held out: the built-in training splits use seeds
-    below 300000 (train k, val 100003 + k, test 200006 + k), so its scene and trajectory are new.
+    One sequence per speed preset in ``speeds`` (default a slow and a fast one), all from seed
+    ``seed`` (default 7000001), which is held out: the built-in training splits use seeds below
+    300000 (train k, val 100003 + k, test 200006 + k), so scenes and trajectories are new.
+    TartanEVO runs with the translation scale from ground truth (TartanVO's protocol) beside the two
+    no-learning baselines (zero motion; constant velocity from the first ground-truth step).
 
     Writes under ``output``: ``data/<sequence>/`` (frames, depth, flow, poses, events.h5),
     ``stats/`` (stats.json + plots), ``previews/`` (voxel grids, frames and ground-truth flow of a few
-    samples) and ``odometry/`` (TUM trajectories, metrics.json, trajectory plot).
-    A rerun reuses the simulated sequence.
+    samples), ``odometry/`` (TUM trajectories, metrics.json, trajectory plots) and ``summary.json``
+    (:func:`demo_summary`). A rerun reuses the simulated sequences.
+
+    Returns:
+        ``{"sequences": run_odometry_command's metrics, "summary": demo_summary(...)}``.
     """
     from evo_toolkit.odometry import default_checkpoint
     from evo_toolkit.simulation.sequence import SequenceSpec
     from evo_toolkit.simulation.stats import dataset_stats
     from evo_toolkit.simulation.writer import SimulatorSettings, write_sequence
 
+    if not speeds:
+        raise ValueError("run_demo: speeds is empty; give at least one of slow, fast, aggressive")
     out = Path(output)
-    spec = SequenceSpec(
-        name=f"demo_room_{speed}_{lighting}",
-        seed=seed,
-        height=height,
-        width=width,
-        duration_s=duration_s,
-        speed=speed,
-        lighting=lighting,
-    )
-    print(
-        f"[1/4] simulating {spec.name}: {height}x{width}, {duration_s} s, "
-        f"frames at {spec.render_rate_hz:g} Hz"
-    )
-    summary = write_sequence(spec, out / "data", SimulatorSettings(), progress=progress)
-    print(
-        f"      {summary['num_events']:,} events (Cp={summary['simulator']['cp']:.3f}, "
-        f"Cn={summary['simulator']['cn']:.3f}), {summary['num_frames']} ground-truth frames"
-        + (" (reused)" if summary["skipped"] else "")
-    )
+    specs = [
+        SequenceSpec(
+            name=f"demo_room_{speed}_{lighting}",
+            seed=seed,
+            height=height,
+            width=width,
+            duration_s=duration_s,
+            speed=speed,
+            lighting=lighting,
+        )
+        for speed in dict.fromkeys(speeds)
+    ]
+    for i, spec in enumerate(specs, 1):
+        print(
+            f"[1/4] simulating {spec.name} ({i}/{len(specs)}): {height}x{width}, {duration_s} s, "
+            f"frames at {spec.render_rate_hz:g} Hz"
+        )
+        summary = write_sequence(spec, out / "data", SimulatorSettings(), progress=progress)
+        print(
+            f"      {summary['num_events']:,} events (Cp={summary['simulator']['cp']:.3f}, "
+            f"Cn={summary['simulator']['cn']:.3f}), {summary['num_frames']} ground-truth frames"
+            + (" (reused)" if summary["skipped"] else "")
+        )
     print("[2/4] dataset statistics")
     stats = dataset_stats(out / "data", output=out / "stats", progress=False)
     for st in stats:
@@ -342,16 +392,29 @@ def run_demo(
     from evo_toolkit.data.datasets.tartanair import TartanAirV2
     from evo_toolkit.viz import plot_sample_preview
 
-    dataset = TartanAirV2(out / "data", include_images=True)
-    for i in sorted({0, len(dataset) // 2, len(dataset) - 1}):
-        sample = dataset[i]
-        plot_sample_preview(sample, out / "previews" / f"{sample['sequence']}_{sample['index']:04d}.png")
+    for spec in specs:
+        dataset = TartanAirV2(out / "data" / spec.name, include_images=True)
+        for i in sorted({0, len(dataset) // 2, len(dataset) - 1}):
+            sample = dataset[i]
+            plot_sample_preview(sample, out / "previews" / f"{sample['sequence']}_{sample['index']:04d}.png")
     print(f"      {out / 'previews'} (frame, voxel grids of both windows, ground-truth flow)")
     ckpt = checkpoint or default_checkpoint()
     print(f"[4/4] TartanEVO odometry with {ckpt}")
     metrics = run_odometry_command(str(out / "data"), str(ckpt), str(out / "odometry"), progress=progress)
+    summary = demo_summary(metrics)
+    print(f"mean over {len(metrics)} held-out sequences (translation scale from ground truth):")
+    print(f"{'method':18s} " + " ".join(f"{c:>18s}" for c in METRIC_COLUMNS))
+    for name in ("TartanEVO", "zero_motion", "constant_velocity"):
+        print(f"{name:18s} " + " ".join(f"{summary[name][c]:18.4f}" for c in METRIC_COLUMNS))
+    print(
+        "TartanEVO / baseline (below 1: TartanEVO better): "
+        + ", ".join(f"{k} {v:.2f}" for k, v in summary["ratio"].items())
+    )
+    from evo_toolkit.formats._io import write_text_atomic
+
+    write_text_atomic(out / "summary.json", json.dumps({"sequences": metrics, "summary": summary}, indent=2))
     print(f"demo outputs: {out}")
-    return metrics
+    return {"sequences": metrics, "summary": summary}
 
 
 def _cmd_demo(ns: argparse.Namespace) -> int:
@@ -362,7 +425,7 @@ def _cmd_demo(ns: argparse.Namespace) -> int:
         duration_s=ns.duration_s,
         seed=ns.seed,
         checkpoint=ns.checkpoint,
-        speed=ns.speed,
+        speeds=ns.speed,
         lighting=ns.lighting,
     )
     return 0
@@ -375,11 +438,17 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--output", default="outputs/demo")
     p.add_argument("--height", type=int, default=120)
     p.add_argument("--width", type=int, default=160)
-    p.add_argument("--duration-s", type=float, default=2.0)
+    p.add_argument("--duration-s", type=float, default=4.0)
     p.add_argument(
         "--seed", type=int, default=7_000_001, help="scene and trajectory seed (held out from training)"
     )
-    p.add_argument("--speed", choices=["slow", "fast", "aggressive"], default="slow")
+    p.add_argument(
+        "--speed",
+        nargs="+",
+        choices=["slow", "fast", "aggressive"],
+        default=list(DEMO_SPEEDS),
+        help="one held-out sequence per speed preset (default: slow fast)",
+    )
     p.add_argument("--lighting", choices=["bright", "dim", "low_light", "flicker", "hdr"], default="bright")
     p.add_argument(
         "--checkpoint", default=None, help="default: the small checkpoint shipped with the package"
@@ -419,8 +488,6 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_export(ns: argparse.Namespace) -> int:
-    import json
-
     from evo_toolkit.odometry import load_tartanevo, save_tartanevo
 
     model, meta = load_tartanevo(ns.checkpoint)
@@ -466,8 +533,6 @@ def simulate_tartanair_folder(
     the atomic DSEC-layout writer; the thresholds are drawn from ``seed`` as for built-in sequences and
     stored, with every other setting, in ``events_<camera>/simulator.json``.
     """
-    import json
-
     from tqdm.auto import tqdm
 
     from evo_toolkit.events.h5 import EventWriter
