@@ -89,7 +89,7 @@ finetune-stage2: $(STAMP)  ## stage 2: pose head on frozen flow network: FLOW_CK
 	  $(if $(POSE_CKPT),--model.init_args.pose_checkpoint $(POSE_CKPT),) $(RESUME) $(ARGS)
 
 DEMO_CKPT := src/evo_toolkit/assets/tartanevo_small.pt
-train-demo-checkpoint: $(STAMP)  ## retrain the shipped checkpoint: eraft-small -> stage 1 -> stage 2 -> export (CPU, ~1 h)
+train-demo-checkpoint: $(STAMP)  ## retrain the shipped checkpoint: eraft-small -> stage 1 -> stage 2 -> export (2-core CPU: ~2.5 h incl. data)
 	$(CLI) fit --config recipes/flow/pretrain_eraft_small.yaml $(ARGS)
 	$(CLI) fit --config recipes/pose/stage1_gt_flow.yaml $(ARGS)
 	$(CLI) fit --config recipes/pose/stage2_frozen_flow.yaml \

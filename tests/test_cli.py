@@ -236,10 +236,11 @@ def _row(ate: float, mpe: float) -> dict[str, float]:
 
 
 def test_demo_summary_means_and_ratios():
-    metrics = {
-        "a": _row(0.1, 40.0) | {"baselines": {"zero_motion": _row(0.4, 100.0), "constant_velocity": _row(0.2, 50.0)}},
-        "b": _row(0.3, 60.0) | {"baselines": {"zero_motion": _row(0.8, 100.0), "constant_velocity": _row(0.6, 150.0)}},
-    }
+    def seq(evo, zero, cv):
+        return _row(*evo) | {"baselines": {"zero_motion": _row(*zero), "constant_velocity": _row(*cv)}}
+
+    metrics = {"a": seq((0.1, 40.0), (0.4, 100.0), (0.2, 50.0)),
+               "b": seq((0.3, 60.0), (0.8, 100.0), (0.6, 150.0))}
     s = demo_summary(metrics)
     assert s["TartanEVO"]["ate_sim3_m"] == pytest.approx(0.2)
     assert s["TartanEVO"]["rpe_rot_deg"] == pytest.approx(1.2)
@@ -270,8 +271,14 @@ def test_demo_end_to_end_on_two_held_out_sequences(tmp_path):
         assert (out_dir / "odometry" / f"{seq}_vs_baselines.png").is_file()
         assert list((out_dir / "previews").glob(f"{seq}_*.png"))
     assert (out_dir / "stats" / "stats.json").is_file()
-    # a rerun reuses the simulated sequences
-    assert "(reused)" in _ok(run_cli(args))
+    # a rerun reuses the simulated sequences; sequences of earlier runs stay out of the summary
+    slow_only = args[: args.index("--speed")] + ["--speed", "slow"]
+    out = _ok(run_cli(slow_only))
+    assert "(reused)" in out and "mean over 1 held-out sequences" in out
+    assert list(json.loads((out_dir / "summary.json").read_text())["sequences"]) == [seqs[0]]
+    # the same sequence name with other settings: a clear error that names the way out
+    other = [a if a != "0.5" else "0.6" for a in slow_only]
+    _clear_failure(run_cli(other), "demo_room_slow_bright", "--overwrite")
 
 
 # ============================================================================================= fit

@@ -193,8 +193,12 @@ def run_odometry_command(
     frame_rate_hz: float | None = None,
     flow_iters: int | None = None,
     progress: bool = True,
+    sequences: Sequence[str] | None = None,
 ) -> dict[str, dict[str, float]]:
-    """Run TartanEVO over every sequence under ``data``; write TUM trajectories, metrics and plots."""
+    """Run TartanEVO over every sequence under ``data``; write TUM trajectories, metrics and plots.
+
+    ``sequences`` restricts the run to those sequence names (all must exist under ``data``).
+    """
     import torch
 
     from evo_toolkit.data.datasets.tartanair import TartanAirV2
@@ -211,7 +215,13 @@ def run_odometry_command(
     scale_from_gt = scale == "gt"
     results, metrics, table = [], {}, {}
     out = Path(output)
-    for name, samples in _group_by_sequence(dataset).items():
+    groups = _group_by_sequence(dataset)
+    if sequences is not None:
+        missing = sorted(set(sequences) - set(groups))
+        if missing:
+            raise EvoToolkitError(f"{data}: no sequence named {missing} (found {sorted(groups)})")
+        groups = {name: groups[name] for name in sequences}
+    for name, samples in groups.items():
         result = run_odometry(model, samples, scale_from_gt=scale_from_gt, progress=progress)
         results.append(result)
         if result.reference is not None:
@@ -333,6 +343,7 @@ def run_demo(
     progress: bool = True,
     speeds: Sequence[str] = DEMO_SPEEDS,
     lighting: str = "bright",
+    overwrite: bool = False,
 ) -> dict[str, dict]:
     """The main job on built-in data: simulate held-out sequences, statistics, TartanEVO odometry, metrics.
 
@@ -345,7 +356,9 @@ def run_demo(
     Writes under ``output``: ``data/<sequence>/`` (frames, depth, flow, poses, events.h5),
     ``stats/`` (stats.json + plots), ``previews/`` (voxel grids, frames and ground-truth flow of a few
     samples), ``odometry/`` (TUM trajectories, metrics.json, trajectory plots) and ``summary.json``
-    (:func:`demo_summary`). A rerun reuses the simulated sequences.
+    (:func:`demo_summary`). A rerun reuses the simulated sequences; a sequence of the same name made
+    with other settings (another ``duration_s``, resolution...) raises unless ``overwrite``. Other
+    sequences already under ``output/data`` are left out of the odometry and the summary.
 
     Returns:
         ``{"sequences": run_odometry_command's metrics, "summary": demo_summary(...)}``.
@@ -375,7 +388,9 @@ def run_demo(
             f"[1/4] simulating {spec.name} ({i}/{len(specs)}): {height}x{width}, {duration_s} s, "
             f"frames at {spec.render_rate_hz:g} Hz"
         )
-        summary = write_sequence(spec, out / "data", SimulatorSettings(), progress=progress)
+        summary = write_sequence(
+            spec, out / "data", SimulatorSettings(), progress=progress, overwrite=overwrite
+        )
         print(
             f"      {summary['num_events']:,} events (Cp={summary['simulator']['cp']:.3f}, "
             f"Cn={summary['simulator']['cn']:.3f}), {summary['num_frames']} ground-truth frames"
@@ -400,7 +415,13 @@ def run_demo(
     print(f"      {out / 'previews'} (frame, voxel grids of both windows, ground-truth flow)")
     ckpt = checkpoint or default_checkpoint()
     print(f"[4/4] TartanEVO odometry with {ckpt}")
-    metrics = run_odometry_command(str(out / "data"), str(ckpt), str(out / "odometry"), progress=progress)
+    metrics = run_odometry_command(
+        str(out / "data"),
+        str(ckpt),
+        str(out / "odometry"),
+        progress=progress,
+        sequences=[spec.name for spec in specs],
+    )
     summary = demo_summary(metrics)
     print(f"mean over {len(metrics)} held-out sequences (translation scale from ground truth):")
     print(f"{'method':18s} " + " ".join(f"{c:>18s}" for c in METRIC_COLUMNS))
@@ -427,6 +448,7 @@ def _cmd_demo(ns: argparse.Namespace) -> int:
         checkpoint=ns.checkpoint,
         speeds=ns.speed,
         lighting=ns.lighting,
+        overwrite=ns.overwrite,
     )
     return 0
 
@@ -452,6 +474,11 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--lighting", choices=["bright", "dim", "low_light", "flicker", "hdr"], default="bright")
     p.add_argument(
         "--checkpoint", default=None, help="default: the small checkpoint shipped with the package"
+    )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="re-simulate a demo sequence written earlier with other settings (instead of an error)",
     )
     p.set_defaults(func=_cmd_demo)
 
