@@ -176,6 +176,11 @@ def _print_metrics_table(rows: dict[str, dict[str, dict[str, float]]], scale_sou
         + ("no alignment (metric steps)" if scale_source == "ground_truth" else "after Sim(3)")
         + "; normalized_ape = mean APE (Sim(3)) / GT path length (HKU/DEVO 'MPE %/m')"
     )
+    _print_method_rows(rows)
+
+
+def _print_method_rows(rows: dict[str, dict[str, dict[str, float]]]) -> None:
+    """One line per ``(sequence, method)`` of ``rows`` (sequence -> method -> metrics)."""
     print(f"{'sequence':30s} {'method':18s} " + " ".join(f"{c:>18s}" for c in METRIC_COLUMNS))
     for name, methods in rows.items():
         for method, m in methods.items():
@@ -210,18 +215,17 @@ def run_odometry_command(
     model, _ = load_tartanevo(checkpoint or default_checkpoint(), flow_iters=flow_iters)
     model.to(torch.device(device))
     dataset = TartanAirV2(
-        data, camera=camera, num_bins=num_bins, require_flow=False, frame_rate_hz=frame_rate_hz
+        data,
+        sequences=sequences,
+        camera=camera,
+        num_bins=num_bins,
+        require_flow=False,
+        frame_rate_hz=frame_rate_hz,
     )
     scale_from_gt = scale == "gt"
     results, metrics, table = [], {}, {}
     out = Path(output)
-    groups = _group_by_sequence(dataset)
-    if sequences is not None:
-        missing = sorted(set(sequences) - set(groups))
-        if missing:
-            raise EvoToolkitError(f"{data}: no sequence named {missing} (found {sorted(groups)})")
-        groups = {name: groups[name] for name in sequences}
-    for name, samples in groups.items():
+    for name, samples in _group_by_sequence(dataset).items():
         result = run_odometry(model, samples, scale_from_gt=scale_from_gt, progress=progress)
         results.append(result)
         if result.reference is not None:
@@ -424,9 +428,7 @@ def run_demo(
     )
     summary = demo_summary(metrics)
     print(f"mean over {len(metrics)} held-out sequences (translation scale from ground truth):")
-    print(f"{'method':18s} " + " ".join(f"{c:>18s}" for c in METRIC_COLUMNS))
-    for name in ("TartanEVO", "zero_motion", "constant_velocity"):
-        print(f"{name:18s} " + " ".join(f"{summary[name][c]:18.4f}" for c in METRIC_COLUMNS))
+    _print_method_rows({"mean": {k: v for k, v in summary.items() if k != "ratio"}})
     print(
         "TartanEVO / baseline (below 1: TartanEVO better): "
         + ", ".join(f"{k} {v:.2f}" for k, v in summary["ratio"].items())

@@ -273,29 +273,25 @@ class EventSimulator:
     def reference(self) -> torch.Tensor:
         """``(H, W)`` float64 per-pixel reference log levels (a copy)."""
         self._require_init("reference")
-        assert self._ref is not None
-        return self._ref.clone()
+        return self._ref.clone()  # type: ignore[union-attr]  (set by reset, checked just above)
 
     @property
     def last_event_us(self) -> torch.Tensor:
         """``(H, W)`` int64 time of each pixel's last emitted signal event (µs); ``-2**62`` if none."""
         self._require_init("last_event_us")
-        assert self._last_event_us is not None
-        return self._last_event_us.clone()
+        return self._last_event_us.clone()  # type: ignore[union-attr]  (checked just above)
 
     @property
     def thresholds(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(Cp, Cn)`` as float64 tensors, 0-d without mismatch or ``(H, W)`` with it (copies)."""
         self._require_init("thresholds")
-        assert self._cp_t is not None and self._cn_t is not None
-        return self._cp_t.clone(), self._cn_t.clone()
+        return self._cp_t.clone(), self._cn_t.clone()  # type: ignore[union-attr]  (checked just above)
 
     @property
     def hot_pixels(self) -> torch.Tensor:
         """``(K,)`` int64 sorted flat indices ``y * W + x`` of the hot pixels."""
         self._require_init("hot_pixels")
-        assert self._hot is not None
-        return self._hot.clone()
+        return self._hot.clone()  # type: ignore[union-attr]  (checked just above)
 
     def _require_init(self, what: str) -> None:
         if not self._initialized:
