@@ -87,15 +87,19 @@ def run_cli(args: Sequence[str]) -> tuple[int, str, str]:
     return int(code), out.getvalue(), err.getvalue()
 
 
-def make_tartanevo_checkpoint(path: Path, seed: int = 0, flow_iters: int = 2) -> Path:
-    """A random small TartanEVO (``eraft-small`` + small TartanVO pose net) saved with ``save_tartanevo``."""
+def make_tartanevo_checkpoint(path: Path, seed: int = 0, flow_iters: int = 2, stage1: bool = False) -> Path:
+    """A random small TartanEVO (``eraft-small`` + small TartanVO pose net) saved with ``save_tartanevo``.
+
+    ``stage1`` also stores a second (differently initialised) small pose head as the stage-1 head.
+    """
     from evo_toolkit.flow import ERAFT
     from evo_toolkit.odometry import TartanEVO, save_tartanevo
     from evo_toolkit.pose import FlowPoseHead, TartanVOPoseNet
 
     torch.manual_seed(seed)
     model = TartanEVO(ERAFT(preset="small"), FlowPoseHead(TartanVOPoseNet("small")), flow_iters=flow_iters)
-    return save_tartanevo(model, path, metadata={"made_by": "tests/helpers_cli.py"})
+    head1 = FlowPoseHead(TartanVOPoseNet("small")) if stage1 else None
+    return save_tartanevo(model, path, metadata={"made_by": "tests/helpers_cli.py"}, stage1_head=head1)
 
 
 class FlowFrozenProbe(L.Callback):

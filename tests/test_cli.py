@@ -230,6 +230,69 @@ class TestOdometry:
                                 "--output", str(tmp_path / "o")]), "flow_only.pt")
 
 
+    def test_ground_truth_flow_with_the_stage1_head(self, sim128, tmp_path):
+        ckpt = make_tartanevo_checkpoint(tmp_path / "two_heads.pt", stage1=True)
+        (seq,) = [p.name for p in (sim128 / "val").iterdir() if p.is_dir()]
+        runs = {}
+        for source in ("network", "ground_truth"):
+            out_dir = tmp_path / source
+            out = _ok(run_cli(["odometry", "--data", str(sim128 / "val"), "--checkpoint", str(ckpt),
+                               "--output", str(out_dir), "--flow-iters", "2", "--flow-source", source]))
+            runs[source] = _check_odometry_outputs(out_dir, seq)
+            assert runs[source]["flow_source"] == source
+        assert runs["network"]["pose_head"] == "stage2" and runs["ground_truth"]["pose_head"] == "stage1"
+        assert "gt_flow_stage1" in out and "flow: ground truth; pose head: stage1" in out
+        # another head on other inputs: other motions
+        a, b = (runs[s]["sequences"][seq]["rpe_rot_deg"] for s in runs)
+        assert a != pytest.approx(b, rel=1e-6)
+
+    def test_stage1_head_missing(self, sim128, tartanevo_ckpt, tmp_path):
+        out_dir = tmp_path / "gt"
+        _ok(run_cli(["odometry", "--data", str(sim128 / "val"), "--checkpoint", str(tartanevo_ckpt),
+                     "--output", str(out_dir), "--flow-source", "ground_truth"]))
+        # auto: the file's only head
+        assert json.loads((out_dir / "metrics.json").read_text())["pose_head"] == "stage2"
+        args = ["odometry", "--data", str(sim128 / "val"), "--checkpoint", str(tartanevo_ckpt),
+                "--output", str(tmp_path / "o"), "--pose-head", "stage1"]
+        _clear_failure(run_cli(args), "tartanevo_test.pt", "stage-1")
+
+
+# ========================================================================================== export
+def test_export_with_a_stage1_head(tmp_path):
+    from evo_toolkit.pose import FlowPoseHead, TartanVOPoseNet
+
+    torch.manual_seed(0)
+    flow, head2, head1 = ERAFT(preset="small"), FlowPoseHead(TartanVOPoseNet("small")), FlowPoseHead(
+        TartanVOPoseNet("small"))
+    sd = {f"flow_net.{k}": v for k, v in flow.state_dict().items()}
+    sd |= {f"pose_head.{k}": v for k, v in head2.state_dict().items()}
+    torch.save({"state_dict": sd, "epoch": 2, "global_step": 20, "hyper_parameters": {"flow_iters": 3}},
+               tmp_path / "stage2.ckpt")
+    torch.save({"state_dict": {f"pose_head.{k}": v for k, v in head1.state_dict().items()}},
+               tmp_path / "stage1.ckpt")
+    (tmp_path / "meta.json").write_text(json.dumps({"trained": "in a test"}))
+    out = _ok(run_cli(["export", str(tmp_path / "stage2.ckpt"), "--stage1", str(tmp_path / "stage1.ckpt"),
+                       "--output", str(tmp_path / "m.pt"), "--metadata", str(tmp_path / "meta.json")]))
+    assert "stage-1 pose head" in out and "float32" in out
+    for choice, head in (("stage2", head2), ("stage1", head1)):
+        model, meta = load_tartanevo(tmp_path / "m.pt", pose_head=choice)
+        assert model.flow_iters == 3
+        for k, v in head.state_dict().items():
+            assert torch.equal(model.pose_head.state_dict()[k], v), k
+    assert meta["trained"] == "in a test" and meta["epoch"] == 2
+    assert meta["source_checkpoint"] == "stage2.ckpt" and meta["stage1_checkpoint"] == "stage1.ckpt"
+    # re-exporting the file (e.g. to float16) keeps the stage-1 head
+    _ok(run_cli(["export", str(tmp_path / "m.pt"), "--output", str(tmp_path / "h.pt"), "--half"]))
+    assert load_tartanevo(tmp_path / "h.pt")[1]["pose_heads"] == ["stage2", "stage1"]
+    assert (tmp_path / "h.pt").stat().st_size < 0.6 * (tmp_path / "m.pt").stat().st_size
+    # a flow checkpoint passed as the stage-1 one: a clear error, nothing written
+    flow_sd = {f"backbone.{k}": v for k, v in flow.state_dict().items()}
+    torch.save({"state_dict": flow_sd}, tmp_path / "flow.ckpt")
+    _clear_failure(run_cli(["export", str(tmp_path / "stage2.ckpt"), "--stage1", str(tmp_path / "flow.ckpt"),
+                            "--output", str(tmp_path / "x.pt")]), "flow.ckpt", "pose_head")
+    assert not (tmp_path / "x.pt").exists()
+
+
 # ============================================================================================ demo
 def _row(ate: float, mpe: float) -> dict[str, float]:
     return {c: 0.0 for c in METRIC_COLUMNS} | {"ate_sim3_m": ate, "mpe_pct": mpe, "rpe_rot_deg": ate + 1}
@@ -251,6 +314,14 @@ def test_demo_summary_means_and_ratios():
                                for b in ("zero_motion", "constant_velocity")}
     with pytest.raises(ValueError, match="no sequence"):
         demo_summary({})
+    # the stage-1 head on ground-truth flow: its own means, no ratios
+    s = demo_summary(metrics, {"a": _row(0.05, 20.0), "b": _row(0.15, 40.0)})
+    assert s["gt_flow_stage1"]["ate_sim3_m"] == pytest.approx(0.1)
+    assert s["gt_flow_stage1"]["mpe_pct"] == pytest.approx(30.0)
+    assert set(s["ratio"]) == {f"{c}/{b}" for c in ("ate_sim3_m", "mpe_pct")
+                               for b in ("zero_motion", "constant_velocity")}
+    with pytest.raises(ValueError, match="gt_flow_metrics"):
+        demo_summary(metrics, {"a": _row(0.05, 20.0)})
 
 
 def test_demo_end_to_end_on_two_held_out_sequences(tmp_path):
@@ -267,8 +338,15 @@ def test_demo_end_to_end_on_two_held_out_sequences(tmp_path):
         for c in METRIC_COLUMNS:
             assert summary["summary"][name][c] == pytest.approx(sum(r[c] for r in rows) / 2)
     assert "mean over 2 held-out sequences" in out and "TartanEVO / baseline" in out
+    # the shipped checkpoint carries the stage-1 head: it also runs on the ground-truth flow
+    assert sorted(summary["sequences_gt_flow_stage1"]) == sorted(seqs)
+    assert summary["summary"]["gt_flow_stage1"]["mpe_pct"] == pytest.approx(
+        sum(m["mpe_pct"] for m in summary["sequences_gt_flow_stage1"].values()) / 2)
+    gt_flow = json.loads((out_dir / "odometry_gt_flow" / "metrics.json").read_text())
+    assert gt_flow["flow_source"] == "ground_truth" and gt_flow["pose_head"] == "stage1"
     for seq in seqs:
         assert (out_dir / "odometry" / f"{seq}_vs_baselines.png").is_file()
+        assert (out_dir / "odometry_gt_flow" / f"{seq}_vs_baselines.png").is_file()
         assert list((out_dir / "previews").glob(f"{seq}_*.png"))
     assert (out_dir / "stats" / "stats.json").is_file()
     # a rerun reuses the simulated sequences; sequences of earlier runs stay out of the summary

@@ -8,6 +8,7 @@ import torch
 from evo_toolkit.flow import ERAFT
 from evo_toolkit.odometry import (
     TartanEVO,
+    load_pose_head,
     load_tartanevo,
     run_odometry,
     sample_reference_trajectory,
@@ -110,12 +111,37 @@ class TestRunOdometry:
         with pytest.raises(ValueError, match="no samples"):
             run_odometry(model, [], progress=False)
 
+    def test_ground_truth_flow_goes_to_the_pose_head(self, model, monkeypatch):
+        samples = _samples()
+        g = torch.Generator().manual_seed(5)
+        for s in samples:
+            s["flow"] = 3.0 * torch.randn(2, H, W, generator=g)
+
+        def no_flow_net(*args, **kwargs):
+            raise AssertionError("the flow network ran")
+
+        monkeypatch.setattr(model.flow_net, "forward", no_flow_net)
+        res = run_odometry(model, samples, scale_from_gt=True, progress=False, flow_source="ground_truth")
+        assert res.flow_source == "ground_truth"
+        K = torch.tensor([[64.0, 64.0, 64.0, 64.0]])
+        for s, T in zip(samples, res.T_prev_curr, strict=True):
+            scale = torch.linalg.vector_norm(s["T_prev_curr"][:3, 3]).reshape(1).float()
+            with torch.no_grad():
+                want = model.pose_head(s["flow"][None], K, scale=scale).T_prev_curr[0].double()
+            torch.testing.assert_close(T, want)
+
+    def test_ground_truth_flow_errors(self, model):
+        with pytest.raises(KeyError, match="'flow'.*ground-truth flow"):
+            run_odometry(model, _samples(1), progress=False, flow_source="ground_truth")
+        with pytest.raises(ValueError, match="flow_source"):
+            run_odometry(model, _samples(1), progress=False, flow_source="gt")
+
 
 class TestCheckpoint:
     def test_round_trip(self, model, tmp_path):
         path = save_tartanevo(model, tmp_path / "m.pt", metadata={"note": "test"})
         loaded, meta = load_tartanevo(path)
-        assert meta == {"note": "test"} and loaded.flow_iters == 2
+        assert meta == {"note": "test", "pose_heads": ["stage2"]} and loaded.flow_iters == 2
         for a, b in zip(model.state_dict().values(), loaded.state_dict().values(), strict=True):
             torch.testing.assert_close(a, b)
         v = torch.randn(1, 15, H, W)
@@ -131,7 +157,9 @@ class TestCheckpoint:
             tmp_path / "l.ckpt",
         )
         loaded, meta = load_tartanevo(tmp_path / "l.ckpt")
-        assert meta == {"epoch": 3, "global_step": 30} and loaded.flow_iters == 4
+        assert meta == {"epoch": 3, "global_step": 30, "pose_heads": ["stage2"]} and loaded.flow_iters == 4
+        with pytest.raises(CheckpointError, match="no stage-1"):
+            load_tartanevo(tmp_path / "l.ckpt", pose_head="stage1")
 
     def test_half_precision_file(self, model, tmp_path):
         full = save_tartanevo(model, tmp_path / "f.pt")
@@ -142,6 +170,44 @@ class TestCheckpoint:
             assert b.dtype == a.dtype
             if a.is_floating_point():
                 torch.testing.assert_close(a, b, rtol=2e-3, atol=1e-4)
+
+    def test_stage1_head(self, model, tmp_path):
+        torch.manual_seed(1)
+        head1 = FlowPoseHead(TartanVOPoseNet("small"))
+        path = save_tartanevo(model, tmp_path / "two.pt", stage1_head=head1, half=True)
+        stage2, meta = load_tartanevo(path)
+        stage1, _ = load_tartanevo(path, pose_head="stage1")
+        assert meta["pose_heads"] == ["stage2", "stage1"]
+        def as_stored(v: torch.Tensor) -> torch.Tensor:  # float16 in the file
+            return v.half().float() if v.is_floating_point() else v
+
+        for k, v in head1.state_dict().items():
+            assert torch.equal(stage1.pose_head.state_dict()[k], as_stored(v)), k
+            own = model.pose_head.state_dict()[k]
+            assert torch.equal(stage2.pose_head.state_dict()[k], as_stored(own)), k
+        flows = stage1.flow_net.state_dict().values(), stage2.flow_net.state_dict().values()
+        for a, b in zip(*flows, strict=True):
+            assert torch.equal(a, b)
+        with pytest.raises(CheckpointError, match="no stage-1 pose head.*--stage1"):
+            load_tartanevo(save_tartanevo(model, tmp_path / "one.pt"), pose_head="stage1")
+        with pytest.raises(ValueError, match="pose_head"):
+            load_tartanevo(path, pose_head="stage3")
+
+    def test_load_pose_head(self, model, tmp_path):
+        sd = {f"pose_head.{k}": v for k, v in model.pose_head.state_dict().items()}
+        torch.save({"state_dict": sd, "epoch": 1}, tmp_path / "stage1.ckpt")
+        head = load_pose_head(tmp_path / "stage1.ckpt")
+        assert head.pose_net.preset == "small" and not head.training
+        for k, v in model.pose_head.state_dict().items():
+            assert torch.equal(head.state_dict()[k], v), k
+        with pytest.raises(FileNotFoundError):
+            load_pose_head(tmp_path / "missing.ckpt")
+        torch.save({"state_dict": {"backbone.x": torch.zeros(1)}}, tmp_path / "flow.ckpt")
+        with pytest.raises(CheckpointError, match="flow.ckpt.*pose_head"):
+            load_pose_head(tmp_path / "flow.ckpt")
+        (tmp_path / "bad.ckpt").write_bytes(b"junk")
+        with pytest.raises(CheckpointError, match="bad.ckpt"):
+            load_pose_head(tmp_path / "bad.ckpt")
 
     def test_standard_pose_net(self, tmp_path):
         model = TartanEVO(ERAFT(preset="small"), FlowPoseHead(), flow_iters=1)

@@ -165,6 +165,7 @@ def _group_by_sequence(dataset) -> dict[str, list[dict]]:
     return groups
 
 
+FLOW_SOURCES = ("network", "ground_truth")
 METRIC_COLUMNS = ("ate_sim3_m", "ate_se3_m", "mpe_pct", "normalized_ape_pct", "rpe_trans_m", "rpe_rot_deg")
 
 
@@ -199,10 +200,16 @@ def run_odometry_command(
     flow_iters: int | None = None,
     progress: bool = True,
     sequences: Sequence[str] | None = None,
+    flow_source: str = "network",
+    pose_head: str = "auto",
 ) -> dict[str, dict[str, float]]:
     """Run TartanEVO over every sequence under ``data``; write TUM trajectories, metrics and plots.
 
     ``sequences`` restricts the run to those sequence names (all must exist under ``data``).
+    ``flow_source="ground_truth"`` feeds the sequences' ground-truth flow to the pose head (the
+    thesis' stage-1 setting); ``pose_head`` ``"auto"`` then takes the checkpoint's stage-1 head when
+    it has one (else its stage-2 head), and for network flow always the stage-2 head. metrics.json
+    and the printed table say which flow and which head were used.
     """
     import torch
 
@@ -212,27 +219,40 @@ def run_odometry_command(
     from evo_toolkit.trajectory import constant_velocity_trajectory, zero_motion_trajectory
     from evo_toolkit.viz import plot_trajectories
 
-    model, _ = load_tartanevo(checkpoint or default_checkpoint(), flow_iters=flow_iters)
+    if flow_source not in FLOW_SOURCES:
+        raise ValueError(f"odometry: flow_source must be one of {FLOW_SOURCES}, got {flow_source!r}")
+    if pose_head not in ("auto", "stage1", "stage2"):
+        raise ValueError(f"odometry: pose_head must be auto, stage1 or stage2, got {pose_head!r}")
+    ckpt = checkpoint or default_checkpoint()
+    model, meta = load_tartanevo(ckpt, flow_iters=flow_iters)
+    if pose_head == "auto":
+        use_stage1 = flow_source == "ground_truth" and "stage1" in meta["pose_heads"]
+        pose_head = "stage1" if use_stage1 else "stage2"
+    if pose_head == "stage1":
+        model, _ = load_tartanevo(ckpt, flow_iters=flow_iters, pose_head="stage1")
     model.to(torch.device(device))
+    method = "TartanEVO" if flow_source == "network" else f"gt_flow_{pose_head}"
     dataset = TartanAirV2(
         data,
         sequences=sequences,
         camera=camera,
         num_bins=num_bins,
-        require_flow=False,
+        require_flow=flow_source == "ground_truth",
         frame_rate_hz=frame_rate_hz,
     )
     scale_from_gt = scale == "gt"
     results, metrics, table = [], {}, {}
     out = Path(output)
     for name, samples in _group_by_sequence(dataset).items():
-        result = run_odometry(model, samples, scale_from_gt=scale_from_gt, progress=progress)
+        result = run_odometry(
+            model, samples, scale_from_gt=scale_from_gt, progress=progress, flow_source=flow_source
+        )
         results.append(result)
         if result.reference is not None:
             metrics[name] = trajectory_metrics(result)
             baselines = baseline_metrics(result.reference)
             metrics[name]["baselines"] = baselines
-            table[name] = {"TartanEVO": metrics[name], **baselines}
+            table[name] = {method: metrics[name], **baselines}
             ref = result.reference
             plot_trajectories(
                 [
@@ -241,15 +261,24 @@ def run_odometry_command(
                     constant_velocity_trajectory(ref).positions,
                 ],
                 ref.positions,
-                labels=("TartanEVO", "zero motion", "constant velocity", "ground truth"),
-                title=f"{name}: TartanEVO and the no-learning baselines",
+                labels=(method, "zero motion", "constant velocity", "ground truth"),
+                title=f"{name}: {method} and the no-learning baselines",
                 path=out / f"{name}_vs_baselines.png",
             )
     scale_source = "ground_truth" if scale_from_gt else "network"
     write_odometry_outputs(
-        results, {"scale_source": scale_source, "checkpoint": str(checkpoint), "sequences": metrics}, out
+        results,
+        {
+            "scale_source": scale_source,
+            "flow_source": flow_source,
+            "pose_head": pose_head,
+            "checkpoint": str(ckpt),
+            "sequences": metrics,
+        },
+        out,
     )
     if table:
+        print(f"flow: {flow_source.replace('_', ' ')}; pose head: {pose_head}")
         _print_metrics_table(table, scale_source)
     print(f"written: {out} (TUM trajectories, metrics.json, *_trajectory.png, *_vs_baselines.png)")
     return metrics
@@ -266,6 +295,8 @@ def _cmd_odometry(ns: argparse.Namespace) -> int:
         camera=ns.camera,
         frame_rate_hz=ns.frame_rate_hz,
         flow_iters=ns.flow_iters,
+        flow_source=ns.flow_source,
+        pose_head=ns.pose_head,
     )
     return 0
 
@@ -297,6 +328,20 @@ def _add_odometry(sub: argparse._SubParsersAction) -> None:
         "--frame-rate-hz", type=float, default=None, help="for TartanAir-v2 folders without timestamps"
     )
     p.add_argument("--flow-iters", type=int, default=None)
+    p.add_argument(
+        "--flow-source",
+        choices=FLOW_SOURCES,
+        default="network",
+        help="network: TartanEVO end to end; ground_truth: the sequences' ground-truth flow into the pose "
+        "head (the thesis' stage-1 setting: measures the pose head alone)",
+    )
+    p.add_argument(
+        "--pose-head",
+        choices=["auto", "stage1", "stage2"],
+        default="auto",
+        help="auto: the stage-1 head (trained on ground-truth flow) for --flow-source ground_truth when "
+        "the checkpoint has one, else the stage-2 head",
+    )
     p.set_defaults(func=_cmd_odometry)
 
 
@@ -304,23 +349,37 @@ DEMO_SPEEDS = ("slow", "fast")
 DEMO_COMPARED = ("ate_sim3_m", "mpe_pct")
 
 
-def demo_summary(metrics: dict[str, dict]) -> dict[str, dict[str, float]]:
+def demo_summary(
+    metrics: dict[str, dict], gt_flow_metrics: dict[str, dict] | None = None
+) -> dict[str, dict[str, float]]:
     """Mean of each method's metrics over the demo sequences, and TartanEVO's ratio to each baseline.
 
     Args:
         metrics: what :func:`run_odometry_command` returns (sequence -> TartanEVO metrics with a
             ``"baselines"`` entry: method -> metrics).
+        gt_flow_metrics: optionally the same for ``flow_source="ground_truth"`` with the stage-1
+            head (same sequences), reported as method ``"gt_flow_stage1"``.
 
     Returns:
         ``{"TartanEVO": {...}, "zero_motion": {...}, "constant_velocity": {...}}`` (means over the
-        sequences, :data:`METRIC_COLUMNS`) plus ``"ratio"``: ``"<metric>/<baseline>"`` -> mean of
-        TartanEVO / mean of the baseline (below 1: TartanEVO is better), for ATE Sim(3) and MPE.
+        sequences, :data:`METRIC_COLUMNS`; ``"gt_flow_stage1"`` too when given) plus ``"ratio"``:
+        ``"<metric>/<baseline>"`` -> mean of TartanEVO / mean of the baseline (below 1: TartanEVO is
+        better), for ATE Sim(3) and MPE.
+
+    Raises:
+        ValueError: if ``metrics`` is empty or ``gt_flow_metrics`` covers other sequences.
     """
     if not metrics:
         raise ValueError("demo_summary: no sequence with ground truth")
+    if gt_flow_metrics is not None and set(gt_flow_metrics) != set(metrics):
+        raise ValueError(
+            f"demo_summary: gt_flow_metrics covers {sorted(gt_flow_metrics)}, expected {sorted(metrics)}"
+        )
     per_method: dict[str, list[dict[str, float]]] = {}
-    for m in metrics.values():
+    for seq, m in metrics.items():
         per_method.setdefault("TartanEVO", []).append(m)
+        if gt_flow_metrics is not None:
+            per_method.setdefault("gt_flow_stage1", []).append(gt_flow_metrics[seq])
         for name, b in m["baselines"].items():
             per_method.setdefault(name, []).append(b)
     out: dict[str, dict[str, float]] = {
@@ -330,7 +389,7 @@ def demo_summary(metrics: dict[str, dict]) -> dict[str, dict[str, float]]:
     out["ratio"] = {
         f"{c}/{name}": out["TartanEVO"][c] / out[name][c]
         for name in per_method
-        if name != "TartanEVO"
+        if name not in ("TartanEVO", "gt_flow_stage1")
         for c in DEMO_COMPARED
         if out[name][c] > 0
     }
@@ -355,17 +414,21 @@ def run_demo(
     ``seed`` (default 7000001), which is held out: the built-in training splits use seeds below
     300000 (train k, val 100003 + k, test 200006 + k), so scenes and trajectories are new.
     TartanEVO runs with the translation scale from ground truth (TartanVO's protocol) beside the two
-    no-learning baselines (zero motion; constant velocity from the first ground-truth step).
+    no-learning baselines (zero motion; constant velocity from the first ground-truth step). When
+    the checkpoint carries a stage-1 pose head, that head also runs on the ground-truth flow
+    (method ``gt_flow_stage1``): the pose head alone, without the flow network's error.
 
     Writes under ``output``: ``data/<sequence>/`` (frames, depth, flow, poses, events.h5),
     ``stats/`` (stats.json + plots), ``previews/`` (voxel grids, frames and ground-truth flow of a few
-    samples), ``odometry/`` (TUM trajectories, metrics.json, trajectory plots) and ``summary.json``
-    (:func:`demo_summary`). A rerun reuses the simulated sequences; a sequence of the same name made
-    with other settings (another ``duration_s``, resolution...) raises unless ``overwrite``. Other
-    sequences already under ``output/data`` are left out of the odometry and the summary.
+    samples), ``odometry/`` (TUM trajectories, metrics.json, trajectory plots), ``odometry_gt_flow/``
+    (the same for ``gt_flow_stage1``) and ``summary.json`` (:func:`demo_summary`). A rerun reuses
+    the simulated sequences; a sequence of the same name made with other settings (another
+    ``duration_s``, resolution...) raises unless ``overwrite``. Other sequences already under
+    ``output/data`` are left out of the odometry and the summary.
 
     Returns:
-        ``{"sequences": run_odometry_command's metrics, "summary": demo_summary(...)}``.
+        ``{"sequences": run_odometry_command's metrics, "summary": demo_summary(...)}``, plus
+        ``"sequences_gt_flow_stage1"`` when the stage-1 head ran.
     """
     from evo_toolkit.odometry import default_checkpoint
     from evo_toolkit.simulation.sequence import SequenceSpec
@@ -417,16 +480,27 @@ def run_demo(
             sample = dataset[i]
             plot_sample_preview(sample, out / "previews" / f"{sample['sequence']}_{sample['index']:04d}.png")
     print(f"      {out / 'previews'} (frame, voxel grids of both windows, ground-truth flow)")
+    from evo_toolkit.odometry import load_tartanevo
+
     ckpt = checkpoint or default_checkpoint()
+    names = [spec.name for spec in specs]
     print(f"[4/4] TartanEVO odometry with {ckpt}")
     metrics = run_odometry_command(
-        str(out / "data"),
-        str(ckpt),
-        str(out / "odometry"),
-        progress=progress,
-        sequences=[spec.name for spec in specs],
+        str(out / "data"), str(ckpt), str(out / "odometry"), progress=progress, sequences=names
     )
-    summary = demo_summary(metrics)
+    gt_flow_metrics = None
+    if "stage1" in load_tartanevo(ckpt)[1]["pose_heads"]:
+        print("      the stage-1 pose head on ground-truth flow (the pose head alone, no flow error)")
+        gt_flow_metrics = run_odometry_command(
+            str(out / "data"),
+            str(ckpt),
+            str(out / "odometry_gt_flow"),
+            progress=progress,
+            sequences=names,
+            flow_source="ground_truth",
+            pose_head="stage1",
+        )
+    summary = demo_summary(metrics, gt_flow_metrics)
     print(f"mean over {len(metrics)} held-out sequences (translation scale from ground truth):")
     _print_method_rows({"mean": {k: v for k, v in summary.items() if k != "ratio"}})
     print(
@@ -435,9 +509,12 @@ def run_demo(
     )
     from evo_toolkit.formats._io import write_text_atomic
 
-    write_text_atomic(out / "summary.json", json.dumps({"sequences": metrics, "summary": summary}, indent=2))
+    result = {"sequences": metrics, "summary": summary}
+    if gt_flow_metrics is not None:
+        result["sequences_gt_flow_stage1"] = gt_flow_metrics
+    write_text_atomic(out / "summary.json", json.dumps(result, indent=2))
     print(f"demo outputs: {out}")
-    return {"sequences": metrics, "summary": summary}
+    return result
 
 
 def _cmd_demo(ns: argparse.Namespace) -> int:
@@ -517,17 +594,27 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_export(ns: argparse.Namespace) -> int:
-    from evo_toolkit.odometry import load_tartanevo, save_tartanevo
+    from evo_toolkit.odometry import load_pose_head, load_tartanevo, save_tartanevo
 
     model, meta = load_tartanevo(ns.checkpoint)
+    heads = meta.pop("pose_heads", [])
+    if ns.stage1:
+        stage1 = load_pose_head(ns.stage1)
+    elif "stage1" in heads:  # re-exporting a file that carries one: keep it
+        stage1 = load_tartanevo(ns.checkpoint, pose_head="stage1")[0].pose_head
+    else:
+        stage1 = None
     if ns.metadata:
         meta = {**meta, **json.loads(Path(ns.metadata).read_text())}
     meta["source_checkpoint"] = Path(ns.checkpoint).name
-    out = save_tartanevo(model, ns.output, metadata=meta, half=ns.half)
+    if ns.stage1:
+        meta["stage1_checkpoint"] = Path(ns.stage1).name
+    out = save_tartanevo(model, ns.output, metadata=meta, half=ns.half, stage1_head=stage1)
     n = sum(p.numel() for p in model.parameters())
     print(
-        f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, {n:,} parameters, "
-        f"{'float16' if ns.half else 'float32'} weights)"
+        f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB, {n:,} parameters"
+        + (" + a stage-1 pose head" if stage1 is not None else "")
+        + f", {'float16' if ns.half else 'float32'} weights)"
     )
     return 0
 
@@ -542,6 +629,12 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--output", required=True)
     p.add_argument("--half", action="store_true", help="store float16 weights (half the size)")
     p.add_argument("--metadata", default=None, help="JSON file merged into the stored metadata")
+    p.add_argument(
+        "--stage1",
+        default=None,
+        help="stage-1 PoseModule .ckpt whose pose head (trained on ground-truth flow) is stored too, "
+        "for `evo-toolkit odometry --flow-source ground_truth`",
+    )
     p.set_defaults(func=_cmd_export)
 
 

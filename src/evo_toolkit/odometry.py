@@ -10,6 +10,12 @@ protocol (``TartanVO.test_batch``: ``trans / ||trans|| * ||t_gt||``) the thesis 
 per-step translation length taken from ground truth; ``scale_from_gt=True`` does the same and
 ``False`` keeps the network's own magnitude (``raw * pose_std``). Every result carries its
 ``scale_source`` (``"ground_truth"`` or ``"network"``) so reports say which was used.
+
+Flow source. ``run_odometry(..., flow_source="ground_truth")`` feeds each sample's ground-truth flow
+to the pose head instead of the flow network's estimate: the thesis' stage-1 setting, which measures
+the pose head alone and so separates flow error from pose error. A checkpoint file can carry the
+stage-1 head (trained on ground-truth flow) beside the stage-2 head (``load_tartanevo(...,
+pose_head="stage1")``); every result carries its ``flow_source``.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ __all__ = [
     "OdometryResult",
     "TartanEVO",
     "default_checkpoint",
+    "load_pose_head",
     "load_tartanevo",
     "run_odometry",
     "sample_reference_trajectory",
@@ -129,6 +136,8 @@ class OdometryResult:
         T_prev_curr: ``(N, 4, 4)`` float64 estimated relative motions.
         scale_source: ``"ground_truth"`` or ``"network"`` (see the module docstring).
         sequence: sequence name (from the samples).
+        flow_source: ``"network"`` (the flow backbone's estimate) or ``"ground_truth"`` (the
+            samples' ground-truth flow fed to the pose head).
     """
 
     estimate: Trajectory
@@ -136,6 +145,7 @@ class OdometryResult:
     T_prev_curr: torch.Tensor
     scale_source: Literal["ground_truth", "network"]
     sequence: str
+    flow_source: Literal["network", "ground_truth"] = "network"
 
 
 def sample_reference_trajectory(samples: Iterable[Mapping[str, Any]]) -> Trajectory | None:
@@ -171,7 +181,13 @@ def _batch_of_one(
     out = {}
     for k in (*keys, "intrinsics"):
         if k not in sample:
-            hint = " (build the dataset with include_images=True)" if k.startswith("image") else ""
+            hint = (
+                " (build the dataset with include_images=True)"
+                if k.startswith("image")
+                else " (flow_source='ground_truth' needs ground-truth flow)"
+                if k == "flow"
+                else ""
+            )
             raise KeyError(f"run_odometry: sample {sample.get('index', '?')} has no {k!r}{hint}")
         out[k] = torch.as_tensor(sample[k]).unsqueeze(0).to(device)
     return out
@@ -185,6 +201,7 @@ def run_odometry(
     device: torch.device | str | None = None,
     progress: bool = True,
     total: int | None = None,
+    flow_source: Literal["network", "ground_truth"] = "network",
 ) -> OdometryResult:
     """Run TartanEVO over the samples of one sequence (in time order) and integrate a trajectory.
 
@@ -197,13 +214,21 @@ def run_odometry(
         device: where to run (default: the model's device).
         progress: show a progress bar.
         total: number of samples (for the progress bar when ``samples`` has no ``len``).
+        flow_source: ``"network"`` runs the whole model; ``"ground_truth"`` feeds each sample's
+            ``flow`` ``(2, H, W)`` (px) to ``model.pose_head`` and never runs the flow network.
 
     Returns:
         :class:`OdometryResult`.
 
     Raises:
-        ValueError: if there are no samples, or ``scale_from_gt`` is set but a sample has no ground truth.
+        ValueError: if there are no samples, ``flow_source`` is unknown, ``scale_from_gt`` is set but a
+            sample has no ground truth.
+        KeyError: if a sample lacks an input (``flow`` for ``flow_source="ground_truth"``).
     """
+    if flow_source not in ("network", "ground_truth"):
+        raise ValueError(
+            f"run_odometry: flow_source must be 'network' or 'ground_truth', got {flow_source!r}"
+        )
     device = torch.device(device) if device is not None else next(model.parameters()).device
     was_training = model.training
     model.eval()
@@ -212,7 +237,7 @@ def run_odometry(
     try:
         n = total if total is not None else (len(samples) if hasattr(samples, "__len__") else None)
         for sample in tqdm(samples, total=n, desc="odometry", unit="pair", disable=not progress):
-            keys = model.input_keys
+            keys = model.input_keys if flow_source == "network" else ("flow",)
             batch = _batch_of_one(sample, keys, device)
             scale = None
             if scale_from_gt:
@@ -223,8 +248,12 @@ def run_odometry(
                     )
                 t_gt = torch.as_tensor(sample["T_prev_curr"], dtype=torch.float64)[:3, 3]
                 scale = torch.linalg.vector_norm(t_gt).reshape(1).to(device)
-            out = model(batch[keys[0]], batch[keys[1]], batch["intrinsics"], scale=scale)
-            motions.append(out.pose.T_prev_curr[0].double().cpu())
+            if flow_source == "network":
+                pose = model(batch[keys[0]], batch[keys[1]], batch["intrinsics"], scale=scale).pose
+            else:
+                flow = batch["flow"].float()
+                pose = model.pose_head(flow, batch["intrinsics"].to(flow.dtype), scale=scale)
+            motions.append(pose.T_prev_curr[0].double().cpu())
             kept.append({k: v for k, v in sample.items() if k not in keys and k not in _DROPPED_KEYS})
     finally:
         model.train(was_training)
@@ -241,6 +270,7 @@ def run_odometry(
         T_prev_curr=T_prev_curr,
         scale_source="ground_truth" if scale_from_gt else "network",
         sequence=str(kept[0].get("sequence", "")),
+        flow_source=flow_source,
     )
 
 
@@ -300,6 +330,31 @@ def _pose_head_from_state_dict(sd: Mapping[str, torch.Tensor], where: str) -> Fl
     )
 
 
+def load_pose_head(path: str | Path) -> FlowPoseHead:
+    """The pose head of a PoseModule Lightning checkpoint (stage 1 or 2), preset recognised from shapes.
+
+    Raises:
+        FileNotFoundError: if ``path`` does not exist.
+        CheckpointError: if the file is unreadable, has no ``pose_head.*`` weights, or they match no preset.
+    """
+    from evo_toolkit.utils.errors import CheckpointError
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # corrupt / truncated / not a torch file
+        raise CheckpointError(
+            f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})"
+        ) from e
+    sd = blob.get("state_dict") if isinstance(blob, dict) else None
+    pose_sd = {k[len("pose_head.") :]: v for k, v in (sd or {}).items() if k.startswith("pose_head.")}
+    if not pose_sd:
+        raise CheckpointError(f"{path}: not a PoseModule Lightning checkpoint (no pose_head.* weights)")
+    return _pose_head_from_state_dict(pose_sd, str(path)).eval()
+
+
 def _atomic_torch_save(obj: Any, path: Path) -> Path:
     """``torch.save`` to a temporary file next to ``path``, renamed on success."""
     import os
@@ -318,13 +373,18 @@ def _atomic_torch_save(obj: Any, path: Path) -> Path:
 
 
 def save_tartanevo(
-    model: TartanEVO, path: str | Path, metadata: Mapping[str, Any] | None = None, half: bool = False
+    model: TartanEVO,
+    path: str | Path,
+    metadata: Mapping[str, Any] | None = None,
+    half: bool = False,
+    stage1_head: FlowPoseHead | None = None,
 ) -> Path:
     """Save a TartanEVO network as one self-describing file (atomic write).
 
     The file is ``{"format": "evo_toolkit-tartanevo", "flow_net": state_dict, "pose_head": state_dict,
-    "flow_iters": int, "metadata": {...}}``; :func:`load_tartanevo` rebuilds the E-RAFT and pose-net
-    presets from the weight shapes, so no config file is needed.
+    "flow_iters": int, "metadata": {...}}`` (plus ``"stage1_pose_head"`` when given);
+    :func:`load_tartanevo` rebuilds the E-RAFT and pose-net presets from the weight shapes, so no
+    config file is needed.
 
     Args:
         model: the network.
@@ -332,6 +392,8 @@ def save_tartanevo(
         metadata: JSON-like information stored beside the weights (training recipe, data, metrics).
         half: store floating-point tensors as float16 (half the size; :func:`load_tartanevo` converts
             them back to float32, so a reloaded model differs from the original by float16 rounding).
+        stage1_head: the stage-1 pose head (trained on ground-truth flow), stored beside the model's
+            stage-2 head for ground-truth-flow evaluation (``load_tartanevo(..., pose_head="stage1")``).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -350,22 +412,41 @@ def save_tartanevo(
         "flow_iters": int(model.flow_iters),
         "metadata": dict(metadata or {}),
     }
+    if stage1_head is not None:
+        blob["stage1_pose_head"] = _pack(stage1_head.state_dict())
     return _atomic_torch_save(blob, path)
 
 
-def load_tartanevo(path: str | Path, flow_iters: int | None = None) -> tuple[TartanEVO, dict[str, Any]]:
+#: Which pose head :func:`load_tartanevo` puts into the model.
+PoseHeadChoice = Literal["stage2", "stage1"]
+
+
+def load_tartanevo(
+    path: str | Path, flow_iters: int | None = None, pose_head: PoseHeadChoice = "stage2"
+) -> tuple[TartanEVO, dict[str, Any]]:
     """Load TartanEVO from a :func:`save_tartanevo` file or a stage-2 PoseModule Lightning checkpoint.
 
     Both weight sets load with ``strict=True``; the E-RAFT preset is recognised from the shapes.
 
+    Args:
+        path: the file.
+        flow_iters: E-RAFT iterations (default: the file's).
+        pose_head: ``"stage2"`` (the head fine-tuned on the flow network's output: TartanEVO) or
+            ``"stage1"`` (the head trained on ground-truth flow, for ``run_odometry(...,
+            flow_source="ground_truth")``; only in files exported with one).
+
     Returns:
         ``(model, metadata)`` — the model on the CPU in eval mode, and the file's metadata (for a
-        Lightning checkpoint: its epoch and global step).
+        Lightning checkpoint: its epoch and global step) with ``"pose_heads"``: the heads the file holds.
 
     Raises:
         FileNotFoundError: if ``path`` does not exist.
-        CheckpointError: if the file holds neither format, or weights do not match.
+        CheckpointError: if the file holds neither format, weights do not match, or the requested
+            pose head is not in the file.
+        ValueError: on an unknown ``pose_head``.
     """
+    if pose_head not in ("stage2", "stage1"):
+        raise ValueError(f"load_tartanevo: pose_head must be 'stage2' or 'stage1', got {pose_head!r}")
     from evo_toolkit.utils.errors import CheckpointError
 
     path = Path(path)
@@ -378,12 +459,19 @@ def load_tartanevo(path: str | Path, flow_iters: int | None = None) -> tuple[Tar
             f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})"
         ) from e
     if isinstance(blob, dict) and blob.get("format") == CHECKPOINT_FORMAT:
+        heads = ["stage2"] + (["stage1"] if "stage1_pose_head" in blob else [])
+        if pose_head not in heads:
+            raise CheckpointError(
+                f"{path}: holds no stage-1 pose head (export one with "
+                "`evo-toolkit export STAGE2.ckpt --stage1 STAGE1.ckpt`)"
+            )
+        head_key = "pose_head" if pose_head == "stage2" else "stage1_pose_head"
         flow_sd, pose_sd = (
             {k: v.float() if v.is_floating_point() else v for k, v in blob[key].items()}
-            for key in ("flow_net", "pose_head")
+            for key in ("flow_net", head_key)
         )
         iters = int(blob.get("flow_iters", 12))
-        meta = dict(blob.get("metadata", {}))
+        meta = {**dict(blob.get("metadata", {})), "pose_heads": heads}
     elif isinstance(blob, dict) and "state_dict" in blob:
         sd = blob["state_dict"]
         flow_sd = {k[len("flow_net.") :]: v for k, v in sd.items() if k.startswith("flow_net.")}
@@ -393,8 +481,10 @@ def load_tartanevo(path: str | Path, flow_iters: int | None = None) -> tuple[Tar
                 f"{path}: a Lightning checkpoint without both flow_net.* and pose_head.* weights "
                 "(a stage-2 PoseModule checkpoint is needed; a stage-1 one has no flow network)"
             )
+        if pose_head != "stage2":
+            raise CheckpointError(f"{path}: a stage-2 Lightning checkpoint holds no stage-1 pose head")
         iters = int(blob.get("hyper_parameters", {}).get("flow_iters", 12))
-        meta = {"epoch": blob.get("epoch"), "global_step": blob.get("global_step")}
+        meta = {"epoch": blob.get("epoch"), "global_step": blob.get("global_step"), "pose_heads": ["stage2"]}
     else:
         raise CheckpointError(f"{path}: not an {CHECKPOINT_FORMAT} file nor a Lightning checkpoint")
     flow_net = _eraft_from_state_dict(flow_sd)

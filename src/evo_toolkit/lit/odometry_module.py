@@ -181,7 +181,7 @@ def write_odometry_outputs(
         plot_trajectories(
             r.estimate.positions.numpy(),
             r.reference.positions.numpy() if r.reference is not None else None,
-            labels=("TartanEVO", "ground truth"),
+            labels=("TartanEVO" if r.flow_source == "network" else "pose head on GT flow", "ground truth"),
             path=out_dir / f"{r.sequence}_trajectory.png",
         )
     tmp = out_dir / ".metrics.json.tmp"
