@@ -19,7 +19,7 @@ RESUME := $(if $(CKPT),--ckpt_path $(CKPT),)
 .DEFAULT_GOAL := help
 .PHONY: help install test test-all test-gpu lint format doctest bench demo clean clean-runs \
         check-recipes print-config wandb-sync simulate stats pretrain-eraft-small pretrain-eraft \
-        pretrain-evflownet finetune-stage1 finetune-stage2 train-demo-checkpoint evaluate eval-flow-dsec eval-flow-mvsec \
+        pretrain-evflownet finetune-stage1 finetune-stage2 train-demo-checkpoint _demo-flow _demo-stage1 evaluate eval-flow-dsec eval-flow-mvsec \
         eval-vo-tartanair eval-vo-mvsec eval-vo-vector
 
 help:  ## list targets
@@ -89,13 +89,20 @@ finetune-stage2: $(STAMP)  ## stage 2: pose head on frozen flow network: FLOW_CK
 	  $(if $(POSE_CKPT),--model.init_args.pose_checkpoint $(POSE_CKPT),) $(RESUME) $(ARGS)
 
 DEMO_CKPT := src/evo_toolkit/assets/tartanevo_small.pt
-train-demo-checkpoint: $(STAMP)  ## retrain the shipped checkpoint: eraft-small -> stage 1 -> stage 2 -> export (2-core CPU: ~2.5 h incl. data)
-	$(CLI) fit --config recipes/flow/pretrain_eraft_small.yaml $(ARGS)
-	$(CLI) fit --config recipes/pose/stage1_gt_flow.yaml $(ARGS)
+train-demo-checkpoint: $(STAMP)  ## retrain the shipped checkpoint: (eraft-small | stage 1) -> stage 2 -> export (2-core CPU: ~1.7 h incl. data)
+	@# flow pretraining and stage 1 are independent: one thread each, side by side
+	$(MAKE) -j2 _demo-flow _demo-stage1
 	$(CLI) fit --config recipes/pose/stage2_frozen_flow.yaml \
-	  --model.init_args.flow_checkpoint runs/pretrain_eraft_small/checkpoints/last.ckpt \
-	  --model.init_args.pose_checkpoint runs/stage1_gt_flow/checkpoints/last.ckpt $(ARGS)
-	$(CLI) export runs/stage2_frozen_flow/checkpoints/last.ckpt --output $(DEMO_CKPT) --half
+	  --model.init_args.flow_checkpoint runs/pretrain_eraft_small/checkpoints/best.ckpt \
+	  --model.init_args.pose_checkpoint runs/stage1_gt_flow/checkpoints/best.ckpt $(ARGS)
+	$(CLI) export runs/stage2_frozen_flow/checkpoints/best.ckpt --output $(DEMO_CKPT) --half \
+	  --stage1 runs/stage1_gt_flow/checkpoints/best.ckpt
+
+_demo-flow _demo-stage1: export OMP_NUM_THREADS = 1
+_demo-flow: $(STAMP)
+	$(CLI) fit --config recipes/flow/pretrain_eraft_small.yaml $(ARGS)
+_demo-stage1: $(STAMP)
+	$(CLI) fit --config recipes/pose/stage1_gt_flow.yaml $(ARGS)
 
 # ---------------------------------------------------------------- evaluation
 evaluate: $(STAMP)  ## run an evaluation recipe: RECIPE=recipes/eval/....yaml

@@ -425,7 +425,7 @@ class TestFit:
         # the monitored-metric checkpoint of the recipe, named from val/epe
         assert flow_run.parent.parts[-3:] == ("runs", "pretrain_eraft_small", "checkpoints")
         others = [p.name for p in flow_run.parent.glob("*.ckpt") if p.name != "last.ckpt"]
-        assert others == ["epoch=0-step=2.ckpt"]  # the best val/epe one (the recipe's monitor)
+        assert others == ["best.ckpt"]  # the best val/epe epoch (the recipe's monitor)
         root = flow_run.parents[3]
         (metrics_csv,) = root.rglob("metrics.csv")
         metrics = metrics_csv.read_text().splitlines()[0].split(",")

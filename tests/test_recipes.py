@@ -13,7 +13,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import lightning as L
 import pytest
+import torch
 import yaml
 
 from evo_toolkit.cli import EvoCLI
@@ -30,6 +32,30 @@ EVAL_RECIPES = sorted((RECIPES / "eval").glob("*.yaml"))
 BASE = RECIPES / "base"
 DATA_PRESETS = sorted((RECIPES / "data").glob("*.yaml"))
 LOGGER_PRESETS = sorted(BASE.glob("logger_*.yaml"))
+
+
+class _WorseningModule(L.LightningModule):
+    """A one-parameter module whose validation ``metric`` equals the epoch number (it never improves)."""
+
+    def __init__(self, metric: str) -> None:
+        super().__init__()
+        self.metric = metric
+        self.w = torch.nn.Parameter(torch.zeros(1))
+
+    def training_step(self, batch, batch_idx):
+        return (self.w - 1).pow(2).sum()
+
+    def validation_step(self, batch, batch_idx):
+        self.log(self.metric, float(self.current_epoch))
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.1)
+
+    def train_dataloader(self):
+        return torch.utils.data.DataLoader(torch.zeros(2, 1), batch_size=2)
+
+    def val_dataloader(self):
+        return torch.utils.data.DataLoader(torch.zeros(2, 1), batch_size=2)
 
 
 def _ids(paths):
@@ -94,6 +120,33 @@ class TestLightningRecipe:
         assert not (tmp_path / "sim").exists()  # building writes no data (prepare_data does)
         n_trainable = sum(p.numel() for p in cli.model.parameters() if p.requires_grad)
         assert n_trainable > 0
+
+    def test_best_and_last_checkpoints(self, recipe, tmp_path):
+        """Two ModelCheckpoints in one folder: the best epoch by the monitor, and last.ckpt always.
+
+        (Lightning writes a monitored callback's ``save_last`` file only when the metric improves,
+        so one callback alone would resume a killed run from its last improvement.) Checked on this
+        Lightning version with the recipe's own callback arguments and a metric that only worsens.
+        """
+        from lightning.pytorch.callbacks import ModelCheckpoint
+
+        declared = yaml.safe_load(recipe.read_text())["trainer"]["callbacks"]
+        args = [c.get("init_args", {}) for c in declared if c["class_path"].endswith(".ModelCheckpoint")]
+        monitored = [a for a in args if a.get("monitor")]
+        last = [a for a in args if not a.get("monitor")]
+        assert len(monitored) == 1 and len(last) == 1, args
+        assert last[0]["filename"] == "last" and not monitored[0].get("save_last")
+        assert monitored[0].get("dirpath") == last[0].get("dirpath")
+        if "every_n_train_steps" in last[0]:  # the GPU recipe's step interval, shrunk to this run
+            last = [{**last[0], "every_n_train_steps": 1}]
+        callbacks = [ModelCheckpoint(**{**a, "dirpath": tmp_path}) for a in monitored + last]
+        metric = monitored[0]["monitor"]
+        trainer = L.Trainer(max_epochs=3, callbacks=callbacks, logger=False, enable_progress_bar=False,
+                            enable_model_summary=False, limit_train_batches=1, limit_val_batches=1)
+        trainer.fit(_WorseningModule(metric))
+        epochs = {p.name: torch.load(p, weights_only=False)["epoch"] for p in tmp_path.glob("*.ckpt")}
+        assert epochs.pop("last.ckpt") == 2
+        assert list(epochs.values()) == [0]  # the best (lowest) epoch of a metric that rose each epoch
 
     def test_compose_with_base_presets(self, recipe):
         # documented order: presets first, the recipe's own values win

@@ -18,7 +18,11 @@ trainer:
     init_args: {project: evo_toolkit, name: pretrain_eraft, save_dir: runs/pretrain_eraft, offline: true}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {dirpath: runs/pretrain_eraft/checkpoints, monitor: val/epe, mode: min, save_last: true, every_n_train_steps: 5000}
+      # best.ckpt: the best epoch by the monitored metric (what the next stage / export takes)
+      init_args: {dirpath: runs/pretrain_eraft/checkpoints, filename: best, monitor: val/epe, mode: min}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      # last.ckpt: every 5000 steps, whatever the metric did (what --ckpt_path resumes)
+      init_args: {dirpath: runs/pretrain_eraft/checkpoints, filename: last, every_n_train_steps: 5000}
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args: {logging_interval: step}
 model:

@@ -1,7 +1,7 @@
 # Pretrain eraft-small on the built-in simulated events, on a CPU (minutes, not days).
 #   make pretrain-eraft-small                      (= evo-toolkit fit --config recipes/flow/pretrain_eraft_small.yaml)
 #   evo-toolkit fit --config recipes/flow/pretrain_eraft_small.yaml --trainer.max_epochs 20 --model.init_args.lr 2e-4
-# Resume a run: add --ckpt_path runs/.../checkpoints/last.ckpt
+# Resume a run: add --ckpt_path runs/pretrain_eraft_small/checkpoints/last.ckpt (best.ckpt: the best epoch)
 seed_everything: 0
 trainer:
   accelerator: cpu
@@ -15,7 +15,11 @@ trainer:
     init_args: {project: evo_toolkit, name: pretrain_eraft_small, save_dir: runs/pretrain_eraft_small, offline: true}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {dirpath: runs/pretrain_eraft_small/checkpoints, monitor: val/epe, mode: min, save_last: true}
+      # best.ckpt: the best epoch by the monitored metric (what the next stage / export takes)
+      init_args: {dirpath: runs/pretrain_eraft_small/checkpoints, filename: best, monitor: val/epe, mode: min}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      # last.ckpt: written after every epoch, whatever the metric did (what --ckpt_path resumes)
+      init_args: {dirpath: runs/pretrain_eraft_small/checkpoints, filename: last}
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args: {logging_interval: step}
 model:

@@ -18,7 +18,11 @@ trainer:
     init_args: {project: evo_toolkit, name: pretrain_raft_frames_small, save_dir: runs/pretrain_raft_frames_small, offline: true}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {monitor: val/epe, mode: min, save_last: true, filename: "epoch{epoch:03d}-epe{val/epe:.3f}", auto_insert_metric_name: false}
+      # the best epoch by val/epe, named after it
+      init_args: {monitor: val/epe, mode: min, filename: "epoch{epoch:03d}-epe{val/epe:.3f}", auto_insert_metric_name: false}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      # last.ckpt: written after every epoch, whatever the metric did (what --ckpt_path resumes)
+      init_args: {filename: last}
     - class_path: lightning.pytorch.callbacks.LearningRateMonitor
       init_args: {logging_interval: step}
 model:

@@ -17,7 +17,11 @@ trainer:
     init_args: {project: evo_toolkit, name: stage1_gt_flow, save_dir: runs/stage1_gt_flow, offline: true}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      init_args: {dirpath: runs/stage1_gt_flow/checkpoints, monitor: val/loss, mode: min, save_last: true}
+      # best.ckpt: the best epoch by the monitored metric (what the next stage / export takes)
+      init_args: {dirpath: runs/stage1_gt_flow/checkpoints, filename: best, monitor: val/loss, mode: min}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      # last.ckpt: written after every epoch, whatever the metric did (what --ckpt_path resumes)
+      init_args: {dirpath: runs/stage1_gt_flow/checkpoints, filename: last}
 model:
   class_path: evo_toolkit.lit.PoseModule
   init_args:

@@ -1,5 +1,5 @@
 # Stage 2: freeze the pretrained flow network and train the pose head on its output (CPU, built-in data).
-#   make finetune-stage2 FLOW_CKPT=runs/pretrain_eraft_small/.../last.ckpt POSE_CKPT=runs/stage1_gt_flow/.../last.ckpt
+#   make finetune-stage2 FLOW_CKPT=runs/pretrain_eraft_small/checkpoints/best.ckpt POSE_CKPT=runs/stage1_gt_flow/checkpoints/best.ckpt
 # The flow network is loaded from flow_checkpoint (FlowModule checkpoint or official E-RAFT file, strict keys),
 # the pose head from pose_checkpoint (stage-1 PoseModule checkpoint). --ckpt_path is only for resuming stage 2.
 seed_everything: 0
@@ -15,9 +15,12 @@ trainer:
     init_args: {project: evo_toolkit, name: stage2_frozen_flow, save_dir: runs/stage2_frozen_flow, offline: true}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
-      # Lightning writes last.ckpt only when val/loss improves, so last.ckpt is the best epoch
-      # (for the shipped checkpoint: epoch 0 of 6; the later epochs fit the 60 training sequences).
-      init_args: {dirpath: runs/stage2_frozen_flow/checkpoints, monitor: val/loss, mode: min, save_last: true}
+      # best.ckpt: the best epoch by val/loss, which `evo-toolkit export` takes (for the shipped
+      # checkpoint: epoch 0 of 6; the later epochs fit the 60 training sequences)
+      init_args: {dirpath: runs/stage2_frozen_flow/checkpoints, filename: best, monitor: val/loss, mode: min}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      # last.ckpt: written after every epoch, whatever the metric did (what --ckpt_path resumes)
+      init_args: {dirpath: runs/stage2_frozen_flow/checkpoints, filename: last}
 model:
   class_path: evo_toolkit.lit.PoseModule
   init_args:
