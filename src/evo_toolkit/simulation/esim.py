@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -154,6 +155,26 @@ def _coord_dtype(height: int, width: int) -> torch.dtype:
 
 
 # ---------------------------------------------------------------------------------------------- simulator
+@dataclass
+class _PixelState:
+    """Per-pixel state of :class:`EventSimulator` between frames (all on the state's device).
+
+    Attributes:
+        reference: ``(H, W)`` float64 log level of each pixel's last event (or of the first frame).
+        last_log: ``(H, W)`` float64 log intensity of the last frame.
+        last_event_us: ``(H, W)`` int64 time of each pixel's last signal event (µs).
+        cp, cn: positive / negative thresholds, float64, 0-d or ``(H, W)`` with mismatch.
+        hot: ``(K,)`` int64 sorted flat indices of the hot pixels.
+    """
+
+    reference: torch.Tensor
+    last_log: torch.Tensor
+    last_event_us: torch.Tensor
+    cp: torch.Tensor
+    cn: torch.Tensor
+    hot: torch.Tensor
+
+
 class EventSimulator:
     """Streaming event simulator over all pixels at once (vectorised torch, CPU or CUDA).
 
@@ -224,17 +245,11 @@ class EventSimulator:
             raise SimulatorInputError(f"seed: expected an int, got {seed!r}")
         self.seed = int(seed)
         self._gen = make_generator(self.seed)
-        self._initialized = False
         self.height = 0
         self.width = 0
         self._t_us = 0
         self._t_prev_us = 0  # start of the interval of the last step (sort key origin)
-        self._ref: torch.Tensor | None = None
-        self._last_log: torch.Tensor | None = None
-        self._last_event_us: torch.Tensor | None = None
-        self._cp_t: torch.Tensor | None = None  # 0-d or (H, W) float64
-        self._cn_t: torch.Tensor | None = None
-        self._hot: torch.Tensor | None = None  # (K,) int64 flat pixel indices, sorted
+        self._px: _PixelState | None = None  # set by reset / load_state_dict
 
     # ------------------------------------------------------------------ properties
     def _config(self) -> dict[str, float | int]:
@@ -255,47 +270,45 @@ class EventSimulator:
     @property
     def initialized(self) -> bool:
         """True after :meth:`reset` (or :meth:`load_state_dict`)."""
-        return self._initialized
+        return self._px is not None
 
     @property
     def t_us(self) -> int:
         """Time of the last sample (µs)."""
-        self._require_init("t_us")
+        self._pixels("t_us")
         return self._t_us
 
     @property
     def device(self) -> torch.device:
         """Device of the pixel state."""
-        self._require_init("device")
-        return self._ref.device  # type: ignore[union-attr]  (set by reset, checked just above)
+        return self._pixels("device").reference.device
 
     @property
     def reference(self) -> torch.Tensor:
         """``(H, W)`` float64 per-pixel reference log levels (a copy)."""
-        self._require_init("reference")
-        return self._ref.clone()  # type: ignore[union-attr]  (set by reset, checked just above)
+        return self._pixels("reference").reference.clone()
 
     @property
     def last_event_us(self) -> torch.Tensor:
         """``(H, W)`` int64 time of each pixel's last emitted signal event (µs); ``-2**62`` if none."""
-        self._require_init("last_event_us")
-        return self._last_event_us.clone()  # type: ignore[union-attr]  (checked just above)
+        return self._pixels("last_event_us").last_event_us.clone()
 
     @property
     def thresholds(self) -> tuple[torch.Tensor, torch.Tensor]:
         """``(Cp, Cn)`` as float64 tensors, 0-d without mismatch or ``(H, W)`` with it (copies)."""
-        self._require_init("thresholds")
-        return self._cp_t.clone(), self._cn_t.clone()  # type: ignore[union-attr]  (checked just above)
+        px = self._pixels("thresholds")
+        return px.cp.clone(), px.cn.clone()
 
     @property
     def hot_pixels(self) -> torch.Tensor:
         """``(K,)`` int64 sorted flat indices ``y * W + x`` of the hot pixels."""
-        self._require_init("hot_pixels")
-        return self._hot.clone()  # type: ignore[union-attr]  (checked just above)
+        return self._pixels("hot_pixels").hot.clone()
 
-    def _require_init(self, what: str) -> None:
-        if not self._initialized:
+    def _pixels(self, what: str) -> _PixelState:
+        """The pixel state; ``what`` names the caller in the error raised before :meth:`reset`."""
+        if self._px is None:
             raise SimulatorInputError(f"EventSimulator.{what}: call reset(first_image, t_us) first")
+        return self._px
 
     # ------------------------------------------------------------------ reset / step
     def reset(self, first_image: np.ndarray | torch.Tensor, t_us: int) -> None:
@@ -326,24 +339,29 @@ class EventSimulator:
         dev = log_image.device
         self._gen = make_generator(self.seed)
         self.height, self.width = h, w
-        self._last_log = log_image.to(torch.float64).clone()
-        self._ref = self._last_log.clone()
-        self._last_event_us = torch.full((h, w), _NO_EVENT_US, dtype=torch.int64, device=dev)
+        last_log = log_image.to(torch.float64).clone()
         if self.threshold_sigma > 0:
             z = torch.randn((2, h, w), generator=self._gen, dtype=torch.float64).to(dev)
-            self._cp_t = (self.cp + self.threshold_sigma * z[0]).clamp_min(self.min_threshold)
-            self._cn_t = (self.cn + self.threshold_sigma * z[1]).clamp_min(self.min_threshold)
+            cp = (self.cp + self.threshold_sigma * z[0]).clamp_min(self.min_threshold)
+            cn = (self.cn + self.threshold_sigma * z[1]).clamp_min(self.min_threshold)
         else:
-            self._cp_t = torch.tensor(self.cp, dtype=torch.float64, device=dev)
-            self._cn_t = torch.tensor(self.cn, dtype=torch.float64, device=dev)
+            cp = torch.tensor(self.cp, dtype=torch.float64, device=dev)
+            cn = torch.tensor(self.cn, dtype=torch.float64, device=dev)
         k = int(round(self.hot_pixel_fraction * h * w))
         if k > 0:
             perm = torch.randperm(h * w, generator=self._gen)[:k]
-            self._hot = torch.sort(perm).values.to(dev)
+            hot = torch.sort(perm).values.to(dev)
         else:
-            self._hot = torch.zeros(0, dtype=torch.int64, device=dev)
+            hot = torch.zeros(0, dtype=torch.int64, device=dev)
+        self._px = _PixelState(
+            reference=last_log.clone(),
+            last_log=last_log,
+            last_event_us=torch.full((h, w), _NO_EVENT_US, dtype=torch.int64, device=dev),
+            cp=cp,
+            cn=cn,
+            hot=hot,
+        )
         self._t_us = t
-        self._initialized = True
 
     def step(self, image: np.ndarray | torch.Tensor, t_us: int) -> Events:
         """Feed the next frame and return the events in ``(t_prev, t_us]``, sorted by time.
@@ -360,14 +378,14 @@ class EventSimulator:
             ShapeError: if the image size differs from the first frame's.
             SimulatorInputError: bad dtype, range, device or timestamp (not strictly increasing).
         """
-        self._require_init("step")
+        self._pixels("step")
         img = _to_tensor(image, "image")
         self._check_2d(img, "image")
         return self.step_log(log_intensity(img, self.log_eps), t_us)
 
     def step_log(self, log_image: torch.Tensor, t_us: int) -> Events:
         """:meth:`step` from a ``(H, W)`` floating log-intensity image (already ``ln(I + log_eps)``)."""
-        self._require_init("step_log")
+        self._pixels("step_log")
         log_image = _to_tensor(log_image, "log_image")
         self._check_2d(log_image, "log_image")
         if not log_image.is_floating_point():
@@ -389,7 +407,7 @@ class EventSimulator:
             raise ShapeError(f"{name}: expected shape (H, W), got {tuple(img.shape)}")
         if (
             match
-            and self._initialized
+            and self._px is not None
             and (int(img.shape[0]), int(img.shape[1])) != (self.height, self.width)
         ):
             raise ShapeError(
@@ -399,19 +417,18 @@ class EventSimulator:
 
     # ------------------------------------------------------------------ core
     def _advance(self, l1: torch.Tensor, t1: int) -> Events:
-        assert self._ref is not None and self._last_log is not None and self._last_event_us is not None
-        assert self._cp_t is not None and self._cn_t is not None and self._hot is not None
+        px = self._pixels("step")
         t0, dt = self._t_us, t1 - self._t_us
-        l0, ref = self._last_log, self._ref
+        l0, ref = px.last_log, px.reference
         leak = self.leak_rate_hz > 0
         if leak:
-            delta = (self.leak_rate_hz * (dt * 1e-6)) * self._cp_t
+            delta = (self.leak_rate_hz * (dt * 1e-6)) * px.cp
             l1e = l1 + delta
         else:
             l1e = l1
         diff = l1e - ref
         up = diff >= 0
-        c = torch.where(up, self._cp_t, self._cn_t)
+        c = torch.where(up, px.cp, px.cn)
         flat_n = diff.abs_().div_(c).floor_().reshape(-1)  # n = floor(|L1 - ref| / C), in place
         idx = torch.nonzero(flat_n > 0).squeeze(1)  # pixels with >= 1 crossing (row-major)
 
@@ -428,7 +445,7 @@ class EventSimulator:
             ref_s = ref_f[idx]
             l0_s = l0.reshape(-1)[idx]
             den_s = l1e.reshape(-1)[idx] - l0_s
-            last_f = self._last_event_us.reshape(-1)
+            last_f = px.last_event_us.reshape(-1)
 
             def crossing_times(j: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
                 level = ref_s[j] + k * step_s[j]
@@ -478,7 +495,7 @@ class EventSimulator:
 
         if leak:
             ref.sub_(delta)
-        self._last_log = l1.clone()
+        px.last_log = l1.clone()
         self._t_prev_us = t0
         self._t_us = t1
 
@@ -490,12 +507,12 @@ class EventSimulator:
                 pix_parts.append(pix.to(dev))
                 t_parts.append(ts.to(dev))
                 p_parts.append(pol.to(dev))
-        if self.hot_pixel_rate_hz > 0 and self._hot.numel():
+        if self.hot_pixel_rate_hz > 0 and px.hot.numel():
             which, ts, pol = self._poisson_events(
-                self.hot_pixel_rate_hz * dt * 1e-6 * self._hot.numel(), self._hot.numel(), t0, t1, False
+                self.hot_pixel_rate_hz * dt * 1e-6 * px.hot.numel(), px.hot.numel(), t0, t1, False
             )
             if which.numel():
-                pix_parts.append(self._hot[which.to(dev)])
+                pix_parts.append(px.hot[which.to(dev)])
                 t_parts.append(ts.to(dev))
                 p_parts.append(pol.to(dev))
         return self._make_events(pix_parts, t_parts, p_parts, dev)
@@ -547,21 +564,19 @@ class EventSimulator:
         Raises:
             SimulatorInputError: before :meth:`reset`.
         """
-        self._require_init("state_dict")
-        assert self._ref is not None and self._last_log is not None and self._last_event_us is not None
-        assert self._cp_t is not None and self._cn_t is not None and self._hot is not None
+        px = self._pixels("state_dict")
         return {
             "version": _STATE_VERSION,
             "config": self._config(),
             "height": self.height,
             "width": self.width,
             "t_us": self._t_us,
-            "reference": self._ref.detach().cpu().clone(),
-            "last_log": self._last_log.detach().cpu().clone(),
-            "last_event_us": self._last_event_us.detach().cpu().clone(),
-            "cp": self._cp_t.detach().cpu().clone(),
-            "cn": self._cn_t.detach().cpu().clone(),
-            "hot_pixels": self._hot.detach().cpu().clone(),
+            "reference": px.reference.detach().cpu().clone(),
+            "last_log": px.last_log.detach().cpu().clone(),
+            "last_event_us": px.last_event_us.detach().cpu().clone(),
+            "cp": px.cp.detach().cpu().clone(),
+            "cn": px.cn.detach().cpu().clone(),
+            "hot_pixels": px.hot.detach().cpu().clone(),
             "rng_state": self._gen.get_state(),
         }
 
@@ -614,15 +629,16 @@ class EventSimulator:
         dev = torch.device("cpu") if device is None else torch.device(device)
         self.height, self.width = h, w
         self._t_us = int(state["t_us"])
-        self._ref = state["reference"].to(device=dev, dtype=torch.float64).clone()
-        self._last_log = state["last_log"].to(device=dev, dtype=torch.float64).clone()
-        self._last_event_us = state["last_event_us"].to(device=dev, dtype=torch.int64).clone()
-        self._cp_t = state["cp"].to(device=dev, dtype=torch.float64).clone()
-        self._cn_t = state["cn"].to(device=dev, dtype=torch.float64).clone()
-        self._hot = state["hot_pixels"].to(device=dev, dtype=torch.int64).clone()
+        self._px = _PixelState(
+            reference=state["reference"].to(device=dev, dtype=torch.float64).clone(),
+            last_log=state["last_log"].to(device=dev, dtype=torch.float64).clone(),
+            last_event_us=state["last_event_us"].to(device=dev, dtype=torch.int64).clone(),
+            cp=state["cp"].to(device=dev, dtype=torch.float64).clone(),
+            cn=state["cn"].to(device=dev, dtype=torch.float64).clone(),
+            hot=state["hot_pixels"].to(device=dev, dtype=torch.int64).clone(),
+        )
         self._gen = make_generator(self.seed)
         self._gen.set_state(state["rng_state"])
-        self._initialized = True
 
 
 # ---------------------------------------------------------------------------------------------- one-shot
