@@ -182,6 +182,12 @@ def test_03_odometry(sim_output: Path, tmp_path: Path, monkeypatch: pytest.Monke
     assert s["num_poses"] == s["num_samples"] + 1
     assert s["rpe_pairs"] == s["num_samples"]  # delta = 1 frame, consecutive pairs
     assert s["estimate_step_matches_gt"] is True  # scale_from_gt: every step has the GT length
+    # the pose head on ground-truth flow: the shipped file's stage-1 head, or the model's own head
+    gt = s["gt_flow"]
+    assert gt["flow_source"] == "ground_truth"
+    assert gt["pose_head"] == ("stage1" if s["model_source"] == "shipped_checkpoint" else "own")
+    for key in ("ate_sim3_m", "mpe_pct", "rpe_rot_deg"):
+        assert math.isfinite(gt[key]) and gt[key] >= 0, key
     assert (sim_output / "03_odometry" / "estimate_tum.txt").is_file()
     assert (sim_output / "03_odometry" / "reference_tum.txt").is_file()
     assert _images(nb) >= 1
