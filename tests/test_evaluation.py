@@ -297,6 +297,33 @@ def test_odometry_vector(vector_root, tmp_path):
     assert row["ate_sim3_m"] > 0
 
 
+def test_odometry_tartanair_with_ground_truth_flow(tmp_path_factory, tmp_path):
+    """vo_tartanair: TartanEVO and the stage-1 head on ground-truth flow, side by side."""
+    from evo_toolkit.data.datasets.tartanair import TartanAirV2
+    from helpers_cli import tiny_sim_root
+
+    root = tiny_sim_root(tmp_path_factory) / "val"
+    ckpt = make_tartanevo_checkpoint(tmp_path / "two_heads.pt", seed=4, stage1=True)
+    out_dir = tmp_path / "eval"
+    _ok(run_cli(["evaluate", str(EVAL / "vo_tartanair.yaml"), "--set", f"dataset.init_args.root={root}",
+                 "--set", f"methods.0.checkpoint={ckpt}", "--set", f"methods.1.checkpoint={ckpt}",
+                 "--output-dir", str(out_dir)]))
+    doc = json.loads((out_dir / "results.json").read_text())
+    evo, gt = "TartanEVO (shipped eraft-small)", "stage-1 pose head on GT flow"
+    assert set(doc["results"]) == {evo, gt}
+    (seq,) = [p.name for p in root.iterdir() if p.is_dir()]
+    for method, source, head in ((evo, "network", "stage2"), (gt, "ground_truth", "stage1")):
+        meta = json.loads((out_dir / method.replace(" ", "_") / "metrics.json").read_text())
+        assert (meta["flow_source"], meta["pose_head"]) == (source, head)
+    # the ground-truth-flow row is the stage-1 head's trajectory on the dataset's flow
+    model, _ = load_tartanevo(ckpt, pose_head="stage1")
+    ds = TartanAirV2(root, num_bins=15, require_flow=False)
+    res = run_odometry(model, [ds[i] for i in range(len(ds))], progress=False, flow_source="ground_truth")
+    ate = absolute_trajectory_error(res.estimate.poses, res.reference.poses, alignment="sim3")
+    assert doc["results"][gt][seq]["ate_sim3_m"] == pytest.approx(float(ate), rel=1e-6)
+    assert doc["results"][gt][seq]["rpe_rot_deg"] != pytest.approx(doc["results"][evo][seq]["rpe_rot_deg"])
+
+
 # ========================================================================================= recipes
 def test_overrides_index_lists():
     r = load_recipe(EVAL / "flow_dsec.yaml", ["methods.0.checkpoint=/ckpt/a.tar", "methods.0.iters=3"])
@@ -306,6 +333,15 @@ def test_overrides_index_lists():
         apply_overrides(r, ["methods.5.checkpoint=x"])
     with pytest.raises(ValueError, match="KEY=VALUE"):
         apply_overrides(r, ["methods"])
+
+
+def test_flow_source_fields_are_checked():
+    with pytest.raises(ValueError, match=r"methods\[1\].flow_source"):
+        load_recipe(EVAL / "vo_tartanair.yaml", ["methods.1.flow_source=gt"])
+    with pytest.raises(ValueError, match=r"methods\[0\].pose_head"):
+        load_recipe(EVAL / "vo_tartanair.yaml", ["methods.0.pose_head=stage3"])
+    with pytest.raises(ValueError, match="kind 'odometry' only"):
+        load_recipe(EVAL / "flow_dsec.yaml", ["methods.0.flow_source=ground_truth"])
 
 
 def test_evaluate_errors(tmp_path):

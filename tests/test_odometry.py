@@ -10,6 +10,7 @@ from evo_toolkit.odometry import (
     TartanEVO,
     load_pose_head,
     load_tartanevo,
+    load_tartanevo_for,
     run_odometry,
     sample_reference_trajectory,
     save_tartanevo,
@@ -192,6 +193,20 @@ class TestCheckpoint:
             load_tartanevo(save_tartanevo(model, tmp_path / "one.pt"), pose_head="stage1")
         with pytest.raises(ValueError, match="pose_head"):
             load_tartanevo(path, pose_head="stage3")
+
+    def test_load_for_flow_source(self, model, tmp_path):
+        two = save_tartanevo(model, tmp_path / "two.pt", stage1_head=FlowPoseHead(TartanVOPoseNet("small")))
+        one = save_tartanevo(model, tmp_path / "one.pt")
+        assert load_tartanevo_for(two, "ground_truth")[2] == "stage1"
+        assert load_tartanevo_for(two, "network")[2] == "stage2"
+        assert load_tartanevo_for(one, "ground_truth")[2] == "stage2"  # the file's only head
+        assert load_tartanevo_for(two, "network", pose_head="stage1")[2] == "stage1"
+        with pytest.raises(CheckpointError, match="stage-1"):
+            load_tartanevo_for(one, "ground_truth", pose_head="stage1")
+        with pytest.raises(ValueError, match="flow_source"):
+            load_tartanevo_for(two, "gt")
+        with pytest.raises(ValueError, match="pose_head"):
+            load_tartanevo_for(two, "network", pose_head="best")
 
     def test_load_pose_head(self, model, tmp_path):
         sd = {f"pose_head.{k}": v for k, v in model.pose_head.state_dict().items()}

@@ -10,3 +10,9 @@ methods:
   - name: TartanEVO (shipped eraft-small)
     kind: odometry
     checkpoint: null
+  - name: stage-1 pose head on GT flow
+    kind: odometry
+    checkpoint: null
+    # the dataset's ground-truth flow into the checkpoint's stage-1 head (auto): the pose head alone,
+    # without the flow network's error (needs the flow files of the TartanAir-v2 folders)
+    flow_source: ground_truth

@@ -215,21 +215,12 @@ def run_odometry_command(
 
     from evo_toolkit.data.datasets.tartanair import TartanAirV2
     from evo_toolkit.lit.odometry_module import baseline_metrics, trajectory_metrics, write_odometry_outputs
-    from evo_toolkit.odometry import default_checkpoint, load_tartanevo, run_odometry
+    from evo_toolkit.odometry import default_checkpoint, load_tartanevo_for, run_odometry
     from evo_toolkit.trajectory import constant_velocity_trajectory, zero_motion_trajectory
     from evo_toolkit.viz import plot_trajectories
 
-    if flow_source not in FLOW_SOURCES:
-        raise ValueError(f"odometry: flow_source must be one of {FLOW_SOURCES}, got {flow_source!r}")
-    if pose_head not in ("auto", "stage1", "stage2"):
-        raise ValueError(f"odometry: pose_head must be auto, stage1 or stage2, got {pose_head!r}")
     ckpt = checkpoint or default_checkpoint()
-    model, meta = load_tartanevo(ckpt, flow_iters=flow_iters)
-    if pose_head == "auto":
-        use_stage1 = flow_source == "ground_truth" and "stage1" in meta["pose_heads"]
-        pose_head = "stage1" if use_stage1 else "stage2"
-    if pose_head == "stage1":
-        model, _ = load_tartanevo(ckpt, flow_iters=flow_iters, pose_head="stage1")
+    model, _, pose_head = load_tartanevo_for(ckpt, flow_source, pose_head, flow_iters=flow_iters)  # type: ignore[arg-type]
     model.to(torch.device(device))
     method = "TartanEVO" if flow_source == "network" else f"gt_flow_{pose_head}"
     dataset = TartanAirV2(

@@ -11,7 +11,9 @@ receives each entry), ``dataset`` (``class_path``/``init_args``) and the list of
 checkpoint's flow network) with the protocol's pixel mask and crop: AEE and the 1/3/5 px accuracies
 (Tables 3.2/3.3 of the thesis), DSEC's 1/2/3 px outliers and AE, MVSEC's outlier rule. ``kind:
 odometry`` runs TartanEVO (``checkpoint: null`` = the shipped small checkpoint) and reports ATE
-(Sim(3)), the thesis' MPE, the normalised APE and RPE per trajectory (Tables 3.4-3.8). ``kind:
+(Sim(3)), the thesis' MPE, the normalised APE and RPE per trajectory (Tables 3.4-3.8); with
+``flow_source: ground_truth`` it feeds the dataset's ground-truth flow to the pose head instead
+(``pose_head: auto|stage1|stage2``, auto = the checkpoint's stage-1 head when it has one). ``kind:
 frames`` runs the frame-based TartanVO baseline (:class:`~evo_toolkit.odometry.FrameTartanVO`: RAFT on
 frames + the same pose head; dataset with ``include_images: true``) under the same protocol. Everything goes
 under ``output_dir``: ``results.md``, ``results.csv``, ``results.json``, the resolved recipe
@@ -53,6 +55,10 @@ __all__ = [
 
 #: Method kinds of an evaluation recipe.
 METHOD_KINDS = ("flow", "odometry", "frames")
+#: ``flow_source`` of a ``kind: odometry`` method: the flow network's estimate or the ground-truth flow.
+FLOW_SOURCES = ("network", "ground_truth")
+#: ``pose_head`` of a ``kind: odometry`` method (see :func:`evo_toolkit.odometry.load_tartanevo_for`).
+POSE_HEADS = ("auto", "stage2", "stage1")
 
 
 # ----------------------------------------------------------------------------------------- recipes
@@ -129,6 +135,16 @@ def load_recipe(path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[
     for i, m in enumerate(methods):
         if not isinstance(m, dict) or m.get("kind") not in METHOD_KINDS or "name" not in m:
             raise ValueError(f"{p}: methods[{i}] needs a name and a kind in {METHOD_KINDS}, got {m!r}")
+        if m.get("flow_source", "network") not in FLOW_SOURCES:
+            raise ValueError(
+                f"{p}: methods[{i}].flow_source must be one of {FLOW_SOURCES}, got {m['flow_source']!r}"
+            )
+        if m.get("pose_head", "auto") not in POSE_HEADS:
+            raise ValueError(
+                f"{p}: methods[{i}].pose_head must be one of {POSE_HEADS}, got {m['pose_head']!r}"
+            )
+        if m["kind"] != "odometry" and ("flow_source" in m or "pose_head" in m):
+            raise ValueError(f"{p}: methods[{i}]: flow_source / pose_head apply to kind 'odometry' only")
     return recipe
 
 
@@ -330,12 +346,21 @@ def evaluate_odometry(
     device: torch.device | str = "cpu",
     progress: bool = True,
     mpe_delta: int = 1,
+    flow_source: str = "network",
+    pose_head: str = "auto",
 ) -> dict[str, dict[str, float]]:
-    """TartanEVO trajectory metrics per sequence under ``protocol``; writes TUM files and plots."""
-    from evo_toolkit.odometry import default_checkpoint, load_tartanevo
+    """TartanEVO trajectory metrics per sequence under ``protocol``; writes TUM files and plots.
 
-    model, _ = load_tartanevo(checkpoint if checkpoint is not None else default_checkpoint())
-    return score_odometry(model, datasets, protocol, output_dir, device, progress, mpe_delta)
+    ``flow_source="ground_truth"`` feeds the datasets' ground-truth flow to the pose head (with
+    ``pose_head="auto"``: the checkpoint's stage-1 head when it has one); metrics.json records both.
+    """
+    from evo_toolkit.odometry import default_checkpoint, load_tartanevo_for
+
+    path = checkpoint if checkpoint is not None else default_checkpoint()
+    model, _, head = load_tartanevo_for(path, flow_source, pose_head)  # type: ignore[arg-type]
+    return score_odometry(
+        model, datasets, protocol, output_dir, device, progress, mpe_delta, flow_source, head
+    )
 
 
 def score_odometry(
@@ -346,8 +371,13 @@ def score_odometry(
     device: torch.device | str = "cpu",
     progress: bool = True,
     mpe_delta: int = 1,
+    flow_source: str = "network",
+    pose_head: str | None = None,
 ) -> dict[str, dict[str, float]]:
     """Run an odometry network (TartanEVO or the frame baseline) over every sequence; metrics + outputs.
+
+    ``flow_source`` as in :func:`~evo_toolkit.odometry.run_odometry`; ``pose_head`` (which head the
+    model holds) is only recorded in metrics.json.
 
     Returns:
         ``{sequence: metrics, ..., "mean": metrics}``; TUM files, plots and ``metrics.json`` go to
@@ -366,12 +396,21 @@ def score_odometry(
             groups[str(s.get("sequence", type(ds).__name__))].append(s)
     results, table = [], {}
     for name, samples in groups.items():
-        res = run_odometry(model, samples, scale_from_gt=protocol.scale_from_gt, progress=progress)
+        res = run_odometry(
+            model,
+            samples,
+            scale_from_gt=protocol.scale_from_gt,
+            progress=progress,
+            flow_source=flow_source,  # type: ignore[arg-type]
+        )
         if res.reference is None:
             raise KeyError(f"sequence {name}: no ground-truth poses, so no trajectory metrics")
         results.append(res)
         table[name] = trajectory_metrics(res, mpe_delta=mpe_delta)
-    write_odometry_outputs(results, {"protocol": protocol.to_dict(), "sequences": table}, output_dir)
+    doc: dict[str, Any] = {"protocol": protocol.to_dict(), "flow_source": flow_source, "sequences": table}
+    if pose_head is not None:
+        doc["pose_head"] = pose_head
+    write_odometry_outputs(results, doc, output_dir)
     table = dict(sorted(table.items()))
     table["mean"] = _mean_row(table)
     return table
@@ -484,6 +523,8 @@ def run_evaluation(
                 device=device,
                 progress=progress,
                 mpe_delta=int(recipe.get("mpe_delta", 1)),
+                flow_source=m.get("flow_source", "network"),
+                pose_head=m.get("pose_head", "auto"),
             )
     if results:
         write_tables(results, protocol, out_dir)

@@ -40,6 +40,7 @@ __all__ = [
     "default_checkpoint",
     "load_pose_head",
     "load_tartanevo",
+    "load_tartanevo_for",
     "run_odometry",
     "sample_reference_trajectory",
     "save_tartanevo",
@@ -491,6 +492,40 @@ def load_tartanevo(
     head = _pose_head_from_state_dict(pose_sd, str(path))
     model = TartanEVO(flow_net, head, flow_iters=flow_iters if flow_iters is not None else iters)
     return model.eval(), meta
+
+
+def load_tartanevo_for(
+    path: str | Path,
+    flow_source: Literal["network", "ground_truth"] = "network",
+    pose_head: Literal["auto", "stage2", "stage1"] = "auto",
+    flow_iters: int | None = None,
+) -> tuple[TartanEVO, dict[str, Any], PoseHeadChoice]:
+    """:func:`load_tartanevo` with the pose head that suits ``flow_source``.
+
+    ``pose_head="auto"`` takes the stage-1 head (trained on ground-truth flow) for
+    ``flow_source="ground_truth"`` when the file has one, and the stage-2 head otherwise.
+
+    Returns:
+        ``(model, metadata, head)`` with ``head`` the pose head put into the model.
+
+    Raises:
+        ValueError: on an unknown ``flow_source`` or ``pose_head``.
+        FileNotFoundError, CheckpointError: as :func:`load_tartanevo` (also for ``"stage1"`` on a
+            file without one).
+    """
+    if flow_source not in ("network", "ground_truth"):
+        raise ValueError(f"flow_source must be 'network' or 'ground_truth', got {flow_source!r}")
+    if pose_head not in ("auto", "stage2", "stage1"):
+        raise ValueError(f"pose_head must be 'auto', 'stage2' or 'stage1', got {pose_head!r}")
+    model, meta = load_tartanevo(path, flow_iters=flow_iters)
+    head: PoseHeadChoice
+    if pose_head == "auto":
+        head = "stage1" if flow_source == "ground_truth" and "stage1" in meta["pose_heads"] else "stage2"
+    else:
+        head = pose_head
+    if head == "stage1":
+        model, meta = load_tartanevo(path, flow_iters=flow_iters, pose_head="stage1")
+    return model, meta, head
 
 
 # ------------------------------------------------------------------ frame baseline (TartanVO on frames)
