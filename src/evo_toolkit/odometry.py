@@ -331,6 +331,25 @@ def _pose_head_from_state_dict(sd: Mapping[str, torch.Tensor], where: str) -> Fl
     )
 
 
+def _read_torch_file(path: Path) -> Any:
+    """``torch.load(path, weights_only=True)`` on the CPU, with the errors of the loaders below.
+
+    Raises:
+        FileNotFoundError: if ``path`` does not exist.
+        CheckpointError: if it cannot be read as a torch file (corrupt, truncated, other format).
+    """
+    from evo_toolkit.utils.errors import CheckpointError
+
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # corrupt / truncated / not a torch file
+        raise CheckpointError(
+            f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})"
+        ) from e
+
+
 def load_pose_head(path: str | Path) -> FlowPoseHead:
     """The pose head of a PoseModule Lightning checkpoint (stage 1 or 2), preset recognised from shapes.
 
@@ -341,14 +360,7 @@ def load_pose_head(path: str | Path) -> FlowPoseHead:
     from evo_toolkit.utils.errors import CheckpointError
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # corrupt / truncated / not a torch file
-        raise CheckpointError(
-            f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})"
-        ) from e
+    blob = _read_torch_file(path)
     sd = blob.get("state_dict") if isinstance(blob, dict) else None
     pose_sd = {k[len("pose_head.") :]: v for k, v in (sd or {}).items() if k.startswith("pose_head.")}
     if not pose_sd:
@@ -451,14 +463,7 @@ def load_tartanevo(
     from evo_toolkit.utils.errors import CheckpointError
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # corrupt / truncated / not a torch file
-        raise CheckpointError(
-            f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})"
-        ) from e
+    blob = _read_torch_file(path)
     if isinstance(blob, dict) and blob.get("format") == CHECKPOINT_FORMAT:
         heads = ["stage2"] + (["stage1"] if "stage1_pose_head" in blob else [])
         if pose_head not in heads:
@@ -684,14 +689,7 @@ def load_frame_tartanvo(
     from evo_toolkit.utils.errors import CheckpointError
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as e:  # corrupt / truncated / not a torch file
-        raise CheckpointError(
-            f"{path}: cannot be read as a torch checkpoint ({type(e).__name__}: {e})"
-        ) from e
+    blob = _read_torch_file(path)
     if not isinstance(blob, dict) or blob.get("format") != FRAME_CHECKPOINT_FORMAT:
         found = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
         hint = " (a TartanEVO file: use load_tartanevo)" if found == CHECKPOINT_FORMAT else ""
