@@ -257,6 +257,14 @@ class TestOdometry:
         _clear_failure(run_cli(args), "tartanevo_test.pt", "stage-1")
 
 
+def test_parser_choices_match_the_library():
+    import evo_toolkit.cli as cli
+    import evo_toolkit.odometry as odometry
+
+    assert cli.FLOW_SOURCES == odometry.FLOW_SOURCES
+    assert cli.POSE_HEAD_CHOICES == odometry.POSE_HEAD_CHOICES
+
+
 # ========================================================================================== export
 def test_export_with_a_stage1_head(tmp_path):
     from evo_toolkit.pose import FlowPoseHead, TartanVOPoseNet

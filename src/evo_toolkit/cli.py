@@ -165,7 +165,10 @@ def _group_by_sequence(dataset) -> dict[str, list[dict]]:
     return groups
 
 
+#: Copies of :data:`evo_toolkit.odometry.FLOW_SOURCES` / ``POSE_HEAD_CHOICES`` for the parser (this
+#: module imports no model code at start-up; a test keeps them equal).
 FLOW_SOURCES = ("network", "ground_truth")
+POSE_HEAD_CHOICES = ("auto", "stage2", "stage1")
 METRIC_COLUMNS = ("ate_sim3_m", "ate_se3_m", "mpe_pct", "normalized_ape_pct", "rpe_trans_m", "rpe_rot_deg")
 
 
@@ -328,7 +331,7 @@ def _add_odometry(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--pose-head",
-        choices=["auto", "stage1", "stage2"],
+        choices=POSE_HEAD_CHOICES,
         default="auto",
         help="auto: the stage-1 head (trained on ground-truth flow) for --flow-source ground_truth when "
         "the checkpoint has one, else the stage-2 head",
@@ -471,7 +474,7 @@ def run_demo(
             sample = dataset[i]
             plot_sample_preview(sample, out / "previews" / f"{sample['sequence']}_{sample['index']:04d}.png")
     print(f"      {out / 'previews'} (frame, voxel grids of both windows, ground-truth flow)")
-    from evo_toolkit.odometry import load_tartanevo
+    from evo_toolkit.odometry import checkpoint_pose_heads
 
     ckpt = checkpoint or default_checkpoint()
     names = [spec.name for spec in specs]
@@ -480,7 +483,7 @@ def run_demo(
         str(out / "data"), str(ckpt), str(out / "odometry"), progress=progress, sequences=names
     )
     gt_flow_metrics = None
-    if "stage1" in load_tartanevo(ckpt)[1]["pose_heads"]:
+    if "stage1" in checkpoint_pose_heads(ckpt):
         print("      the stage-1 pose head on ground-truth flow (the pose head alone, no flow error)")
         gt_flow_metrics = run_odometry_command(
             str(out / "data"),

@@ -39,6 +39,7 @@ from tqdm.auto import tqdm
 
 from evo_toolkit.data.collate import collate_samples
 from evo_toolkit.data.protocols import EvalProtocol, get_protocol
+from evo_toolkit.odometry import FLOW_SOURCES, POSE_HEAD_CHOICES
 
 __all__ = [
     "apply_overrides",
@@ -55,10 +56,6 @@ __all__ = [
 
 #: Method kinds of an evaluation recipe.
 METHOD_KINDS = ("flow", "odometry", "frames")
-#: ``flow_source`` of a ``kind: odometry`` method: the flow network's estimate or the ground-truth flow.
-FLOW_SOURCES = ("network", "ground_truth")
-#: ``pose_head`` of a ``kind: odometry`` method (see :func:`evo_toolkit.odometry.load_tartanevo_for`).
-POSE_HEADS = ("auto", "stage2", "stage1")
 
 
 # ----------------------------------------------------------------------------------------- recipes
@@ -139,9 +136,9 @@ def load_recipe(path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[
             raise ValueError(
                 f"{p}: methods[{i}].flow_source must be one of {FLOW_SOURCES}, got {m['flow_source']!r}"
             )
-        if m.get("pose_head", "auto") not in POSE_HEADS:
+        if m.get("pose_head", "auto") not in POSE_HEAD_CHOICES:
             raise ValueError(
-                f"{p}: methods[{i}].pose_head must be one of {POSE_HEADS}, got {m['pose_head']!r}"
+                f"{p}: methods[{i}].pose_head must be one of {POSE_HEAD_CHOICES}, got {m['pose_head']!r}"
             )
         if m["kind"] != "odometry" and ("flow_source" in m or "pose_head" in m):
             raise ValueError(f"{p}: methods[{i}]: flow_source / pose_head apply to kind 'odometry' only")

@@ -34,9 +34,12 @@ from evo_toolkit.trajectory import Trajectory, integrate
 from evo_toolkit.utils.checks import check_shape
 
 __all__ = [
+    "FLOW_SOURCES",
     "OdometryOutput",
     "OdometryResult",
+    "POSE_HEAD_CHOICES",
     "TartanEVO",
+    "checkpoint_pose_heads",
     "default_checkpoint",
     "load_pose_head",
     "load_tartanevo",
@@ -45,6 +48,9 @@ __all__ = [
     "sample_reference_trajectory",
     "save_tartanevo",
 ]
+
+#: Where the pose head's flow comes from (:func:`run_odometry`).
+FLOW_SOURCES = ("network", "ground_truth")
 
 
 @dataclass(frozen=True)
@@ -226,10 +232,8 @@ def run_odometry(
             sample has no ground truth.
         KeyError: if a sample lacks an input (``flow`` for ``flow_source="ground_truth"``).
     """
-    if flow_source not in ("network", "ground_truth"):
-        raise ValueError(
-            f"run_odometry: flow_source must be 'network' or 'ground_truth', got {flow_source!r}"
-        )
+    if flow_source not in FLOW_SOURCES:
+        raise ValueError(f"run_odometry: flow_source must be one of {FLOW_SOURCES}, got {flow_source!r}")
     device = torch.device(device) if device is not None else next(model.parameters()).device
     was_training = model.training
     model.eval()
@@ -432,6 +436,8 @@ def save_tartanevo(
 
 #: Which pose head :func:`load_tartanevo` puts into the model.
 PoseHeadChoice = Literal["stage2", "stage1"]
+#: The ``pose_head`` values of :func:`load_tartanevo_for` (``"auto"``: chosen for the flow source).
+POSE_HEAD_CHOICES = ("auto", "stage2", "stage1")
 
 
 def load_tartanevo(
@@ -460,12 +466,24 @@ def load_tartanevo(
     """
     if pose_head not in ("stage2", "stage1"):
         raise ValueError(f"load_tartanevo: pose_head must be 'stage2' or 'stage1', got {pose_head!r}")
+    path = Path(path)
+    return _build_tartanevo(_read_torch_file(path), path, flow_iters, pose_head)
+
+
+def _pose_heads_in(blob: Any) -> list[PoseHeadChoice]:
+    """The pose heads a read checkpoint holds (a Lightning stage-2 checkpoint: only ``"stage2"``)."""
+    is_file = isinstance(blob, dict) and blob.get("format") == CHECKPOINT_FORMAT
+    return ["stage2", "stage1"] if is_file and "stage1_pose_head" in blob else ["stage2"]
+
+
+def _build_tartanevo(
+    blob: Any, path: Path, flow_iters: int | None, pose_head: PoseHeadChoice
+) -> tuple[TartanEVO, dict[str, Any]]:
+    """:func:`load_tartanevo` on a file already read by :func:`_read_torch_file`."""
     from evo_toolkit.utils.errors import CheckpointError
 
-    path = Path(path)
-    blob = _read_torch_file(path)
+    heads = _pose_heads_in(blob)
     if isinstance(blob, dict) and blob.get("format") == CHECKPOINT_FORMAT:
-        heads = ["stage2"] + (["stage1"] if "stage1_pose_head" in blob else [])
         if pose_head not in heads:
             raise CheckpointError(
                 f"{path}: holds no stage-1 pose head (export one with "
@@ -477,7 +495,7 @@ def load_tartanevo(
             for key in ("flow_net", head_key)
         )
         iters = int(blob.get("flow_iters", 12))
-        meta = {**dict(blob.get("metadata", {})), "pose_heads": heads}
+        meta = {**dict(blob.get("metadata", {})), "pose_heads": list(heads)}
     elif isinstance(blob, dict) and "state_dict" in blob:
         sd = blob["state_dict"]
         flow_sd = {k[len("flow_net.") :]: v for k, v in sd.items() if k.startswith("flow_net.")}
@@ -490,7 +508,7 @@ def load_tartanevo(
         if pose_head != "stage2":
             raise CheckpointError(f"{path}: a stage-2 Lightning checkpoint holds no stage-1 pose head")
         iters = int(blob.get("hyper_parameters", {}).get("flow_iters", 12))
-        meta = {"epoch": blob.get("epoch"), "global_step": blob.get("global_step"), "pose_heads": ["stage2"]}
+        meta = {"epoch": blob.get("epoch"), "global_step": blob.get("global_step"), "pose_heads": list(heads)}
     else:
         raise CheckpointError(f"{path}: not an {CHECKPOINT_FORMAT} file nor a Lightning checkpoint")
     flow_net = _eraft_from_state_dict(flow_sd)
@@ -518,19 +536,28 @@ def load_tartanevo_for(
         FileNotFoundError, CheckpointError: as :func:`load_tartanevo` (also for ``"stage1"`` on a
             file without one).
     """
-    if flow_source not in ("network", "ground_truth"):
-        raise ValueError(f"flow_source must be 'network' or 'ground_truth', got {flow_source!r}")
-    if pose_head not in ("auto", "stage2", "stage1"):
-        raise ValueError(f"pose_head must be 'auto', 'stage2' or 'stage1', got {pose_head!r}")
-    model, meta = load_tartanevo(path, flow_iters=flow_iters)
+    if flow_source not in FLOW_SOURCES:
+        raise ValueError(f"flow_source must be one of {FLOW_SOURCES}, got {flow_source!r}")
+    if pose_head not in POSE_HEAD_CHOICES:
+        raise ValueError(f"pose_head must be one of {POSE_HEAD_CHOICES}, got {pose_head!r}")
+    path = Path(path)
+    blob = _read_torch_file(path)
     head: PoseHeadChoice
     if pose_head == "auto":
-        head = "stage1" if flow_source == "ground_truth" and "stage1" in meta["pose_heads"] else "stage2"
+        head = "stage1" if flow_source == "ground_truth" and "stage1" in _pose_heads_in(blob) else "stage2"
     else:
         head = pose_head
-    if head == "stage1":
-        model, meta = load_tartanevo(path, flow_iters=flow_iters, pose_head="stage1")
+    model, meta = _build_tartanevo(blob, path, flow_iters, head)
     return model, meta, head
+
+
+def checkpoint_pose_heads(path: str | Path) -> list[PoseHeadChoice]:
+    """The pose heads a TartanEVO file or stage-2 checkpoint holds (``["stage2"]`` or with ``"stage1"``).
+
+    Raises:
+        FileNotFoundError, CheckpointError: as :func:`load_tartanevo` for a missing or unreadable file.
+    """
+    return _pose_heads_in(_read_torch_file(Path(path)))
 
 
 # ------------------------------------------------------------------ frame baseline (TartanVO on frames)
