@@ -7,6 +7,9 @@ import os
 import pytest
 import torch
 
+# Fuzz-suite case counts per reader (tests/fuzz/counter.py): merged from xdist workers, printed at the end.
+from fuzz.counter import pytest_sessionfinish, pytest_terminal_summary, pytest_testnodedown  # noqa: F401
+
 
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption(
