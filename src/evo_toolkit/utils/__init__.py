@@ -1,4 +1,4 @@
-"""Shared helpers: typed errors, shape checks and seeding."""
+"""Shared helpers: typed errors, shape checks, seeding, atomic file writes (:mod:`evo_toolkit.utils.io`)."""
 
 from __future__ import annotations
 
