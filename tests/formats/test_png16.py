@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from evo_toolkit.formats._io import atomic_write, imread_unchanged
+from evo_toolkit.formats._io import imread_unchanged
 from evo_toolkit.formats.png16 import read_png16, write_png16
 from evo_toolkit.utils.errors import DataFormatError
 
@@ -72,18 +72,6 @@ class TestPng16:
 
 
 class TestAtomicWrite:
-    def test_failure_leaves_nothing(self, tmp_path):
-        dst = tmp_path / "sub" / "out.png"
-
-        def boom(tmp):
-            tmp.write_bytes(b"partial")
-            raise RuntimeError("boom")
-
-        with pytest.raises(RuntimeError):
-            atomic_write(dst, boom)
-        assert not dst.exists()
-        assert list(dst.parent.iterdir()) == []
-
     def test_replaces_existing(self, tmp_path):
         dst = tmp_path / "a.png"
         write_png16(dst, np.zeros((1, 1, 3), np.uint16))

@@ -33,6 +33,7 @@ import torch
 
 from evo_toolkit.events.types import Events
 from evo_toolkit.utils.errors import DataFormatError, EventFormatError
+from evo_toolkit.utils.io import AtomicPath
 
 __all__ = ["EventReader", "EventWriter", "read_events", "write_events", "DSEC_SENSOR_SIZE"]
 
@@ -48,8 +49,9 @@ def _blosc_zstd() -> hdf5plugin.Blosc:
 class EventWriter:
     """Append events to a DSEC-layout HDF5 file, atomically.
 
-    Data goes to ``<path>.tmp-<pid>`` and is renamed to ``path`` only by :meth:`close` after every
-    chunk was written, so a crash never leaves a half-written file under the real name. Use as a
+    Data goes to a hidden temporary file next to ``path`` (:class:`evo_toolkit.utils.io.AtomicPath`) that
+    :meth:`close` flushes and renames to ``path`` after every chunk was written, so a crash never leaves
+    a half-written file under the real name. Use as a
     context manager: an exception inside the ``with`` block removes the temporary file.
 
     Args:
@@ -87,9 +89,13 @@ class EventWriter:
         self.height, self.width = int(height), int(width)
         self.t_offset_us = int(t_offset_us)
         self.rectified = rectified
-        self.tmp_path = self.path.with_name(f"{self.path.name}.tmp-{os.getpid()}")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = h5py.File(self.tmp_path, "w")
+        self._atomic = AtomicPath(self.path)
+        self.tmp_path = self._atomic.tmp
+        try:
+            self._file = h5py.File(self.tmp_path, "w")
+        except BaseException:
+            self._atomic.abort()
+            raise
         self._file.attrs["height"] = self.height
         self._file.attrs["width"] = self.width
         kw = dict(compression=_blosc_zstd()) if compression else {}
@@ -184,15 +190,14 @@ class EventWriter:
             return self.path
         self._file.close()
         self._closed = True
-        os.replace(self.tmp_path, self.path)
-        return self.path
+        return self._atomic.commit()
 
     def abort(self) -> None:
         """Close and delete the temporary file, leaving any existing ``path`` untouched."""
         if not self._closed:
             self._file.close()
             self._closed = True
-        self.tmp_path.unlink(missing_ok=True)
+        self._atomic.abort()
 
 
 def write_events(

@@ -1,10 +1,12 @@
-"""Private helpers shared by the codecs: array coercion, atomic writes, OpenCV image I/O."""
+"""Private helpers shared by the codecs: array coercion, file checks, OpenCV image I/O.
+
+Atomic writes come from :mod:`evo_toolkit.utils.io` (``write_text_atomic`` is re-exported here for
+older imports).
+"""
 
 from __future__ import annotations
 
 import os
-import tempfile
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -13,6 +15,17 @@ import numpy as np
 import torch
 
 from evo_toolkit.utils.errors import DataFormatError
+from evo_toolkit.utils.io import write_bytes_atomic, write_text_atomic
+
+__all__ = [
+    "PathLike",
+    "as_numpy",
+    "check_array",
+    "imread_unchanged",
+    "imwrite_png_atomic",
+    "require_file",
+    "write_text_atomic",
+]
 
 PathLike = str | os.PathLike
 
@@ -37,36 +50,6 @@ def require_file(path: PathLike) -> Path:
     if not p.is_file():
         raise FileNotFoundError(f"file not found: {p}")
     return p
-
-
-def atomic_write(path: PathLike, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary file next to ``path`` and rename it to ``path``.
-
-    The temporary file keeps the destination's suffix (some writers pick the format from it) and is
-    removed when ``write`` raises, so ``path`` is never left half-written.
-    """
-    dst = Path(path)
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=f".tmp{dst.suffix}", dir=dst.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
-    try:
-        write(tmp)
-        os.replace(tmp, dst)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return dst
-
-
-def write_bytes_atomic(path: PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically (temporary file + rename)."""
-    return atomic_write(path, lambda tmp: tmp.write_bytes(data))
-
-
-def write_text_atomic(path: PathLike, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    return write_bytes_atomic(path, text.encode("utf-8"))
 
 
 def imread_unchanged(path: PathLike) -> np.ndarray:

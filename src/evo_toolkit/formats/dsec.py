@@ -28,16 +28,10 @@ import hdf5plugin  # noqa: F401  (registers Blosc; DSEC's h5 files need it)
 import numpy as np
 import yaml
 
-from evo_toolkit.formats._io import (
-    PathLike,
-    as_numpy,
-    atomic_write,
-    imread_unchanged,
-    require_file,
-    write_text_atomic,
-)
+from evo_toolkit.formats._io import PathLike, as_numpy, imread_unchanged, require_file
 from evo_toolkit.formats.png16 import read_png16, write_png16
 from evo_toolkit.utils.errors import DataFormatError
+from evo_toolkit.utils.io import atomic_h5, write_text_atomic
 
 __all__ = [
     "DSEC_FLOW_OFFSET",
@@ -228,12 +222,9 @@ def write_rectify_map(path: PathLike, rectify_map: Any) -> Path:
     m = as_numpy(rectify_map, "rectify_map").astype(np.float32)
     if m.ndim != 3 or m.shape[2] != 2:
         raise DataFormatError(f"{path}: rectify_map has shape {m.shape}, expected (H, W, 2)")
-
-    def _write(tmp: Path) -> None:
-        with h5py.File(tmp, "w") as f:
-            f.create_dataset("rectify_map", data=m)
-
-    return atomic_write(path, _write)
+    with atomic_h5(path) as f:
+        f.create_dataset("rectify_map", data=m)
+    return Path(path)
 
 
 # ----------------------------------------------------------------------------------------- calibration

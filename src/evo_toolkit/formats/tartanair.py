@@ -50,17 +50,16 @@ from evo_toolkit.events.types import Events
 from evo_toolkit.formats._io import (
     PathLike,
     as_numpy,
-    atomic_write,
     check_array,
     imread_unchanged,
     imwrite_png_atomic,
     require_file,
-    write_text_atomic,
 )
 from evo_toolkit.formats.png16 import read_png16, write_png16
 from evo_toolkit.geometry.frames import cam_to_ned, ned_to_cam
 from evo_toolkit.geometry.se3 import matrix_to_quaternion_wxyz, quaternion_wxyz_to_matrix
 from evo_toolkit.utils.errors import DataFormatError, EventFormatError
+from evo_toolkit.utils.io import save_npz_atomic, write_json_atomic, write_text_atomic
 
 __all__ = [
     "CAMERAS",
@@ -624,11 +623,7 @@ def write_event_npz(path: PathLike, events: Events) -> Path:
         [d["t"].astype(np.int64), d["x"].astype(np.int64), d["y"].astype(np.int64),
          (d["p"] > 0).astype(np.int64)], axis=1,
     )
-    def _save(tmp: Path) -> None:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, event_data=data)
-
-    return atomic_write(path, _save)
+    return save_npz_atomic(path, {"event_data": data})
 
 
 # -------------------------------------------------------------------------------------------- meta.json
@@ -684,4 +679,4 @@ def write_meta(path: PathLike, meta: Mapping[str, Any]) -> Path:
     if "intrinsics" in m:
         m["intrinsics"] = [float(v) for v in as_numpy(m["intrinsics"], "intrinsics").reshape(-1)]
     _check_meta(m, str(path))
-    return write_text_atomic(path, json.dumps(m, indent=2) + "\n")
+    return write_json_atomic(path, m)

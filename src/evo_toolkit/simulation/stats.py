@@ -9,7 +9,6 @@ and ``flow_<cam>/*.png``), never loading a whole event file. Plots are written w
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 from evo_toolkit.events.h5 import EventReader
 from evo_toolkit.formats import tartanair as tfmt
 from evo_toolkit.utils.errors import DataFormatError
+from evo_toolkit.utils.io import write_json_atomic
 from evo_toolkit.viz.trajectory import save_figure
 
 __all__ = [
@@ -225,9 +225,7 @@ def dataset_stats(
                 "rate_hist": [int(v) for v in sum(s.rate_hist for s in all_stats)],
             },
         }
-        tmp = out / ".stats.json.tmp"
-        tmp.write_text(json.dumps(doc, indent=2))
-        os.replace(tmp, out / "stats.json")
+        write_json_atomic(out / "stats.json", doc)
         for s in all_stats:
             plot_sequence_stats(s, out / f"stats_{s.name}.png")
         plot_dataset_stats(all_stats, out / "stats_dataset.png")

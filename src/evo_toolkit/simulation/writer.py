@@ -34,7 +34,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -52,6 +51,7 @@ from evo_toolkit.formats import tartanair as tfmt
 from evo_toolkit.simulation.esim import EventSimulator, sample_contrast_thresholds
 from evo_toolkit.simulation.sequence import SequenceRenderer, SequenceSpec
 from evo_toolkit.utils.errors import EvoToolkitError
+from evo_toolkit.utils.io import replace_dir, torch_save_atomic, write_json_atomic
 
 __all__ = [
     "CAMERA",
@@ -157,21 +157,6 @@ class SimulatorSettings:
 
 
 # ------------------------------------------------------------------------------------------ helpers
-def _atomic_json(path: Path, obj: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "w") as fh:
-        json.dump(obj, fh, indent=2, sort_keys=True)
-    os.replace(tmp, path)
-
-
-def _atomic_torch_save(path: Path, obj: Any) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 def _same_settings(stored: Any, settings: SimulatorSettings) -> bool:
     """Whether stored settings (a dict, possibly written before a field existed) equal ``settings``."""
     try:
@@ -267,8 +252,8 @@ def _simulate_events(
         seg_events = Events.concat(pieces) if pieces else Events.empty(height, width)
         write_events(partial / f"events_{segment:05d}.h5", seg_events.to("cpu"), compression=None)
         next_frame, segment = stop, segment + 1
-        _atomic_torch_save(
-            state_path, {"simulator": sim.state_dict(), "next_frame": next_frame, "segment": segment}
+        torch_save_atomic(
+            {"simulator": sim.state_dict(), "next_frame": next_frame, "segment": segment}, state_path
         )
         bar.update(len(chunk_ts))
     bar.close()
@@ -334,7 +319,7 @@ def write_sequence(
     }:
         shutil.rmtree(seq_dir)  # an unfinished run of another spec: start again
     spec_file.parent.mkdir(parents=True, exist_ok=True)
-    _atomic_json(spec_file, {"spec": spec.to_dict(), "settings": settings.to_dict()})
+    write_json_atomic(spec_file, {"spec": spec.to_dict(), "settings": settings.to_dict()}, sort_keys=True)
     renderer = SequenceRenderer(spec)
     cp, cn = settings.thresholds(spec.seed)
     _write_ground_truth(renderer, seq_dir, progress)
@@ -372,9 +357,7 @@ def write_sequence(
     tfmt.write_meta(seq_dir / "meta.json", meta)
     meta = read_meta(seq_dir)
     shutil.rmtree(seq_dir / "_sim", ignore_errors=True)
-    if final_dir.exists():  # overwrite=True of a different finished sequence
-        shutil.rmtree(final_dir)
-    os.replace(seq_dir, final_dir)
+    replace_dir(seq_dir, final_dir)  # replaces a different finished sequence when overwrite=True
     return {**meta, "path": str(final_dir), "skipped": False}
 
 
@@ -496,7 +479,9 @@ class DatasetIndexWriter(BasePredictionWriter):
                     r = json.loads(line)
                     rows[r["name"]] = r
             part.unlink()
-        _atomic_json(index, {"format": META_FORMAT, "sequences": [rows[k] for k in sorted(rows)]})
+        write_json_atomic(
+            index, {"format": META_FORMAT, "sequences": [rows[k] for k in sorted(rows)]}, sort_keys=True
+        )
 
 
 def simulate_dataset(

@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from decimal import ROUND_HALF_EVEN, Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_
 from evo_toolkit.trajectory._se3 import SE3_ATOL, as_float64, check_se3
 from evo_toolkit.trajectory.trajectory import Trajectory
 from evo_toolkit.utils.errors import DataFormatError
+from evo_toolkit.utils.io import write_text_atomic
 
 __all__ = ["read_kitti", "read_kitti_poses", "read_tum", "write_kitti", "write_tum"]
 
@@ -30,24 +30,6 @@ PathLike = str | os.PathLike
 
 #: Largest accepted deviation of a TUM quaternion's norm from 1 (files store ~6-9 digits).
 QUAT_NORM_TOL = 1e-3
-
-
-def _atomic_write_text(path: PathLike, text: str) -> Path:
-    """Write ``text`` to a temporary file next to ``path`` and rename it over ``path``."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return p
 
 
 def _data_lines(path: PathLike) -> list[tuple[int, list[str]]]:
@@ -177,7 +159,7 @@ def write_tum(path: PathLike, traj: Trajectory, header: str | None = None) -> Pa
         lines.append(
             f"{_format_seconds(t_us)} {x:.17g} {y:.17g} {z:.17g} {qx:.17g} {qy:.17g} {qz:.17g} {w:.17g}"
         )
-    return _atomic_write_text(path, "\n".join(lines) + "\n")
+    return write_text_atomic(path, "\n".join(lines) + "\n")
 
 
 def read_kitti_poses(path: PathLike) -> torch.Tensor:
@@ -244,4 +226,4 @@ def write_kitti(path: PathLike, poses: Trajectory | torch.Tensor | Any) -> Path:
     check_se3(P, "poses")
     P = P.cpu()
     lines = [" ".join(f"{v:.17g}" for v in P[k, :3, :].reshape(-1).tolist()) for k in range(P.shape[0])]
-    return _atomic_write_text(path, "\n".join(lines) + ("\n" if lines else ""))
+    return write_text_atomic(path, "\n".join(lines) + ("\n" if lines else ""))

@@ -8,7 +8,6 @@ servers). ``path`` arguments save a PNG atomically (temporary file + rename).
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
@@ -19,6 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from evo_toolkit.utils.errors import ShapeError
+from evo_toolkit.utils.io import save_figure_atomic
 
 __all__ = [
     "plot_events_per_pixel_rate",
@@ -52,19 +52,9 @@ def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 120) -> Path:
     Returns:
         The destination path.
     """
-    dst = Path(path)
-    dst.parent.mkdir(parents=True, exist_ok=True)
     if fig.canvas is None or not isinstance(fig.canvas, FigureCanvasAgg):
         FigureCanvasAgg(fig)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp.png", dir=dst.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png", dpi=dpi)
-        os.replace(tmp, dst)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return dst
+    return save_figure_atomic(fig, path, format="png", dpi=dpi)
 
 
 def _positions(a: ArrayLike, name: str) -> np.ndarray:
