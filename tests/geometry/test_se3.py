@@ -7,6 +7,9 @@ import torch
 from kornia.geometry.liegroup import Se3
 
 from evo_toolkit.geometry.se3 import (
+    SE3_ATOL,
+    as_float64,
+    check_se3,
     interpolate_pose,
     matrix_to_quaternion_wxyz,
     pose_from_translation_quaternion,
@@ -127,9 +130,59 @@ class TestSe3:
         assert out.shape == (3, 4, 4)
         torch.testing.assert_close(out[2], T1[0])
 
+    def test_interpolate_half_turn_and_plain_numbers(self) -> None:
+        # rotation by pi about z: the log's special case; the midpoint is a quarter turn
+        T0 = torch.eye(4, dtype=F64)
+        Tp = torch.diag(torch.tensor([-1.0, -1.0, 1.0, 1.0], dtype=F64))
+        Tp[:3, 3] = torch.tensor([2.0, -4.0, 6.0], dtype=F64)
+        mid = interpolate_pose(T0, Tp, 0.5)
+        assert float(rotation_angle(mid)) == pytest.approx(math.pi / 2, abs=1e-9)
+        torch.testing.assert_close(mid[:3, 3], torch.tensor([1.0, -2.0, 3.0], dtype=F64))
+        assert mid.dtype == F64
+
+    @pytest.mark.parametrize("dt", [torch.float32, torch.float64])
+    def test_rotation_angle_accurate_near_zero_and_pi(self, dt: torch.dtype) -> None:
+        # arccos((tr R - 1) / 2) loses ~sqrt(eps) near 0 (3e-4 rad in float32); atan2 keeps full precision
+        for angle in (1e-6, 1e-3, 1.0, math.pi - 1e-4):
+            R = so3_exp(torch.tensor([0.0, 0.0, angle], dtype=F64)).to(dt)
+            got = float(rotation_angle(R))
+            assert got == pytest.approx(angle, rel=1e-5 if dt == F64 else 1e-3, abs=1e-12), (dt, angle)
+        assert float(rotation_angle(torch.eye(3, dtype=dt))) == 0.0
+
+    def test_inverse_and_relative_keep_float64(self, rng: torch.Generator) -> None:
+        T = se3_exp(_random_xi(5, rng) * 1e3)  # large translations: float32 would lose mm
+        torch.testing.assert_close(pose_inverse(T) @ T, torch.eye(4, dtype=F64).expand(5, 4, 4))
+        assert relative_pose(T[:-1], T[1:]).dtype == F64
+
     @pytest.mark.grad
     def test_gradcheck(self, rng: torch.Generator) -> None:
         xi = (_random_xi(3, rng) * 0.5).requires_grad_(True)
         assert torch.autograd.gradcheck(se3_exp, (xi,), fast_mode=True)
         T = se3_exp(xi.detach()).requires_grad_(True)
         assert torch.autograd.gradcheck(se3_log, (T,), fast_mode=True)
+
+
+class TestChecks:
+    def test_as_float64(self) -> None:
+        x = as_float64([[1, 2], [3, 4]], "x")
+        assert x.dtype == F64 and x.tolist() == [[1.0, 2.0], [3.0, 4.0]]
+        t = torch.ones(2, dtype=torch.float32, requires_grad=True)
+        assert not as_float64(t, "t").requires_grad
+        with pytest.raises(TypeError, match="b: expected a real-valued tensor"):
+            as_float64(torch.ones(2, dtype=torch.bool), "b")
+        with pytest.raises(TypeError, match="s: cannot convert"):
+            as_float64("abc", "s")
+
+    def test_check_se3(self, rng: torch.Generator) -> None:
+        T = se3_exp(_random_xi(4, rng))
+        check_se3(T, "T")
+        bad = T.clone()
+        bad[2, 0, 0] += 10 * SE3_ATOL
+        with pytest.raises(ValueError, match=r"T\[2\]: not a valid SE\(3\) pose"):
+            check_se3(bad, "T")
+        nan = T.clone()
+        nan[1, 0, 3] = float("nan")
+        with pytest.raises(ValueError, match=r"T\[1\]: pose contains NaN"):
+            check_se3(nan, "T")
+        with pytest.raises(ShapeError):
+            check_se3(torch.eye(3, dtype=F64), "T")

@@ -1,6 +1,5 @@
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +11,6 @@ from evo_toolkit.simulation.esim import SimulatorInputError, log_intensity, simu
 from evo_toolkit.simulation.folder import (
     FolderFrames,
     _Warper,
-    interpolate_pose,
     iter_folder_events,
     simulate_folder,
 )
@@ -160,27 +158,6 @@ class TestSimulateFolder:
 
 
 class TestReprojection:
-    def test_interpolate_pose(self) -> None:
-        angle = 0.8
-        T1 = np.eye(4)
-        T1[:3, :3] = [
-            [math.cos(angle), -math.sin(angle), 0],
-            [math.sin(angle), math.cos(angle), 0],
-            [0, 0, 1],
-        ]
-        T1[:3, 3] = [2.0, -4.0, 6.0]
-        T0 = np.eye(4)
-        np.testing.assert_allclose(interpolate_pose(T0, T1, 0.0), T0, atol=1e-12)
-        np.testing.assert_allclose(interpolate_pose(T0, T1, 1.0), T1, atol=1e-12)
-        mid = interpolate_pose(T0, T1, 0.5)
-        assert math.acos((np.trace(mid[:3, :3]) - 1) / 2) == pytest.approx(angle / 2, abs=1e-12)
-        np.testing.assert_allclose(mid[:3, 3], [1.0, -2.0, 3.0])
-        R_pi = np.diag([-1.0, -1.0, 1.0])  # rotation by pi about z (the log's special case)
-        Tp = np.eye(4)
-        Tp[:3, :3] = R_pi
-        q = interpolate_pose(T0, Tp, 0.5)[:3, :3]
-        assert math.acos(np.clip((np.trace(q) - 1) / 2, -1, 1)) == pytest.approx(math.pi / 2, abs=1e-9)
-
     def test_warp_synthesises_intermediate_view(self) -> None:
         # plane at 4 m, camera 0.5 m right per frame (2 px); the view at s = 0.5 is 1 px shifted
         k = (FX, FX, W / 2, H / 2)

@@ -27,10 +27,12 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
+import torch
 import yaml
 
 from evo_toolkit.formats._io import PathLike, require_file
 from evo_toolkit.formats.tartanair import quaternion_xyzw_to_matrix
+from evo_toolkit.geometry.se3 import pose_inverse
 from evo_toolkit.utils.errors import DataFormatError
 
 __all__ = [
@@ -181,18 +183,12 @@ def read_vector_extrinsic(path: PathLike, camera: str, key: str) -> np.ndarray:
     return T
 
 
-def _inv_se3(T: np.ndarray) -> np.ndarray:
-    out = np.eye(4)
-    out[:3, :3] = T[:3, :3].T
-    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
-    return out
-
-
 def event_camera_poses(
     T_world_body: np.ndarray, T_cam0_body: np.ndarray, T_cam0_cam2: np.ndarray
 ) -> np.ndarray:
     """``T_world_ev = T_world_body @ inv(T_cam0_body) @ T_cam0_cam2`` for ``(N, 4, 4)`` body poses (DEVO)."""
-    return T_world_body @ (_inv_se3(T_cam0_body) @ T_cam0_cam2)
+    T_body_cam0 = pose_inverse(torch.from_numpy(np.asarray(T_cam0_body, np.float64))).numpy()
+    return T_world_body @ (T_body_cam0 @ T_cam0_cam2)
 
 
 def undistort_rectify_map(K: np.ndarray, dist: np.ndarray, size: tuple[int, int], alpha: float = 0.0

@@ -7,11 +7,17 @@ vectors ``xi`` ``(..., 6)`` use the order of :meth:`kornia.geometry.liegroup.Se3
 V(omega)^-1 t`` is the true se(3) coordinate (not the raw translation; that is TartanVO's ``[t,
 rotvec]`` "SE2se" parametrisation, which :func:`pose_to_translation_rotvec` gives).
 
-Trajectory maths should run in float64; every function follows its input's dtype and device.
+Trajectory maths should run in float64; every function follows its input's dtype and device
+(:func:`as_float64` coerces any input, :func:`check_se3` validates a batch of poses). This module is the
+toolkit's only copy of these helpers; the closed forms (inverse, rotation angle) are plain tensor
+algebra, the exp/log maps come from kornia.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
 import torch
 from kornia.geometry.conversions import (
     axis_angle_to_rotation_matrix,
@@ -21,9 +27,12 @@ from kornia.geometry.conversions import (
 )
 from kornia.geometry.liegroup import Se3, So3
 
-from evo_toolkit.utils.checks import check_shape
+from evo_toolkit.utils.checks import check_shape, checks_enabled
 
 __all__ = [
+    "SE3_ATOL",
+    "as_float64",
+    "check_se3",
     "interpolate_pose",
     "matrix_to_quaternion_wxyz",
     "pose_from_rotation_translation",
@@ -66,6 +75,58 @@ def _broadcast_shapes(*shapes: tuple[int, ...] | torch.Size) -> tuple[int, ...]:
                     raise ValueError(f"shapes {[tuple(x) for x in shapes]} do not broadcast")
                 out[i] = d
     return tuple(out)
+
+
+#: Absolute tolerance of the SE(3) validity test (``max|R^T R - I|``, ``|det R - 1|``, last row).
+#: KITTI and TUM files store 6 to 9 significant digits, so a much tighter bound rejects real files.
+SE3_ATOL = 1e-4
+
+
+def as_float64(x: Any, name: str) -> torch.Tensor:
+    """Return ``x`` (tensor, numpy array or nested sequence) as a float64 tensor (device kept, detached).
+
+    Raises:
+        TypeError: for non-numeric input (the message names ``name``).
+    """
+    if isinstance(x, torch.Tensor):
+        if not (x.is_floating_point() or x.dtype in (torch.int32, torch.int64)):
+            raise TypeError(f"{name}: expected a real-valued tensor, got dtype {x.dtype}")
+        return x.detach().to(torch.float64)
+    try:
+        arr = np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise TypeError(f"{name}: cannot convert {type(x).__name__} to a float64 array ({e})") from e
+    return torch.from_numpy(arr.copy())
+
+
+def check_se3(T: torch.Tensor, name: str, atol: float = SE3_ATOL) -> None:  # noqa: N803
+    """Raise ``ValueError`` unless every ``(..., 4, 4)`` matrix in ``T`` is a rigid transform within ``atol``.
+
+    Checks finiteness, the last row ``[0, 0, 0, 1]``, ``R^T R = I`` and ``det R = 1``. Skipped when
+    checks are disabled (``EVO_TOOLKIT_DISABLE_CHECKS=1``). The message names the first bad index.
+    """
+    check_shape(T, "* 4 4", name)
+    if not checks_enabled() or T.numel() == 0:
+        return
+    flat = T.reshape(-1, 4, 4)
+    finite = torch.isfinite(flat).flatten(1).all(dim=1)
+    if not bool(finite.all()):
+        i = int((~finite).nonzero()[0, 0])
+        raise ValueError(f"{name}[{i}]: pose contains NaN or inf")
+    bottom = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=flat.dtype, device=flat.device)
+    row_err = (flat[:, 3, :] - bottom).abs().amax(dim=1)
+    R = flat[:, :3, :3]
+    eye = torch.eye(3, dtype=flat.dtype, device=flat.device)
+    orth_err = (R.transpose(-1, -2) @ R - eye).abs().flatten(1).amax(dim=1)
+    det_err = (torch.linalg.det(R) - 1.0).abs()
+    bad = (row_err > atol) | (orth_err > atol) | (det_err > atol)
+    if bool(bad.any()):
+        i = int(bad.nonzero()[0, 0])
+        raise ValueError(
+            f"{name}[{i}]: not a valid SE(3) pose within atol={atol:g} "
+            f"(last-row error {float(row_err[i]):.3g}, max|R^T R - I| {float(orth_err[i]):.3g}, "
+            f"|det R - 1| {float(det_err[i]):.3g})"
+        )
 
 
 def se3_exp(xi: torch.Tensor) -> torch.Tensor:
@@ -193,10 +254,19 @@ def pose_to_translation_rotvec(T: torch.Tensor) -> torch.Tensor:  # noqa: N803
 
 
 def rotation_angle(R: torch.Tensor) -> torch.Tensor:  # noqa: N803
-    """Geodesic angle (radians, in ``[0, pi]``) of rotation matrices ``(..., 3, 3)`` (or ``(..., 4, 4)``)."""
+    """Geodesic angle ``(...,)`` (radians, ``[0, pi]``) of rotations ``(..., 3, 3)`` or poses ``(..., 4, 4)``.
+
+    Uses ``atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2)``, accurate near 0 and pi, unlike
+    ``arccos((tr R - 1) / 2)`` (whose error near 0 is about ``sqrt(eps)``: 1e-8 rad in float64,
+    3e-4 rad = 0.02 deg in float32).
+    """
     R3 = R[..., :3, :3]
-    cos = ((R3.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0).clamp(-1.0, 1.0)
-    return torch.arccos(cos)
+    s = torch.stack(
+        (R3[..., 2, 1] - R3[..., 1, 2], R3[..., 0, 2] - R3[..., 2, 0], R3[..., 1, 0] - R3[..., 0, 1]), dim=-1
+    )
+    sin = 0.5 * torch.linalg.vector_norm(s, dim=-1)
+    cos = 0.5 * (R3[..., 0, 0] + R3[..., 1, 1] + R3[..., 2, 2] - 1.0)
+    return torch.atan2(sin, cos)
 
 
 def interpolate_pose(T0: torch.Tensor, T1: torch.Tensor, alpha: float | torch.Tensor) -> torch.Tensor:  # noqa: N803

@@ -44,13 +44,12 @@ import torch.nn.functional as F
 
 from evo_toolkit.events.types import Events
 from evo_toolkit.formats import tartanair as ta
-from evo_toolkit.geometry.se3 import interpolate_pose as se3_interpolate_pose
+from evo_toolkit.geometry.se3 import interpolate_pose, relative_pose
 from evo_toolkit.simulation.esim import EventSimulator, SimulatorInputError, _coord_dtype, log_intensity
 from evo_toolkit.utils.errors import DataFormatError
 
 __all__ = [
     "FolderFrames",
-    "interpolate_pose",
     "iter_folder_events",
     "simulate_folder",
 ]
@@ -148,22 +147,6 @@ class FolderFrames:
 
 
 # ---------------------------------------------------------------------------------------------- geometry
-def _hat(w: np.ndarray) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-
-
-def interpolate_pose(T0: np.ndarray, T1: np.ndarray, s: float) -> np.ndarray:
-    """Pose between ``T0`` and ``T1`` (``(4, 4)`` float64): linear translation, geodesic rotation.
-
-    ``R(s) = R0 exp(s log(R0^T R1))`` and ``t(s) = (1 - s) t0 + s t1``, for ``s`` in ``[0, 1]``
-    (:func:`evo_toolkit.geometry.se3.interpolate_pose` on numpy arrays).
-    """
-    out = se3_interpolate_pose(
-        torch.from_numpy(np.asarray(T0, np.float64)), torch.from_numpy(np.asarray(T1, np.float64)), float(s)
-    )
-    return out.numpy()
-
-
 class _Warper:
     """Backward warp of a frame's log image into a nearby view, using the frame's own depth map."""
 
@@ -185,7 +168,11 @@ class _Warper:
         return self.rays * torch.where(valid, d, torch.ones_like(d)), valid.reshape(-1)
 
     def warp(
-        self, log_img: torch.Tensor, pts: torch.Tensor, valid: torch.Tensor, T_src_tgt: np.ndarray
+        self,
+        log_img: torch.Tensor,
+        pts: torch.Tensor,
+        valid: torch.Tensor,
+        T_src_tgt: torch.Tensor | np.ndarray,  # noqa: N803
     ) -> torch.Tensor:
         """Sample ``log_img`` (source frame) at the projections of the target pixels' points."""
         fx, fy, cx, cy = self.k
@@ -280,10 +267,10 @@ def iter_folder_events(
     prev = log_intensity(torch.from_numpy(first).to(dev), log_eps)
     sim.reset_log(prev, int(ts[0]))
     warper: _Warper | None = None
-    poses: np.ndarray | None = None
+    poses: torch.Tensor | None = None  # (N, 4, 4) float64 T_world_cam
     prev_pts: tuple[torch.Tensor, torch.Tensor] | None = None
     if upsample == "reprojection":
-        poses = frames.poses()
+        poses = torch.from_numpy(np.asarray(frames.poses(), np.float64))
         k = frames.intrinsics(h, w) if intrinsics is None else tuple(float(v) for v in intrinsics)
         if len(k) != 4:
             raise SimulatorInputError(f"intrinsics: expected [fx, fy, cx, cy], got {intrinsics!r}")
@@ -311,8 +298,8 @@ def iter_folder_events(
                         if poses is None or prev_pts is None or cur_pts is None:  # set with the warper
                             raise RuntimeError("reprojection upsampling lost its poses or depth points")
                         T_w_t = interpolate_pose(poses[i - 1], poses[i], s)
-                        w0 = warper.warp(prev, prev_pts[0], prev_pts[1], np.linalg.inv(poses[i - 1]) @ T_w_t)
-                        w1 = warper.warp(cur, cur_pts[0], cur_pts[1], np.linalg.inv(poses[i]) @ T_w_t)
+                        w0 = warper.warp(prev, prev_pts[0], prev_pts[1], relative_pose(poses[i - 1], T_w_t))
+                        w1 = warper.warp(cur, cur_pts[0], cur_pts[1], relative_pose(poses[i], T_w_t))
                         sample = (1.0 - s) * w0 + s * w1
                 parts.append(sim.step_log(sample, t))
             prev_pts = cur_pts

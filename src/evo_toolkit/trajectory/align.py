@@ -10,7 +10,7 @@ from typing import Any, Literal, NamedTuple
 
 import torch
 
-from evo_toolkit.trajectory._se3 import as_float64, se3_inverse
+from evo_toolkit.geometry.se3 import as_float64, pose_inverse
 from evo_toolkit.trajectory.trajectory import Trajectory
 from evo_toolkit.utils.checks import check_shape
 from evo_toolkit.utils.errors import EvoToolkitError, ShapeError
@@ -130,7 +130,7 @@ def align_poses(
     if estimate.shape[0] == 0:
         raise AlignmentError("cannot align an empty trajectory")
     if mode == "origin":
-        T = reference[0] @ se3_inverse(estimate[0])
+        T = reference[0] @ pose_inverse(estimate[0])
         tf = SimilarityTransform(T[:3, :3].clone(), T[:3, 3].clone(), 1.0)
         return tf.apply(estimate), tf
     n = estimate.shape[0] if align_first_n is None else int(align_first_n)

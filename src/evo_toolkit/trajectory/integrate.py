@@ -6,7 +6,7 @@ from typing import Any
 
 import torch
 
-from evo_toolkit.trajectory._se3 import as_float64, check_se3, relative_se3
+from evo_toolkit.geometry.se3 import as_float64, check_se3, relative_pose
 from evo_toolkit.trajectory.trajectory import Trajectory
 from evo_toolkit.utils.checks import check_shape
 from evo_toolkit.utils.errors import ShapeError
@@ -90,4 +90,4 @@ def relative_motions(traj: Trajectory) -> torch.Tensor:
     """
     if len(traj) < 2:
         return torch.zeros(0, 4, 4, dtype=torch.float64, device=traj.device)
-    return relative_se3(traj.poses[:-1], traj.poses[1:])
+    return relative_pose(traj.poses[:-1], traj.poses[1:])

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from evo_toolkit.trajectory._se3 import SE3_ATOL, as_float64, check_se3
+from evo_toolkit.geometry.se3 import SE3_ATOL, as_float64, check_se3
 from evo_toolkit.utils.checks import check_shape, checks_enabled
 from evo_toolkit.utils.errors import ShapeError
 

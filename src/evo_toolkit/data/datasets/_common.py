@@ -1,7 +1,7 @@
 """Helpers shared by the dataset loaders: voxel grids, histograms, event masks, frames, poses.
 
-Private to ``evo_toolkit.data.datasets``; the pose interpolation belongs in ``trajectory/`` or
-``geometry/`` once those packages offer it.
+Private to ``evo_toolkit.data.datasets``. Pose maths is :mod:`evo_toolkit.geometry.se3`'s; this module
+only looks up the samples of a pose track that bracket a query time (:func:`pose_at_time`).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from evo_toolkit.events import Events
-from evo_toolkit.geometry.se3 import interpolate_pose as se3_interpolate_pose
+from evo_toolkit.geometry.se3 import interpolate_pose
 from evo_toolkit.utils.errors import DataFormatError
 
 VoxelMode = Literal["dsec", "mvsec"]
@@ -97,7 +97,7 @@ def apply_rectify_map(events: Events, rectify_map: np.ndarray | torch.Tensor, wh
                   t=events.t, p=events.p, height=h, width=w, validate=False)
 
 
-def interpolate_pose(timestamps_us: np.ndarray, poses: np.ndarray, t_us: int) -> np.ndarray | None:
+def pose_at_time(timestamps_us: np.ndarray, poses: np.ndarray, t_us: int) -> np.ndarray | None:
     """Pose at ``t_us`` from a sorted pose track: linear in translation, slerp in rotation (float64).
 
     The bracketing samples are interpolated with :func:`evo_toolkit.geometry.se3.interpolate_pose`.
@@ -121,14 +121,5 @@ def interpolate_pose(timestamps_us: np.ndarray, poses: np.ndarray, t_us: int) ->
     if ts[i] == t_us:
         return poses[i].copy()
     a = (t_us - ts[i]) / float(ts[j] - ts[i])
-    out = se3_interpolate_pose(torch.from_numpy(poses[i]), torch.from_numpy(poses[j]), a)
+    out = interpolate_pose(torch.from_numpy(poses[i]), torch.from_numpy(poses[j]), a)
     return out.numpy()
-
-
-def relative_pose(T_world_a: np.ndarray, T_world_b: np.ndarray) -> np.ndarray:
-    """``T_a_b = inv(T_world_a) @ T_world_b`` (float64, rigid inverse)."""
-    inv = np.eye(4)
-    r = T_world_a[:3, :3]
-    inv[:3, :3] = r.T
-    inv[:3, 3] = -r.T @ T_world_a[:3, 3]
-    return inv @ T_world_b

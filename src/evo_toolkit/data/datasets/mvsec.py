@@ -38,12 +38,12 @@ from evo_toolkit.data.datasets._common import (
     event_mask,
     gray_frame,
     histogram,
-    interpolate_pose,
-    relative_pose,
+    pose_at_time,
     voxel_grid,
 )
 from evo_toolkit.events import Events
 from evo_toolkit.formats import mvsec as fmt
+from evo_toolkit.geometry.se3 import relative_pose
 from evo_toolkit.utils.errors import DataFormatError
 
 __all__ = ["MVSECFlow", "MVSECOdometry", "find_mvsec_files", "mvsec_scene"]
@@ -178,7 +178,7 @@ class _MVSECWindows(Dataset):
     def _pose(self, t_us: int) -> np.ndarray | None:
         if self.poses is None or self.pose_ts is None:
             return None
-        return interpolate_pose(self.pose_ts, self.poses, t_us)
+        return pose_at_time(self.pose_ts, self.poses, t_us)
 
     def window(self, index: int) -> tuple[int, int, int]:
         """``(frame i, t0_us, t1_us)`` of item ``index``."""
@@ -234,7 +234,7 @@ class _MVSECWindows(Dataset):
             sample["flow"], sample["flow_valid"] = torch.from_numpy(flow), torch.from_numpy(valid)
         p0, p1 = self._pose(t0), self._pose(t1)
         if p0 is not None and p1 is not None:
-            sample["T_prev_curr"] = torch.from_numpy(relative_pose(p0, p1))
+            sample["T_prev_curr"] = relative_pose(torch.from_numpy(p0), torch.from_numpy(p1))
             sample["T_world_cam"] = torch.from_numpy(p1)
         if self._intrinsics is not None:
             sample["intrinsics"] = torch.from_numpy(self._intrinsics.copy())

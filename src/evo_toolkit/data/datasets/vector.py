@@ -28,13 +28,13 @@ from evo_toolkit.data.datasets._common import (
     apply_rectify_map,
     event_mask,
     histogram,
-    interpolate_pose,
-    relative_pose,
+    pose_at_time,
     voxel_grid,
 )
 from evo_toolkit.events import Events
 from evo_toolkit.events.h5 import EventReader
 from evo_toolkit.formats import vector as fmt
+from evo_toolkit.geometry.se3 import relative_pose
 from evo_toolkit.utils.errors import DataFormatError
 
 __all__ = ["VECtorOdometry"]
@@ -130,7 +130,7 @@ class VECtorOdometry(Dataset):
         frames = []
         for i in range(lo, hi - self.dt_frames + 1, self.stride):
             t0, t1 = int(self.frame_ts[i]), int(self.frame_ts[i + self.dt_frames])
-            if any(interpolate_pose(gt_ts, self.poses, t) is None for t in (t0, t1)):
+            if any(pose_at_time(gt_ts, self.poses, t) is None for t in (t0, t1)):
                 continue
             frames.append(i)
         if not frames:
@@ -159,15 +159,15 @@ class VECtorOdometry(Dataset):
     def __getitem__(self, index: int) -> dict[str, Any]:
         i, t0, t1 = self.window(index)
         prev, curr = self.window_events(index)
-        p0 = interpolate_pose(self.pose_ts, self.poses, t0)
-        p1 = interpolate_pose(self.pose_ts, self.poses, t1)
+        p0 = pose_at_time(self.pose_ts, self.poses, t0)
+        p1 = pose_at_time(self.pose_ts, self.poses, t1)
         if p0 is None or p1 is None:  # pragma: no cover - filtered in __init__
             raise DataFormatError(f"{self.paths['gt']}: no GT pose at {t0} or {t1} µs")
         sample: dict[str, Any] = {
             "voxel_t0": voxel_grid(prev, self.num_bins, self.normalize, self.voxel_mode),
             "voxel_t1": voxel_grid(curr, self.num_bins, self.normalize, self.voxel_mode),
             "event_mask": event_mask(curr),
-            "T_prev_curr": torch.from_numpy(relative_pose(p0, p1)),
+            "T_prev_curr": relative_pose(torch.from_numpy(p0), torch.from_numpy(p1)),
             "T_world_cam": torch.from_numpy(p1),
             "intrinsics": torch.from_numpy(self.intrinsics.copy()),
             "dt_us": t1 - t0,
