@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from evo_toolkit.events.types import Events
+from evo_toolkit.formats._io import LazyH5File, search_sorted_column
 from evo_toolkit.utils.errors import DataFormatError, EventFormatError
 from evo_toolkit.utils.io import AtomicPath
 
@@ -234,11 +235,12 @@ def write_events(
     return Path(path)
 
 
-class EventReader:
+class EventReader(LazyH5File):
     """Windowed reader of a DSEC-layout event file; opens the file lazily, once per process.
 
-    The HDF5 handle is opened on first use and dropped when pickled (``__getstate__``), so a reader
-    built in the main process is safe inside DataLoader workers (fork or spawn).
+    The HDF5 handle is opened on first use and dropped when pickled
+    (:class:`~evo_toolkit.formats._io.LazyH5File`), so a reader built in the main process is safe inside
+    DataLoader workers (fork or spawn).
 
     Args:
         path: the ``events.h5`` file.
@@ -260,46 +262,16 @@ class EventReader:
     """
 
     def __init__(self, path: str | os.PathLike, sensor_size: tuple[int, int] | None = None) -> None:
-        self.path = Path(path)
-        if not self.path.is_file():
-            raise FileNotFoundError(f"event file not found: {self.path}")
+        super().__init__(path, missing="event file not found")
         self._sensor_size = sensor_size
-        self._file: h5py.File | None = None
         self._meta: dict | None = None
-
-    # -------------------------------------------------------------- lazy open, pickling
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state["_file"] = None
-        return state
-
-    def close(self) -> None:
-        """Close the HDF5 handle (reopened on next use)."""
-        if self._file is not None:
-            self._file.close()
-            self._file = None
 
     def __enter__(self) -> EventReader:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown
-            pass
-
-    def _open(self) -> h5py.File:
-        if self._file is None:
-            try:
-                self._file = h5py.File(self.path, "r")
-            except OSError as e:
-                raise DataFormatError(f"{self.path}: not a readable HDF5 file ({e})") from e
-            if self._meta is None:
-                self._meta = self._read_meta(self._file)
-        return self._file
+    def _on_open(self, f: h5py.File) -> None:
+        if self._meta is None:
+            self._meta = self._read_meta(f)
 
     def _read_meta(self, f: h5py.File) -> dict:
         group = f["events"] if "events" in f else f  # VECtor files may keep x/y/t/p at the root
@@ -339,8 +311,8 @@ class EventReader:
     @property
     def meta(self) -> dict:
         """Parsed file metadata (opens the file on first use)."""
-        self._open()
-        if self._meta is None:  # pragma: no cover - _open always sets it
+        self._h5()
+        if self._meta is None:  # pragma: no cover - _h5 always sets it
             raise DataFormatError(f"{self.path}: metadata could not be read")
         return self._meta
 
@@ -369,7 +341,7 @@ class EventReader:
         return self._t_rel(n - 1, n)[0] + self.t_offset_us
 
     def _group(self) -> h5py.Group:
-        return self._open()[self.meta["group"]]
+        return self._h5()[self.meta["group"]]
 
     def _t_rel(self, i0: int, i1: int) -> np.ndarray:
         if len(self) == 0:
@@ -392,16 +364,9 @@ class EventReader:
                 raise DataFormatError(f"{self.path}: ms_to_idx is not non-decreasing near ms={ms}")
         else:
             lo, hi = 0, n
-        # events in [lo, hi) bracket the answer; bisect by reading blocks
+        # events in [lo, hi) bracket the answer
         dset = self._group()["t"]
-        while hi - lo > 4096:
-            mid = (lo + hi) // 2
-            if int(dset[mid]) < t_rel:
-                lo = mid + 1
-            else:
-                hi = mid
-        block = dset[lo:hi].astype(np.int64)
-        return lo + int(np.searchsorted(block, t_rel, side="left"))
+        return search_sorted_column(lambda i0, i1: dset[i0:i1].astype(np.int64), lo, hi, t_rel)
 
     def index_range(self, t0_us: int, t1_us: int) -> tuple[int, int]:
         """Event indices ``[i0, i1)`` of the absolute half-open window ``[t0_us, t1_us)``."""

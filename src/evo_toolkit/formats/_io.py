@@ -1,4 +1,4 @@
-"""Private helpers shared by the codecs: array coercion, file checks, OpenCV image I/O.
+"""Private helpers shared by the codecs: array coercion, file checks, OpenCV image I/O, lazy HDF5 readers.
 
 Atomic writes come from :mod:`evo_toolkit.utils.io` (``write_text_atomic`` is re-exported here for
 older imports).
@@ -7,10 +7,12 @@ older imports).
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import cv2
+import h5py
 import numpy as np
 import torch
 
@@ -18,12 +20,15 @@ from evo_toolkit.utils.errors import DataFormatError
 from evo_toolkit.utils.io import write_bytes_atomic, write_text_atomic
 
 __all__ = [
+    "LazyH5File",
     "PathLike",
     "as_numpy",
     "check_array",
     "imread_unchanged",
     "imwrite_png_atomic",
+    "open_h5",
     "require_file",
+    "search_sorted_column",
     "write_text_atomic",
 ]
 
@@ -77,3 +82,106 @@ def check_array(a: np.ndarray, *, ndim: int, where: str, last: int | None = None
     if a.ndim != ndim or (last is not None and a.shape[-1] != last):
         want = f"{ndim} dims" + (f" with {last} channels" if last is not None else "")
         raise DataFormatError(f"{where}: array of shape {a.shape}, expected {want}")
+
+
+def open_h5(path: PathLike) -> h5py.File:
+    """Open an HDF5 file read-only; ``FileNotFoundError`` / ``DataFormatError`` naming the file."""
+    p = require_file(path)
+    try:
+        return h5py.File(p, "r")
+    except OSError as e:
+        raise DataFormatError(f"{p}: not a readable HDF5 file ({e})") from e
+
+
+class LazyH5File:
+    """Base of the windowed HDF5 readers (DSEC-layout events, MVSEC ``*_data.hdf5``).
+
+    The file is opened read-only on first use (:meth:`_h5`), once per process, and the handle is dropped
+    when the reader is pickled, so a reader built in the main process is safe inside DataLoader workers
+    (fork or spawn). :meth:`close`, a ``with`` block or garbage collection close it; the next use opens
+    it again. Subclasses validate the layout in :meth:`_on_open`.
+
+    Args:
+        path: the HDF5 file.
+        missing: wording of the ``FileNotFoundError`` (``"<missing>: <path>"``).
+
+    Raises:
+        FileNotFoundError: if the file does not exist.
+        DataFormatError: on first use, if it is not a readable HDF5 file (or :meth:`_on_open` rejects it).
+    """
+
+    def __init__(self, path: PathLike, missing: str = "file not found") -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise FileNotFoundError(f"{missing}: {self.path}")
+        self._file: h5py.File | None = None
+
+    def _on_open(self, f: h5py.File) -> None:
+        """Check the layout of a freshly opened file (raise ``DataFormatError``); default: nothing."""
+
+    def _h5(self) -> h5py.File:
+        """The open handle (opened, and checked by :meth:`_on_open`, on first use)."""
+        if self._file is None:
+            f = open_h5(self.path)
+            try:
+                self._on_open(f)
+            except BaseException:
+                f.close()
+                raise
+            self._file = f
+        return self._file
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_file"] = None
+        return state
+
+    def close(self) -> None:
+        """Close the HDF5 handle (reopened on next use)."""
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+    def __enter__(self) -> Any:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
+
+
+def search_sorted_column(
+    read: Callable[[int, int], np.ndarray], lo: int, hi: int, value: int, block: int = 4096
+) -> int:
+    """Index of the first row in ``[lo, hi)`` of a sorted on-disk column whose value is ``>= value``.
+
+    Bisects on single rows until at most ``block`` rows remain, then reads those rows at once, so a
+    search over ``N`` rows reads about ``log2(N / block) + block`` values instead of the column.
+
+    Args:
+        read: ``read(i0, i1)`` returns rows ``[i0, i1)`` of the column as int64 (e.g. µs).
+        lo: first row that may hold the answer.
+        hi: one past the last row that may hold it.
+        value: the value searched for.
+        block: rows read at once at the end.
+
+    Returns:
+        The index in ``[lo, hi]`` (``hi`` when every row is smaller).
+
+    Example:
+        >>> col = np.array([0, 5, 5, 9, 12])
+        >>> search_sorted_column(lambda a, b: col[a:b], 0, 5, 5, block=1)
+        1
+    """
+    while hi - lo > block:
+        mid = (lo + hi) // 2
+        if int(read(mid, mid + 1)[0]) < value:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo + int(np.searchsorted(read(lo, hi), value, side="left"))

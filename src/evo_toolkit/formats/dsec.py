@@ -23,12 +23,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import h5py
 import hdf5plugin  # noqa: F401  (registers Blosc; DSEC's h5 files need it)
 import numpy as np
 import yaml
 
-from evo_toolkit.formats._io import PathLike, as_numpy, imread_unchanged, require_file
+from evo_toolkit.formats._io import PathLike, as_numpy, imread_unchanged, open_h5, require_file
 from evo_toolkit.formats.png16 import read_png16, write_png16
 from evo_toolkit.utils.errors import DataFormatError
 from evo_toolkit.utils.io import atomic_h5, write_text_atomic
@@ -200,18 +199,15 @@ def read_rectify_map(path: PathLike) -> np.ndarray:
         DataFormatError: unreadable HDF5, no ``rectify_map`` dataset, wrong shape or dtype.
     """
     p = require_file(path)
-    try:
-        with h5py.File(p, "r") as f:
-            if "rectify_map" not in f:
-                raise DataFormatError(f"{p}: missing dataset 'rectify_map' (have {sorted(f.keys())})")
-            d = f["rectify_map"]
-            if d.ndim != 3 or d.shape[2] != 2:
-                raise DataFormatError(f"{p}: rectify_map has shape {d.shape}, expected (H, W, 2)")
-            if not np.issubdtype(d.dtype, np.floating):
-                raise DataFormatError(f"{p}: rectify_map has dtype {d.dtype}, expected float32")
-            m = np.asarray(d[()], dtype=np.float32)
-    except OSError as e:
-        raise DataFormatError(f"{p}: not a readable HDF5 file ({e})") from e
+    with open_h5(p) as f:
+        if "rectify_map" not in f:
+            raise DataFormatError(f"{p}: missing dataset 'rectify_map' (have {sorted(f.keys())})")
+        d = f["rectify_map"]
+        if d.ndim != 3 or d.shape[2] != 2:
+            raise DataFormatError(f"{p}: rectify_map has shape {d.shape}, expected (H, W, 2)")
+        if not np.issubdtype(d.dtype, np.floating):
+            raise DataFormatError(f"{p}: rectify_map has dtype {d.dtype}, expected float32")
+        m = np.asarray(d[()], dtype=np.float32)
     if not np.isfinite(m).all():
         raise DataFormatError(f"{p}: rectify_map holds non-finite values")
     return m

@@ -34,7 +34,7 @@ import torch
 import yaml
 
 from evo_toolkit.events import Events
-from evo_toolkit.formats._io import PathLike, require_file
+from evo_toolkit.formats._io import LazyH5File, PathLike, open_h5, require_file, search_sorted_column
 from evo_toolkit.utils.errors import DataFormatError, EventFormatError
 
 __all__ = [
@@ -84,14 +84,6 @@ def seconds_to_us(t_s: Any) -> np.ndarray:
     return np.rint(t * 1e6).astype(np.int64)
 
 
-def _open_h5(path: PathLike) -> h5py.File:
-    p = require_file(path)
-    try:
-        return h5py.File(p, "r")
-    except OSError as e:
-        raise DataFormatError(f"{p}: not a readable HDF5 file ({e})") from e
-
-
 def _dataset(f: h5py.File, key: str, path: PathLike) -> h5py.Dataset:
     if key not in f:
         raise DataFormatError(f"{path}: missing dataset '{key}'")
@@ -102,11 +94,12 @@ def _dataset(f: h5py.File, key: str, path: PathLike) -> h5py.Dataset:
 
 
 # ============================================================================================ events
-class MVSECEventReader:
+class MVSECEventReader(LazyH5File):
     """Windowed reader of ``davis/<camera>/events`` in an MVSEC ``*_data.hdf5``; lazy and picklable.
 
-    The file is opened on first use and the handle is dropped when pickled (DataLoader workers).
-    Windows are found by binary search on the time column, reading only the rows needed.
+    The file is opened on first use and the handle is dropped when pickled (DataLoader workers), as
+    for every reader built on :class:`~evo_toolkit.formats._io.LazyH5File`. Windows are found by
+    binary search on the time column, reading only the rows needed.
 
     Args:
         path: the ``*_data.hdf5`` file.
@@ -120,45 +113,27 @@ class MVSECEventReader:
 
     def __init__(self, path: PathLike, camera: Literal["left", "right"] = "left",
                  sensor_size: tuple[int, int] | None = None) -> None:
-        self.path = require_file(path)
+        super().__init__(path)
         if camera not in ("left", "right"):
             raise ValueError(f"camera must be 'left' or 'right', got {camera!r}")
         self.camera = camera
         self.key = f"davis/{camera}/events"
         self._size = sensor_size
-        self._file: h5py.File | None = None
 
-    def __getstate__(self) -> dict:
-        state = self.__dict__.copy()
-        state["_file"] = None
-        return state
-
-    def close(self) -> None:
-        """Close the handle (reopened on next use)."""
-        if self._file is not None:
-            self._file.close()
-            self._file = None
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown
-            pass
+    def _on_open(self, f: h5py.File) -> None:
+        d = _dataset(f, self.key, self.path)
+        if d.ndim != 2 or d.shape[1] != 4:
+            raise DataFormatError(f"{self.path}: {self.key} has shape {d.shape}, "
+                                  "expected (N, 4) [x, y, t, p]")
+        if not np.issubdtype(d.dtype, np.floating):
+            raise DataFormatError(f"{self.path}: {self.key} has dtype {d.dtype}, expected float64")
+        if self._size is None:
+            img = f.get(f"davis/{self.camera}/image_raw")
+            self._size = (int(img.shape[1]), int(img.shape[2])) if img is not None and img.ndim == 3 \
+                else MVSEC_SIZE
 
     def _dset(self) -> h5py.Dataset:
-        if self._file is None:
-            self._file = _open_h5(self.path)
-            d = _dataset(self._file, self.key, self.path)
-            if d.ndim != 2 or d.shape[1] != 4:
-                raise DataFormatError(f"{self.path}: {self.key} has shape {d.shape}, "
-                                      "expected (N, 4) [x, y, t, p]")
-            if not np.issubdtype(d.dtype, np.floating):
-                raise DataFormatError(f"{self.path}: {self.key} has dtype {d.dtype}, expected float64")
-            if self._size is None:
-                img = self._file.get(f"davis/{self.camera}/image_raw")
-                self._size = (int(img.shape[1]), int(img.shape[2])) if img is not None and img.ndim == 3 \
-                    else MVSEC_SIZE
-        return self._file[self.key]
+        return self._h5()[self.key]
 
     @property
     def sensor_size(self) -> tuple[int, int]:
@@ -182,15 +157,7 @@ class MVSECEventReader:
     def _search(self, t_us: int) -> int:
         """Index of the first event with ``rint(t * 1e6) >= t_us``."""
         d = self._dset()
-        lo, hi = 0, d.shape[0]
-        while hi - lo > 8192:
-            mid = (lo + hi) // 2
-            if int(seconds_to_us(d[mid, 2])) < t_us:
-                lo = mid + 1
-            else:
-                hi = mid
-        block = seconds_to_us(d[lo:hi, 2])
-        return lo + int(np.searchsorted(block, t_us, side="left"))
+        return search_sorted_column(lambda i0, i1: seconds_to_us(d[i0:i1, 2]), 0, d.shape[0], t_us)
 
     def index_range(self, t0_us: int, t1_us: int) -> tuple[int, int]:
         """Row indices ``[i0, i1)`` of the half-open window ``[t0_us, t1_us)``."""
@@ -256,7 +223,7 @@ def read_mvsec_image_timestamps(data_h5: PathLike, camera: Literal["left", "righ
         DataFormatError: missing dataset, wrong shape or decreasing timestamps.
     """
     key = f"davis/{camera}/image_raw_ts"
-    with _open_h5(data_h5) as f:
+    with open_h5(data_h5) as f:
         d = _dataset(f, key, data_h5)
         if d.ndim != 1:
             raise DataFormatError(f"{data_h5}: {key} has shape {d.shape}, expected (M,)")
@@ -270,7 +237,7 @@ def read_mvsec_images(data_h5: PathLike, indices: Any | None = None,
                       camera: Literal["left", "right"] = "left") -> np.ndarray:
     """Grayscale frames ``davis/<camera>/image_raw`` (all, or the sorted ``indices``): ``(K, H, W)`` uint8."""
     key = f"davis/{camera}/image_raw"
-    with _open_h5(data_h5) as f:
+    with open_h5(data_h5) as f:
         d = _dataset(f, key, data_h5)
         if d.ndim != 3 or d.dtype != np.uint8:
             raise DataFormatError(f"{data_h5}: {key} is {d.shape} {d.dtype}, expected (M, H, W) uint8")
@@ -296,7 +263,7 @@ def read_mvsec_poses(
     if source not in ("pose", "odometry"):
         raise ValueError(f"source must be 'pose' or 'odometry', got {source!r}")
     key = f"davis/{camera}/{source}"
-    with _open_h5(gt_h5) as f:
+    with open_h5(gt_h5) as f:
         d = _dataset(f, key, gt_h5)
         t = _dataset(f, f"{key}_ts", gt_h5)
         if d.ndim != 3 or d.shape[1:] != (4, 4):
@@ -333,7 +300,7 @@ def read_mvsec_depth(
         ``(timestamps_us, depth)``: all ``(D,)`` int64 µs timestamps and float32 depth.
     """
     key = f"davis/{camera}/depth_image_{'rect' if rectified else 'raw'}"
-    with _open_h5(gt_h5) as f:
+    with open_h5(gt_h5) as f:
         d = _dataset(f, key, gt_h5)
         if d.ndim != 3 or not np.issubdtype(d.dtype, np.floating):
             raise DataFormatError(f"{gt_h5}: {key} is {d.shape} {d.dtype}, expected (D, H, W) float32")
