@@ -789,6 +789,115 @@ def _add_check_data(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_check_data)
 
 
+def _cmd_traj_metrics(ns: argparse.Namespace) -> int:
+    from evo_toolkit.jobs.traj_metrics import format_report, run_traj_metrics
+
+    report = run_traj_metrics(
+        ns.ref,
+        ns.est,
+        ref_format=ns.ref_format,
+        est_format=ns.est_format,
+        ref_times=ns.ref_times,
+        est_times=ns.est_times,
+        align=ns.align,
+        correct_scale=ns.correct_scale,
+        delta=ns.delta,
+        delta_unit=ns.delta_unit,
+        all_pairs=ns.all_pairs,
+        pairs_from_reference=ns.pairs_from_reference,
+        max_diff_s=ns.max_diff,
+        t_offset_s=ns.t_offset,
+        strict=ns.strict,
+        plot=ns.plot,
+        json_path=ns.json,
+    )
+    for w in report["warnings"]:
+        print(f"evo-toolkit traj-metrics: warning: {w}", file=sys.stderr)
+    print("\n".join(line for line in format_report(report).splitlines() if not line.startswith("warning: ")))
+    for key in ("plot", "json"):
+        if key in report:
+            print(f"wrote {report[key]}")
+    return 0
+
+
+def _add_traj_metrics(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "traj-metrics",
+        help="ATE / RPE / MPE / normalised APE of a trajectory file against a reference (as evo)",
+        description="Associate two trajectory files by timestamp (nearest, as evo_ape/evo_rpe), align, and "
+        "print APE (ATE), RPE (translation, rotation), MPE and normalised APE with rmse, mean, median, std, "
+        "min, max and sse. Formats: TUM, KITTI (+ times.txt), EuRoC ground-truth CSV.",
+    )
+    p.add_argument("ref", help="reference (ground-truth) trajectory file")
+    p.add_argument("est", help="estimated trajectory file")
+    fmts = ("auto", "tum", "kitti", "euroc")
+    p.add_argument("--ref-format", choices=fmts, default="auto", help="format of REF (default: detect)")
+    p.add_argument("--est-format", choices=fmts, default="auto", help="format of EST (default: detect)")
+    p.add_argument("--ref-times", default=None, help="KITTI times.txt of REF (seconds, one per line)")
+    p.add_argument("--est-times", default=None, help="KITTI times.txt of EST")
+    p.add_argument(
+        "--align", choices=("se3", "sim3", "none"), default="se3", help="Umeyama alignment (evo -a / -as)"
+    )
+    p.add_argument(
+        "--correct-scale", action="store_true", help="also fit a scale: se3 -> sim3, none -> scale only"
+    )
+    p.add_argument("--delta", type=float, default=1, help="RPE pair distance (default 1)")
+    p.add_argument("--delta-unit", choices=("frames", "m"), default="frames", help="unit of --delta")
+    p.add_argument("--all-pairs", action="store_true", help="RPE over all pairs, not consecutive ones")
+    p.add_argument("--pairs-from-reference", action="store_true", help="choose RPE pairs on the reference")
+    p.add_argument("--max-diff", type=float, default=0.01, help="association: largest time difference, s")
+    p.add_argument("--t-offset", type=float, default=0.0, help="added to EST's timestamps, s (default 0)")
+    p.add_argument("--strict", action="store_true", help="fail on repeated or decreasing timestamps")
+    p.add_argument("--plot", default=None, help="write a figure of trajectories and errors (PNG)")
+    p.add_argument("--json", default=None, help="write the numbers as JSON")
+    p.set_defaults(func=_cmd_traj_metrics)
+
+
+def _cmd_convert(ns: argparse.Namespace) -> int:
+    from evo_toolkit.jobs.convert import convert_events
+
+    options = {k: v for k, v in (("topic", ns.topic), ("encoding", ns.encoding)) if v is not None}
+    if ns.time_unit is not None:
+        options["time_unit"] = ns.time_unit
+    r = convert_events(
+        ns.input,
+        ns.output,
+        height=ns.height,
+        width=ns.width,
+        t_start_us=ns.t_start,
+        t_end_us=ns.t_end,
+        compression=None if ns.no_compression else "blosc-zstd",
+        overwrite=ns.overwrite,
+        **options,
+    )
+    print(
+        f"{r['output']}: {r['num_events']:,} events from a {r['format']} file, "
+        f"{r['height']}x{r['width']} (height x width), t_offset {r['t_offset_us']} µs"
+    )
+    return 0
+
+
+def _add_convert(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "convert",
+        help="a camera recording (Prophesee RAW/DAT, AEDAT4, ROS 1/2 bag, text/CSV) -> DSEC-layout events.h5",
+    )
+    p.add_argument("input", help=".raw, .dat, .aedat4, .bag, ROS 2 bag folder / .db3 / .mcap, .txt, .csv")
+    p.add_argument("output", help="the events.h5 to write (atomic: a temporary file renamed at the end)")
+    p.add_argument("--height", type=int, default=None, help="sensor height, when the file does not state it")
+    p.add_argument("--width", type=int, default=None, help="sensor width, when the file does not state it")
+    p.add_argument("--t-start", type=int, default=None, help="first µs to keep (the recording's clock)")
+    p.add_argument("--t-end", type=int, default=None, help="keep events before this µs")
+    p.add_argument("--topic", default=None, help="ROS bags: the event topic (default: the only one)")
+    p.add_argument("--encoding", default=None, help="RAW files without a format header: evt2, evt21, evt3")
+    p.add_argument(
+        "--time-unit", choices=["auto", "s", "ms", "us", "ns"], default=None, help="text/CSV: unit of t"
+    )
+    p.add_argument("--no-compression", action="store_true", help="write events.h5 without Blosc")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
+    p.set_defaults(func=_cmd_convert)
+
+
 TOOL_PARSERS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_simulate,
     _add_simulate_folder,
@@ -798,6 +907,8 @@ TOOL_PARSERS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_demo,
     _add_evaluate,
     _add_export,
+    _add_traj_metrics,
+    _add_convert,
 ]
 
 
