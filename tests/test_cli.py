@@ -428,7 +428,7 @@ class TestFit:
     def test_checkpoint_and_logs(self, flow_run):
         ckpt = torch.load(flow_run, map_location="cpu", weights_only=False)
         assert ckpt["global_step"] == 2 and ckpt["epoch"] == 0
-        assert any(k.startswith("backbone.") for k in ckpt["state_dict"])
+        assert any(k.startswith("flow_net.") for k in ckpt["state_dict"])
         assert ckpt["hyper_parameters"]["lr"] == 4.0e-4  # the recipe's value
         # the monitored-metric checkpoint of the recipe, named from val/epe
         assert flow_run.parent.parts[-3:] == ("runs", "pretrain_eraft_small", "checkpoints")
@@ -444,8 +444,8 @@ class TestFit:
         assert config["data"]["init_args"]["height"] == 128
 
     def test_load_from_checkpoint_outside_cli(self, flow_run):
-        # py4cast #163: a checkpoint must rebuild outside the CLI from hparams + the injected backbone
-        module = FlowModule.load_from_checkpoint(flow_run, backbone=ERAFT(preset="small"), map_location="cpu")
+        # py4cast #163: a checkpoint must rebuild outside the CLI from hparams + the injected flow network
+        module = FlowModule.load_from_checkpoint(flow_run, flow_net=ERAFT(preset="small"), map_location="cpu")
         sd = torch.load(flow_run, map_location="cpu", weights_only=False)["state_dict"]
         own = module.state_dict()
         assert set(own) == set(sd)
@@ -455,8 +455,8 @@ class TestFit:
         x = torch.randn(1, 15, 128, 128)
         preds = module.eval()({"voxel_t0": x, "voxel_t1": x})
         assert preds[-1].shape == (1, 2, 128, 128) and torch.isfinite(preds[-1]).all()
-        # the backbone is not in hparams (an injected module): leaving it out fails loudly
-        with pytest.raises((TypeError, argparse.ArgumentError), match="backbone"):
+        # the flow network is not in hparams (an injected module): leaving it out fails loudly
+        with pytest.raises((ValueError, argparse.ArgumentError), match="flow_net"):
             FlowModule.load_from_checkpoint(flow_run, map_location="cpu")
 
     def test_resume_with_ckpt_path(self, flow_run, sim128, tmp_path):
@@ -499,7 +499,7 @@ class TestTwoStage:
                          "pose_requires_grad": True, "optimizer_has_flow": False}
         stage2 = torch.load(_last_ckpt(tmp_path), map_location="cpu", weights_only=False)["state_dict"]
         flow = torch.load(flow_run, map_location="cpu", weights_only=False)["state_dict"]
-        flow_sd = {k.removeprefix("backbone."): v for k, v in flow.items() if k.startswith("backbone.")}
+        flow_sd = {k.removeprefix("flow_net."): v for k, v in flow.items() if k.startswith("flow_net.")}
         got = {k.removeprefix("flow_net."): v for k, v in stage2.items() if k.startswith("flow_net.")}
         assert set(got) == set(flow_sd)
         for k, v in flow_sd.items():  # weights *and* BatchNorm statistics untouched by training

@@ -82,11 +82,11 @@ class TestTrainingSteps:
         dm = FolderDataModule(train_root=str(sim_root), val_root=str(sim_root), num_bins=3, batch_size=2,
                               flip=True, include_histogram=True)
         module = FlowModule(EVFlowNet(in_channels=2, base_channels=4), lr=1e-3, scheduler="constant")
-        before = [p.detach().clone() for p in module.backbone.parameters()]
+        before = [p.detach().clone() for p in module.flow_net.parameters()]
         trainer = _trainer(tmp_path)
         trainer.fit(module, datamodule=dm)
         assert torch.isfinite(trainer.callback_metrics["train/loss"])
-        assert any(not torch.equal(a, b) for a, b in zip(before, module.backbone.parameters()))
+        assert any(not torch.equal(a, b) for a, b in zip(before, module.flow_net.parameters()))
 
     def test_frame_raft_fast_dev_run_on_frames(self, sim_root, tmp_path):
         dm = FolderDataModule(train_root=str(sim_root), val_root=str(sim_root), num_bins=3, batch_size=2,

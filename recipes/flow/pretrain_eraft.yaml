@@ -28,7 +28,7 @@ trainer:
 model:
   class_path: evo_toolkit.lit.FlowModule
   init_args:
-    backbone:
+    flow_net:
       class_path: evo_toolkit.flow.ERAFT
       init_args: {in_channels: 15, preset: standard, mixed_precision: true}
     iters: 12

@@ -25,7 +25,7 @@ trainer:
 model:
   class_path: evo_toolkit.lit.FlowModule
   init_args:
-    backbone:
+    flow_net:
       class_path: evo_toolkit.flow.ERAFT
       init_args: {in_channels: 15, preset: small}
     iters: 6

@@ -28,7 +28,7 @@ trainer:
 model:
   class_path: evo_toolkit.lit.FlowModule
   init_args:
-    backbone:
+    flow_net:
       class_path: evo_toolkit.flow.EVFlowNet
       init_args: {in_channels: 2, base_channels: 32, flow_scaling: 128.0, kernel_size: 3}
     lr: 2.0e-4

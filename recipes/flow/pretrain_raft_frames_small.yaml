@@ -28,7 +28,7 @@ trainer:
 model:
   class_path: evo_toolkit.lit.FlowModule
   init_args:
-    backbone:
+    flow_net:
       class_path: evo_toolkit.flow.FrameRAFT
       init_args: {in_channels: 1, preset: small}
     iters: 6

@@ -174,27 +174,9 @@ def load_flow_backbone(
         backbone: ``class_path``/``init_args`` of the network (default: the E-RAFT preset recognised
             from the weight shapes).
     """
-    from evo_toolkit.lit.weights import load_flow_weights
-    from evo_toolkit.odometry import CHECKPOINT_FORMAT, _eraft_from_state_dict, default_checkpoint
+    from evo_toolkit.odometry.checkpoints import load_flow_network
 
-    p = Path(path) if path is not None else default_checkpoint()
-    if not p.is_file():
-        raise FileNotFoundError(f"flow checkpoint not found: {p}")
-    if backbone is not None:
-        from lightning.pytorch.cli import instantiate_class
-
-        net = instantiate_class((), backbone)
-        return load_flow_weights(net, p).eval()
-    blob = torch.load(p, map_location="cpu", weights_only=True)
-    if isinstance(blob, dict) and blob.get("format") == CHECKPOINT_FORMAT:
-        sd = blob["flow_net"]
-    elif isinstance(blob, dict) and "model" in blob and "state_dict" not in blob:
-        sd = {k.removeprefix("module."): v for k, v in blob["model"].items()}
-    else:
-        full = blob.get("state_dict", blob) if isinstance(blob, dict) else {}
-        prefix = "backbone." if any(k.startswith("backbone.") for k in full) else "flow_net."
-        sd = {k[len(prefix) :]: v for k, v in full.items() if k.startswith(prefix)}
-    return _eraft_from_state_dict(sd).eval()
+    return load_flow_network(path, backbone)
 
 
 def _center_crop(x: torch.Tensor, crop: tuple[int, int] | None) -> torch.Tensor:

@@ -179,5 +179,5 @@ class TestLoadOfficialRAFT:
         with pytest.raises(CheckpointError, match="shape mismatches"):
             load_official_raft(path, preset="small")  # file has 2 correlation levels, model 4
         (tmp_path / "junk.pth").write_bytes(b"not a checkpoint")
-        with pytest.raises(CheckpointError, match="readable"):
+        with pytest.raises(CheckpointError, match="cannot be read"):
             load_official_raft(tmp_path / "junk.pth")

@@ -64,8 +64,8 @@ class TestLoadOfficialERAFT:
         with pytest.raises(CheckpointError) as info:
             load_official_eraft(path)
         msg = str(info.value)
-        assert "1 missing keys [cnet.layer2.0.downsample.1.weight]" in msg
-        assert "1 unexpected keys [update_block.extra.weight]" in msg
+        assert "1 missing keys: cnet.layer2.0.downsample.1.weight" in msg
+        assert "1 unexpected keys: update_block.extra.weight" in msg
         assert "update_block.mask.2.weight: checkpoint (575, 256, 1, 1) vs model (576, 256, 1, 1)" in msg
 
     def test_bad_files(self, tmp_path: Path) -> None:

@@ -44,13 +44,13 @@ class TestFlowModule:
             log_every_n_steps=1,
             num_sanity_val_steps=0,
         )
-        before = [p.detach().clone() for p in module.backbone.parameters()]
+        before = [p.detach().clone() for p in module.flow_net.parameters()]
         trainer.fit(module, loader(4), loader(2))
         metrics = trainer.callback_metrics
         for key in ("train/loss", "val/epe", "val/acc_1px", "val/acc_3px", "val/acc_5px"):
             assert key in metrics and torch.isfinite(metrics[key])
         assert 0.0 <= float(metrics["val/acc_5px"]) <= 1.0
-        changed = any(not torch.equal(a, b) for a, b in zip(before, module.backbone.parameters()))
+        changed = any(not torch.equal(a, b) for a, b in zip(before, module.flow_net.parameters()))
         assert changed, "parameters did not move"
         images = list((tmp_path / "flow").rglob("images/val/flow_gt_vs_pred/*.png"))
         assert images, "no flow colour images logged"
@@ -80,7 +80,7 @@ class TestFlowModule:
         assert isinstance(sched, torch.optim.lr_scheduler.OneCycleLR)
         path = tmp_path / "m.ckpt"
         trainer.save_checkpoint(path)
-        reloaded = FlowModule.load_from_checkpoint(path, backbone=ERAFT(preset="small"), map_location="cpu")
+        reloaded = FlowModule.load_from_checkpoint(path, flow_net=ERAFT(preset="small"), map_location="cpu")
         for a, b in zip(module.state_dict().values(), reloaded.state_dict().values()):
             torch.testing.assert_close(a, b)
         assert reloaded.hparams.lr == 3e-4

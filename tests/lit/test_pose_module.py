@@ -92,7 +92,7 @@ class TestPoseModule:
         with pytest.raises(ValueError, match="flow_source"):
             PoseModule(_head(), flow_source="gt")
         torch.save({"state_dict": {"backbone.x": torch.zeros(1)}}, tmp_path / "bad.ckpt")
-        with pytest.raises(CheckpointError, match="do not match"):
+        with pytest.raises(CheckpointError, match="does not match"):
             load_flow_weights(ERAFT(preset="small"), tmp_path / "bad.ckpt")
         with pytest.raises(FileNotFoundError):
             PoseModule(_head(), pose_checkpoint=str(tmp_path / "missing.ckpt"))

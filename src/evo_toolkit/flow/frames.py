@@ -40,7 +40,7 @@ import torch.nn.functional as F
 
 from evo_toolkit.flow.eraft import ERAFT, PAD_MULTIPLE
 from evo_toolkit.utils.checks import check_shape
-from evo_toolkit.utils.errors import CheckpointError, ShapeError
+from evo_toolkit.utils.errors import ShapeError
 
 __all__ = ["FrameRAFT", "load_official_raft"]
 
@@ -181,41 +181,10 @@ class FrameRAFT(ERAFT):
 def load_official_raft(
     path: str | os.PathLike[str], map_location: str | torch.device = "cpu", **kwargs: Any
 ) -> FrameRAFT:
-    """Build RAFT's full network as a 3-channel :class:`FrameRAFT` and load an authors' checkpoint strictly.
+    """Build RAFT's full network as a 3-channel :class:`FrameRAFT` and load an authors' file strictly.
 
-    The files (``raft-things.pth``, ``raft-sintel.pth``, ``raft-kitti.pth``, ``raft-chairs.pth``) are
-    plain state_dicts saved from ``nn.DataParallel`` (``module.`` prefix, stripped here); they are read
-    with ``map_location`` and ``weights_only=True``.
-
-    Args:
-        path: checkpoint file.
-        map_location: where tensors are loaded (CPU by default).
-        **kwargs: further :class:`FrameRAFT` arguments (``iters``, ``mixed_precision``, ...); widths must
-            match the file, and ``in_channels`` must stay 3.
-
-    Returns:
-        The model in eval mode.
-
-    Raises:
-        FileNotFoundError: missing file.
-        CheckpointError: unreadable file, or keys/shapes that do not match (listed), e.g. RAFT-small.
+    See :func:`evo_toolkit.odometry.checkpoints.load_official_raft` (where every checkpoint is read).
     """
-    from evo_toolkit.flow.weights import extract_state_dict, load_state_dict_strict, strip_prefix
+    from evo_toolkit.odometry import checkpoints
 
-    source = os.fspath(path)
-    if not os.path.isfile(source):
-        raise FileNotFoundError(f"checkpoint file not found: {source}")
-    try:
-        obj = torch.load(source, map_location=map_location, weights_only=True)
-    except Exception as err:  # unpickling / truncated / not a torch file
-        raise CheckpointError(
-            f"{source}: not a readable torch state_dict ({type(err).__name__}: {err})"
-        ) from err
-    sd = strip_prefix(extract_state_dict(obj, ("state_dict", "model"), source))
-    conv1 = sd.get("fnet.conv1.weight")
-    if not isinstance(conv1, torch.Tensor) or conv1.ndim != 4 or conv1.shape[1] != 3:
-        raise CheckpointError(f"{source}: no 3-channel 'fnet.conv1.weight'; not a RAFT checkpoint")
-    kwargs.setdefault("in_channels", 3)
-    model = FrameRAFT(**kwargs)
-    load_state_dict_strict(model, sd, source)
-    return model.eval()
+    return checkpoints.load_official_raft(path, map_location, **kwargs)

@@ -7,7 +7,7 @@ from evo_toolkit.lit.callbacks import FreezeFlow, freeze_module
 from evo_toolkit.lit.flow_module import FlowModule
 from evo_toolkit.lit.odometry_module import OdometryModule, SequenceAccumulator, trajectory_metrics
 from evo_toolkit.lit.pose_module import PoseModule
-from evo_toolkit.lit.weights import load_flow_weights, load_submodule_weights
+from evo_toolkit.odometry.checkpoints import load_flow_weights, load_submodule_weights
 
 __all__ = [
     "FlowModule",

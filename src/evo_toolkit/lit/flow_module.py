@@ -7,12 +7,15 @@ through the Trainer (``gradient_clip_val: 1.0`` in the recipes). EV-FlowNet is t
 multi-scale loss. Validation and test report AEE and the N-px accuracies over valid pixels, and log
 flow colour images (standard colour wheel) to whatever logger the Trainer has.
 
-The backbone is injected (``class_path``/``init_args`` in the recipe), so the same module trains the
-full E-RAFT on a GPU and ``eraft-small`` on a CPU.
+The flow network ``flow_net`` is injected (``class_path``/``init_args`` in the recipe), so the same
+module trains the full E-RAFT on a GPU and ``eraft-small`` on a CPU. It is called ``flow_net`` as in
+TartanEVO and the PoseModule; the old name ``backbone`` (recipes ``model.init_args.backbone``,
+checkpoints with ``backbone.*`` weights) is still read, with a warning naming the new key.
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Literal
 
 import lightning as L
@@ -33,7 +36,7 @@ class FlowModule(L.LightningModule):
     """Lightning wrapper for flow training / evaluation.
 
     Args:
-        backbone: the flow network (``ERAFT`` or ``EVFlowNet``).
+        flow_net: the flow network (``ERAFT``, ``EVFlowNet`` or ``FrameRAFT``).
         loss: training loss; default ``SequenceLoss(gamma=0.8)`` for E-RAFT and
             ``MultiScaleFlowLoss()`` for EV-FlowNet.
         iters: refinement iterations in training (E-RAFT); ``val_iters`` in validation/test
@@ -46,6 +49,7 @@ class FlowModule(L.LightningModule):
         image_log_every_n_epochs: log flow colour images for the first validation batch every N epochs
             (0 disables).
         max_logged_images: images per logging call.
+        backbone: the old name of ``flow_net`` (accepted with a ``DeprecationWarning``).
 
     Batch keys: ``voxel_t0``, ``voxel_t1`` (or ``histogram``), ``flow``, ``flow_valid``.
     Logged: ``train/loss``, ``train/epe``, ``val/epe``, ``val/1pe_acc`` ... (``{stage}/epe``,
@@ -54,7 +58,7 @@ class FlowModule(L.LightningModule):
 
     def __init__(
         self,
-        backbone: nn.Module,
+        flow_net: nn.Module | None = None,
         loss: nn.Module | None = None,
         iters: int = 12,
         val_iters: int | None = None,
@@ -65,12 +69,24 @@ class FlowModule(L.LightningModule):
         pct_start: float = 0.05,
         image_log_every_n_epochs: int = 1,
         max_logged_images: int = 4,
+        backbone: nn.Module | None = None,
     ) -> None:
         super().__init__()
-        self.save_hyperparameters(ignore=["backbone", "loss"])
-        self.backbone = backbone
+        self.save_hyperparameters(ignore=["flow_net", "backbone", "loss"])
+        if backbone is not None:
+            if flow_net is not None:
+                raise ValueError("FlowModule: give flow_net only ('backbone' is its old name)")
+            warnings.warn(
+                "FlowModule: 'backbone' is now 'flow_net' (in recipes: model.init_args.flow_net)",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            flow_net = backbone
+        if flow_net is None:
+            raise ValueError("FlowModule: flow_net is required (model.init_args.flow_net in recipes)")
+        self.flow_net = flow_net
         if loss is None:
-            loss = MultiScaleFlowLoss() if isinstance(backbone, EVFlowNet) else SequenceLoss(gamma=0.8)
+            loss = MultiScaleFlowLoss() if isinstance(flow_net, EVFlowNet) else SequenceLoss(gamma=0.8)
         self.loss = loss
         self.iters = iters
         self.val_iters = val_iters if val_iters is not None else iters
@@ -85,9 +101,20 @@ class FlowModule(L.LightningModule):
             }
         )
 
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        """Rename the ``backbone.*`` weights of checkpoints written before the rename to ``flow_net.*``."""
+        from evo_toolkit.odometry.checkpoints import LEGACY_FLOW_PREFIX
+
+        sd = checkpoint.get("state_dict", {})
+        if any(k.startswith(LEGACY_FLOW_PREFIX) for k in sd):
+            checkpoint["state_dict"] = {
+                ("flow_net." + k[len(LEGACY_FLOW_PREFIX) :] if k.startswith(LEGACY_FLOW_PREFIX) else k): v
+                for k, v in sd.items()
+            }
+
     def forward(self, batch: dict[str, Any], iters: int | None = None) -> list[torch.Tensor]:
         """Flow predictions for a batch (list, last = final)."""
-        return predict_flow(self.backbone, batch, iters=iters if iters is not None else self.val_iters)[0]
+        return predict_flow(self.flow_net, batch, iters=iters if iters is not None else self.val_iters)[0]
 
     # ------------------------------------------------------------------------------------ steps
     def _loss(self, preds: list[torch.Tensor], batch: dict[str, Any]) -> torch.Tensor:
@@ -100,7 +127,7 @@ class FlowModule(L.LightningModule):
 
     def training_step(self, batch: dict[str, Any], batch_idx: int) -> torch.Tensor:
         """One optimisation step; returns the loss."""
-        preds, _ = predict_flow(self.backbone, batch, iters=self.iters)
+        preds, _ = predict_flow(self.flow_net, batch, iters=self.iters)
         loss = self._loss(preds, batch)
         bs = batch["flow"].shape[0]
         self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=bs)
@@ -109,7 +136,7 @@ class FlowModule(L.LightningModule):
         return loss
 
     def _eval_step(self, stage: str, batch: dict[str, Any], batch_idx: int) -> None:
-        preds, _ = predict_flow(self.backbone, batch, iters=self.val_iters)
+        preds, _ = predict_flow(self.flow_net, batch, iters=self.val_iters)
         bs = batch["flow"].shape[0]
         self.log(f"{stage}/loss", self._loss(preds, batch), on_epoch=True, batch_size=bs)
         self._update_metrics(stage, preds[-1], batch)
@@ -143,7 +170,7 @@ class FlowModule(L.LightningModule):
 
     def predict_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
         """Predictions for one batch."""
-        preds, _ = predict_flow(self.backbone, batch, iters=self.val_iters)
+        preds, _ = predict_flow(self.flow_net, batch, iters=self.val_iters)
         return {"flow": preds[-1]}
 
     # -------------------------------------------------------------------------------- images

@@ -17,8 +17,8 @@ from typing import Any
 import lightning as L
 import torch
 
-from evo_toolkit.lit.weights import load_submodule_weights
 from evo_toolkit.odometry import OdometryResult, TartanEVO, sample_reference_trajectory
+from evo_toolkit.odometry.checkpoints import load_submodule_weights
 from evo_toolkit.trajectory import Trajectory, integrate
 
 __all__ = [

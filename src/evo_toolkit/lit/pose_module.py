@@ -27,7 +27,7 @@ from torch import nn
 from evo_toolkit.flow.predict import predict_flow
 from evo_toolkit.lit.callbacks import freeze_module
 from evo_toolkit.lit.odometry_module import SequenceAccumulator, trajectory_metrics
-from evo_toolkit.lit.weights import load_flow_weights, load_submodule_weights
+from evo_toolkit.odometry.checkpoints import load_flow_weights, load_submodule_weights
 from evo_toolkit.pose import FlowPoseHead, UpToScaleLoss, matrix_to_motion, motion_to_matrix, normalize_motion
 from evo_toolkit.pose.postprocessing import postprocess_pose
 from evo_toolkit.utils.errors import EvoToolkitError
