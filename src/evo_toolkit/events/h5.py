@@ -20,7 +20,6 @@ before the offset is added (the official ``EventSlicer`` raises ``OverflowError`
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -469,7 +468,3 @@ def read_events(
             raise ValueError(f"{path}: t_end_us={t1} < t_start_us={t0}")
         return reader.window(t0, t1)
 
-
-def ms_window_count(t_last_rel_us: int) -> int:
-    """Length of ``ms_to_idx`` for a file whose last relative timestamp is ``t_last_rel_us``."""
-    return math.floor(t_last_rel_us / 1000) + 1

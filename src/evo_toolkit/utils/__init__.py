@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from evo_toolkit.utils.checks import check_same_device, check_shape, checks_enabled
+from evo_toolkit.utils.checks import check_shape, checks_enabled
 from evo_toolkit.utils.errors import (
     CheckpointError,
     DataFormatError,
@@ -20,7 +20,6 @@ __all__ = [
     "EvoToolkitError",
     "ShapeError",
     "SimulatorInputError",
-    "check_same_device",
     "check_shape",
     "checks_enabled",
     "make_generator",

@@ -59,13 +59,3 @@ def check_shape(x: torch.Tensor | object, pattern: str | Sequence[str], name: st
                 f"(dim {offset + i} must be {d})"
             )
 
-
-def check_same_device(*tensors: torch.Tensor, names: Sequence[str] | None = None) -> None:
-    """Raise ``ValueError`` if the tensors do not all live on one device."""
-    if not checks_enabled() or not tensors:
-        return
-    devices = {t.device for t in tensors}
-    if len(devices) > 1:
-        labels = names or [f"arg{i}" for i in range(len(tensors))]
-        desc = ", ".join(f"{n}={t.device}" for n, t in zip(labels, tensors))
-        raise ValueError(f"tensors must be on one device, got {desc}")
