@@ -56,8 +56,8 @@ __all__ = [
 
 #: Largest header accepted (bytes): a longer run of ``%`` lines is a malformed file, not a header.
 MAX_HEADER_BYTES = 1 << 20
-#: Words decoded per block (EVT3: 2 MiB of data).
-BLOCK_WORDS = 1 << 20
+#: Words decoded per block (EVT3: 512 KiB of data; the decoder's temporaries stay near 30 MB).
+BLOCK_WORDS = 1 << 18
 
 
 def read_prophesee_header(path: Path) -> tuple[dict[str, str], int]:
@@ -431,11 +431,11 @@ class RawReader(CameraReader):
                 yield dec3.decode(np.frombuffer(b, "<u2"))
         elif self.encoding == "evt2":
             dec2 = Evt2Decoder(self.path, self.data_offset)
-            for b in read_blocks(self.path, self.data_offset, BLOCK_WORDS * 4 // 2, 4):
+            for b in read_blocks(self.path, self.data_offset, BLOCK_WORDS * 4, 4):
                 yield dec2.decode(np.frombuffer(b, "<u4"))
         else:
             dec21 = Evt21Decoder(self.path, self.data_offset, legacy=self.legacy)
-            for b in read_blocks(self.path, self.data_offset, BLOCK_WORDS * 8 // 8, word):
+            for b in read_blocks(self.path, self.data_offset, BLOCK_WORDS // 2 * 8, word):
                 yield dec21.decode(dec21.words_from_bytes(b))
 
 
