@@ -273,28 +273,77 @@ class EventReader(LazyH5File):
             self._meta = self._read_meta(f)
 
     def _read_meta(self, f: h5py.File) -> dict:
+        try:
+            return self._read_meta_unchecked(f)
+        except (OSError, KeyError, RuntimeError) as e:  # h5py on a damaged file (truncated, bad links)
+            raise DataFormatError(f"{self.path}: damaged HDF5 file, cannot read its metadata ({e})") from e
+
+    def _size_attrs(self, f: h5py.File) -> tuple[int, int]:
+        out = []
+        for k in ("height", "width"):
+            v = f.attrs[k]
+            v = v.item() if isinstance(v, np.ndarray) and v.size == 1 else v
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or not 0 < v < 2**31:
+                raise DataFormatError(f"{self.path}: attribute {k!r} is {v!r}, expected a positive integer")
+            out.append(int(v))
+        return out[0], out[1]
+
+    def _read_meta_unchecked(self, f: h5py.File) -> dict:
         group = f["events"] if "events" in f else f  # VECtor files may keep x/y/t/p at the root
+        if not isinstance(group, h5py.Group):
+            raise DataFormatError(f"{self.path}: 'events' is a dataset, expected a group with x, y, p, t")
         missing = [k for k in _FIELDS if k not in group]
         if missing:
             where = "events/" if "events" in f else "/"
             raise DataFormatError(f"{self.path}: missing dataset(s) {[where + k for k in missing]}")
-        n = group["t"].shape[0]
+        for k in _FIELDS:
+            if not isinstance(group[k], h5py.Dataset):
+                raise DataFormatError(f"{self.path}: events/{k} is a group, expected a dataset")
+        n = group["t"].shape[0] if group["t"].ndim else -1
         for k in _FIELDS:
             d = group[k]
             if d.ndim != 1 or d.shape[0] != n:
                 raise DataFormatError(f"{self.path}: events/{k} has shape {d.shape}, expected ({n},)")
-        if np.issubdtype(group["t"].dtype, np.floating):
+        kinds = {k: group[k].dtype.kind for k in _FIELDS}
+        if kinds["t"] not in "iu":
             raise DataFormatError(f"{self.path}: events/t has dtype {group['t'].dtype}, expected integer µs")
-        t_offset = int(f["t_offset"][()]) if "t_offset" in f else 0
-        ms_to_idx = np.asarray(f["ms_to_idx"][()], dtype=np.int64) if "ms_to_idx" in f else None
-        if ms_to_idx is not None and ms_to_idx.ndim != 1:
-            raise DataFormatError(f"{self.path}: ms_to_idx has shape {ms_to_idx.shape}, expected (M,)")
-        if ms_to_idx is not None and ms_to_idx.size and (ms_to_idx[-1] > n or ms_to_idx[0] < 0):
-            raise DataFormatError(f"{self.path}: ms_to_idx points outside events (n={n})")
+        for k in ("x", "y"):
+            if kinds[k] not in "iuf":
+                raise DataFormatError(
+                    f"{self.path}: events/{k} has dtype {group[k].dtype}, expected integer or float pixels"
+                )
+        if (kinds["x"] == "f") != (kinds["y"] == "f"):
+            raise DataFormatError(
+                f"{self.path}: events/x is {group['x'].dtype} but events/y is {group['y'].dtype}, expected "
+                "both integer or both float"
+            )
+        if kinds["p"] not in "iufb":
+            raise DataFormatError(f"{self.path}: events/p has dtype {group['p'].dtype}, expected 0/1 or ±1")
+        t_offset = 0
+        if "t_offset" in f:
+            d = f["t_offset"]
+            if not isinstance(d, h5py.Dataset) or d.size != 1 or d.dtype.kind not in "iu":
+                raise DataFormatError(f"{self.path}: t_offset must be one integer (µs), got {d}")
+            t_offset = int(np.asarray(d[()]).reshape(-1)[0])
+            if not -(2**63) <= t_offset < 2**63:
+                raise DataFormatError(f"{self.path}: t_offset = {t_offset} is outside the int64 µs range")
+        ms_to_idx = None
+        if "ms_to_idx" in f:
+            d = f["ms_to_idx"]
+            if not isinstance(d, h5py.Dataset) or d.ndim != 1 or d.dtype.kind not in "iu":
+                shape = getattr(d, "shape", None)
+                raise DataFormatError(f"{self.path}: ms_to_idx has shape {shape}, expected (M,) integers")
+            raw = np.asarray(d[()])
+            if raw.size and (int(raw.max()) > n or int(raw.min()) < 0):
+                raise DataFormatError(f"{self.path}: ms_to_idx points outside events (n={n})")
+            ms_to_idx = raw.astype(np.int64)
+            if ms_to_idx.size > 1 and bool((np.diff(ms_to_idx) < 0).any()):
+                ms = int(np.argmax(np.diff(ms_to_idx) < 0)) + 1
+                raise DataFormatError(f"{self.path}: ms_to_idx decreases at ms={ms}, expected non-decreasing")
         if self._sensor_size is not None:
             size = tuple(int(s) for s in self._sensor_size)
         elif "height" in f.attrs and "width" in f.attrs:
-            size = (int(f.attrs["height"]), int(f.attrs["width"]))
+            size = self._size_attrs(f)
         else:
             size = DSEC_SENSOR_SIZE
         p_dtype = group["p"].dtype
@@ -342,10 +391,25 @@ class EventReader(LazyH5File):
     def _group(self) -> h5py.Group:
         return self._h5()[self.meta["group"]]
 
+    def _read(self, key: str, i0: int, i1: int) -> np.ndarray:
+        """Rows ``[i0, i1)`` of ``events/<key>``; a damaged file (truncated, bad chunk): DataFormatError."""
+        try:
+            return self._group()[key][i0:i1]
+        except (OSError, RuntimeError, ValueError) as e:
+            raise DataFormatError(
+                f"{self.path}: events/{key}[{i0}:{i1}] cannot be read (damaged file: {e})"
+            ) from e
+
+    def _read_t(self, i0: int, i1: int) -> np.ndarray:
+        t = self._read("t", i0, i1)
+        if t.dtype == np.uint64 and t.size and int(t.max()) >= 2**63:
+            raise DataFormatError(f"{self.path}: events/t[{i0}:{i1}] holds values beyond the int64 range")
+        return t.astype(np.int64)
+
     def _t_rel(self, i0: int, i1: int) -> np.ndarray:
         if len(self) == 0:
             raise DataFormatError(f"{self.path}: the file holds no events")
-        return self._group()["t"][i0:i1].astype(np.int64)
+        return self._read_t(i0, i1)
 
     # -------------------------------------------------------------- index search
     def _search(self, t_rel: int) -> int:
@@ -364,8 +428,16 @@ class EventReader(LazyH5File):
         else:
             lo, hi = 0, n
         # events in [lo, hi) bracket the answer
-        dset = self._group()["t"]
-        return search_sorted_column(lambda i0, i1: dset[i0:i1].astype(np.int64), lo, hi, t_rel)
+        i = search_sorted_column(self._read_t, lo, hi, t_rel)
+        # the bracket is only right if ms_to_idx and events/t agree: check both neighbours of the answer
+        if (i > 0 and int(self._read_t(i - 1, i)[0]) >= t_rel) or (
+            i < n and int(self._read_t(i, i + 1)[0]) < t_rel
+        ):
+            raise DataFormatError(
+                f"{self.path}: events/t is not sorted or ms_to_idx does not match it near t={t_rel} µs "
+                f"(index {i}); expected sorted times and ms_to_idx[ms] = first index with t >= ms * 1000"
+            )
+        return i
 
     def index_range(self, t0_us: int, t1_us: int) -> tuple[int, int]:
         """Event indices ``[i0, i1)`` of the absolute half-open window ``[t0_us, t1_us)``."""
@@ -379,17 +451,32 @@ class EventReader(LazyH5File):
     # -------------------------------------------------------------- reading
     def read_range(self, i0: int, i1: int) -> Events:
         """Events with indices ``[i0, i1)`` as an :class:`Events` stream (absolute µs)."""
-        group = self._group()
         h, w = self.sensor_size
-        x = group["x"][i0:i1]
-        y = group["y"][i0:i1]
-        p = group["p"][i0:i1]
-        t = group["t"][i0:i1].astype(np.int64) + np.int64(self.t_offset_us)  # cast BEFORE adding
+        x = self._read("x", i0, i1)
+        y = self._read("y", i0, i1)
+        p = self._read("p", i0, i1)
+        t = self._read_t(i0, i1)
+        off = self.t_offset_us
+        if t.size and not (-(2**63) <= int(t.min()) + off and int(t.max()) + off < 2**63):
+            raise DataFormatError(
+                f"{self.path}: events/t + t_offset ({off}) overflows the int64 µs range (events [{i0}, {i1}))"
+            )
+        t = t + np.int64(off)  # cast BEFORE adding
         if np.issubdtype(x.dtype, np.floating):
             x, y = x.astype(np.float32), y.astype(np.float32)
         else:
+            for name, v, size in (("x", x, w), ("y", y, h)):  # check before the int32 cast (no wrap-around)
+                if v.size and (int(v.min()) < 0 or int(v.max()) >= size):
+                    k = int(np.argmax((v < 0) | (v >= size)))
+                    raise DataFormatError(
+                        f"{self.path}: events/{name}[{i0 + k}] = {int(v[k])}, expected 0 <= {name} < {size}"
+                    )
             x, y = x.astype(np.int32), y.astype(np.int32)
         if self.meta["p_signed"]:  # ±1 stored (some third-party writers); 0 is read as -1
+            bad = ~np.isin(p, (-1, 0, 1))
+            if bad.any():
+                k = int(np.argmax(bad))
+                raise DataFormatError(f"{self.path}: events/p[{i0 + k}] = {p[k]}, expected -1, 0 or +1")
             pol = np.where(p > 0, 1, -1).astype(np.int8)
         else:
             if p.size and p.max() > 1:
@@ -467,4 +554,3 @@ def read_events(
         if t1 < t0:
             raise ValueError(f"{path}: t_end_us={t1} < t_start_us={t0}")
         return reader.window(t0, t1)
-
