@@ -2,14 +2,16 @@
 
 The input is read chunk by chunk (:func:`evo_toolkit.formats.cameras.open_events`) and appended to
 :class:`~evo_toolkit.events.h5.EventWriter`, so memory stays bounded by a few chunks whatever the
-recording's length. The writer fills ``<OUT>.tmp-<pid>`` and renames it to ``OUT`` only when every
-event is written: a conversion killed half-way (even by ``kill -9``) never leaves a file under the
-output's name, and the next run deletes the temporary files that dead conversions left and starts
-again from the beginning.
+recording's length. The writer fills a hidden temporary file next to ``OUT`` and renames it only
+when every event is written: a conversion killed half-way (even by ``kill -9``) never leaves a file
+under the output's name. A conversion holds an advisory lock (``flock`` on ``.<OUT name>.lock``,
+released by the kernel when the process dies) while it runs; the next run takes the lock, deletes
+the temporary files the dead run left and starts again from the beginning.
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
 import re
 from pathlib import Path
@@ -18,30 +20,43 @@ from typing import Any, Literal
 __all__ = ["convert_events", "remove_stale_temporaries"]
 
 
-def _pid_alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return True
+def _temporaries(out: Path) -> list[Path]:
+    """Temporary files of writers of ``out`` (``.<name>.<hex>.tmp<suffix>``, or ``<name>.tmp-<pid>``)."""
+    pattern = re.compile(
+        rf"(\.{re.escape(out.name)}\.[0-9a-f]+\.tmp{re.escape(out.suffix)}|{re.escape(out.name)}\.tmp-\d+)"
+    )
+    if not out.parent.is_dir():
+        return []
+    return [p for p in out.parent.iterdir() if pattern.fullmatch(p.name)]
+
+
+def _lock(out: Path) -> tuple[int, Path]:
+    lock = out.with_name(f".{out.name}.lock")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # pragma: no cover - another user's live process
-        return True
-    return True
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise RuntimeError(f"{out}: another conversion is writing this file (lock {lock} is held)") from None
+    return fd, lock
 
 
 def remove_stale_temporaries(out: str | os.PathLike) -> list[Path]:
-    """Delete ``<out>.tmp-<pid>`` files whose writing process is gone; returns what was deleted."""
+    """Delete the temporary files that killed conversions of ``out`` left; returns what was deleted.
+
+    Takes the conversion lock of ``out`` first, so files of a conversion still running are kept
+    (``RuntimeError`` then).
+    """
     out = Path(out)
-    removed = []
-    pattern = re.compile(re.escape(out.name) + r"\.tmp-(\d+)$")
-    if not out.parent.is_dir():
-        return removed
-    for p in out.parent.iterdir():
-        m = pattern.fullmatch(p.name)
-        if m and not _pid_alive(int(m.group(1))):
+    fd, lock = _lock(out)
+    try:
+        removed = _temporaries(out)
+        for p in removed:
             p.unlink(missing_ok=True)
-            removed.append(p)
+    finally:
+        lock.unlink(missing_ok=True)
+        os.close(fd)
     return removed
 
 
@@ -80,6 +95,7 @@ def convert_events(
     Raises:
         FileExistsError: ``out`` exists and ``overwrite`` is false.
         DataFormatError: a malformed recording (nothing is written under ``out`` then).
+        RuntimeError: another conversion to ``out`` is running.
     """
     from tqdm.auto import tqdm
 
@@ -91,9 +107,11 @@ def convert_events(
         raise FileExistsError(f"{out} exists; pass overwrite (--overwrite) to replace it")
     if t_start_us is not None and t_end_us is not None and t_end_us <= t_start_us:
         raise ValueError(f"t_end_us = {t_end_us} must be greater than t_start_us = {t_start_us}")
-    remove_stale_temporaries(out)
     reader = open_events(src, height, width, **options)
     h, w = reader.sensor_size
+    lock_fd, lock = _lock(out)
+    for stale in _temporaries(out):  # left by a killed conversion (we hold the lock: none is running)
+        stale.unlink(missing_ok=True)
     writer: EventWriter | None = None
     first: int | None = None
     last: int | None = None
@@ -116,6 +134,8 @@ def convert_events(
         raise
     finally:
         bar.close()
+        lock.unlink(missing_ok=True)
+        os.close(lock_fd)
     return {
         "output": str(out),
         "format": reader.format_name,
