@@ -9,7 +9,7 @@ from evo_toolkit.utils.errors import ShapeError
 
 
 def _expected_eraft_table(bins: int = 15) -> dict[str, tuple[int, ...]]:
-    """The official E-RAFT state_dict (spec/models.md §1a), written out key by key."""
+    """The official E-RAFT state_dict (docs/models.md §1), written out key by key."""
     table: dict[str, tuple[int, ...]] = {}
 
     def conv(key: str, cout: int, cin: int, kh: int, kw: int | None = None) -> None:

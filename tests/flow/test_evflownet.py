@@ -9,7 +9,7 @@ from evo_toolkit.utils.errors import ShapeError
 
 
 def _expected_table() -> dict[str, tuple[int, ...]]:
-    """spec/models.md §1c: multires_unet.* with base 32, 2 input channels, kernel 3."""
+    """docs/models.md §3: multires_unet.* with base 32, 2 input channels, kernel 3."""
     t: dict[str, tuple[int, ...]] = {}
 
     def conv(key: str, cout: int, cin: int, k: int) -> None:

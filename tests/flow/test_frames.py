@@ -123,7 +123,7 @@ class TestFrameRAFT:
 
     def test_feature_raft_parameter_count(self):
         # RAFT's full model (3-channel input, 4 levels, radius 4): 5,257,536 parameters; this is the
-        # E-RAFT count of spec/models.md (5,332,800 for 15 bins) minus 2 * 64 * 7 * 7 * 12 input weights.
+        # E-RAFT count of docs/models.md §1 (5,332,800 for 15 bins) minus 2 * 64 * 7 * 7 * 12 input weights.
         net = FrameRAFT(in_channels=3)
         assert sum(p.numel() for p in net.parameters()) == 5_257_536
         assert set(net.state_dict()) == set(ERAFT(in_channels=3).state_dict())

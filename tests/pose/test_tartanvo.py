@@ -7,7 +7,7 @@ from evo_toolkit.pose import TARTANVO_INPUT_HW, TartanVOPoseNet
 from evo_toolkit.pose.tartanvo import BasicBlock
 from evo_toolkit.utils.errors import ShapeError
 
-# Key/shape table of the official VOFlowRes (castacks/tartanvo Network/VOFlowNet.py), see spec/models.md 1b.
+# Key/shape table of the official VOFlowRes (castacks/tartanvo Network/VOFlowNet.py), see docs/models.md §4.
 _STAGES = {1: (3, 32, 64), 2: (4, 64, 128), 3: (6, 128, 128), 4: (7, 128, 256), 5: (3, 256, 256)}
 
 

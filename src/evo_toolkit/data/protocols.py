@@ -1,9 +1,9 @@
 """Named evaluation protocols: which data, windows, crop, pixel mask and trajectory alignment a number means.
 
-A metric is only reported with its protocol (STYLE.md §3.6 item 10): the protocol's name goes into the
+A metric is only reported with its protocol (``docs/metrics.md`` §9): the protocol's name goes into the
 log key (``test/mvsec_dt1/epe``, see :meth:`EvalProtocol.metric_key`) and :meth:`EvalProtocol.to_dict`
 goes into the results file. The registry holds the protocols the thesis reports; sources are
-``shared/spec/formats.md`` §1-§4 and ``shared/spec/metrics.md``, and every choice those sources leave
+``docs/formats.md`` §2-§5 and ``docs/metrics.md``, and every choice those sources leave
 open is stated in the protocol's ``notes``.
 
 Flow protocols:

@@ -1,6 +1,6 @@
 """Event HDF5 files in the DSEC layout: reader (lazy, windowed, streaming) and writer (atomic, chunked).
 
-Layout (``shared/spec/formats.md`` §1.1)::
+Layout (``docs/formats.md`` §1)::
 
     /events/x   uint16  column (float32 for rectified events: an evo_toolkit extension)
     /events/y   uint16  row    (float32 likewise)

@@ -1,6 +1,6 @@
 """The :class:`Events` container: a validated struct of arrays ``x, y, t, p`` plus the sensor size.
 
-Conventions (ARCHITECTURE.md): ``x`` = column, ``y`` = row, integer (raw sensor) or float32
+Conventions (``docs/conventions.md``): ``x`` = column, ``y`` = row, integer (raw sensor) or float32
 (rectified, sub-pixel) coordinates; ``t`` int64 microseconds, sorted non-decreasing; ``p`` int8 in
 {-1, +1}; sensor size always ``(height, width)``. Dataset encodings (p in {0, 1}, seconds,
 ``t_offset``) are converted once, in the readers, never here.

@@ -335,7 +335,7 @@ def build_eraft(name: Literal["eraft", "eraft-small"] = "eraft", **kwargs: objec
     """Build an E-RAFT by preset name (``"eraft"`` = official network, ``"eraft-small"``).
 
     Args:
-        name: preset name as in ARCHITECTURE.md.
+        name: preset name (``docs/models.md`` §1).
         **kwargs: further :class:`ERAFT` constructor arguments.
 
     Returns:

@@ -1,6 +1,6 @@
 """On-disk codecs of the datasets we read and write: files <-> numpy arrays, nothing else.
 
-``formats/`` is a package we added beside the ARCHITECTURE.md layout. It holds **pure codecs** (PNG
+``formats/`` (described in ``docs/formats.md``) holds **pure codecs** (PNG
 encodings of flow and depth, pose and timestamp text files, calibration files), with no torch
 datasets and no sample dicts; the datasets in ``evo_toolkit.data.datasets`` and the simulation writer
 build on them. Each dataset's traps (16-bit PNGs read through OpenCV in BGR order, TartanAir-v2's

@@ -1,7 +1,7 @@
 """DSEC / DSEC-Flow codecs: flow PNGs, rectify maps, ``cam_to_cam.yaml``, timestamp files, submissions.
 
 Pure file <-> array functions (no torch datasets; those live in :mod:`evo_toolkit.data.datasets.dsec`).
-Formats follow ``shared/spec/formats.md`` §1:
+Formats follow ``docs/formats.md`` §2:
 
 * Flow PNG (GT and submission): 16-bit, 3 channels, **RGB** order as imageio/FreeImage reads it;
   ``u = (R - 2**15) / 128``, ``v = (G - 2**15) / 128``, ``valid = (B == 1)``. Invalid pixels decode

@@ -1,6 +1,6 @@
 """MVSEC codecs: ``*_data.hdf5`` events and images, ``*_gt.hdf5`` poses and depth, EV-FlowNet GT flow.
 
-Formats (``shared/spec/formats.md`` §2):
+Formats (``docs/formats.md`` §3):
 
 * ``<seq>_data.hdf5``: ``davis/{left,right}/events`` float64 ``(N, 4)`` = ``[x, y, t, p]`` with ``t``
   in ROS seconds and ``p`` = ±1; ``image_raw`` uint8 ``(M, 260, 346)`` with ``image_raw_ts`` (s).

@@ -1,6 +1,6 @@
 """TartanAir-v2 codecs (and the TartanAir-v1 pose/flow files TartanVO reads); also our simulated layout.
 
-Pure codecs: files <-> numpy arrays (``shared/spec/formats.md`` §4 and §5). The traps handled here,
+Pure codecs: files <-> numpy arrays (``docs/formats.md`` §5 and §6). The traps handled here,
 once, so that no caller has to know them:
 
 * **16-bit PNGs** are read with OpenCV (``IMREAD_UNCHANGED``), whose channel order is BGR. TartanAir's

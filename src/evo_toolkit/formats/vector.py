@@ -1,4 +1,4 @@
-"""VECtor codecs, as DEVO consumes the dataset (``shared/spec/formats.md`` §3).
+"""VECtor codecs, as DEVO consumes the dataset (``docs/formats.md`` §4).
 
 Layout::
 

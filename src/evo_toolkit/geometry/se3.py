@@ -1,6 +1,6 @@
 """SE(3) helpers over ``kornia.geometry.liegroup`` and ``kornia.geometry.conversions``.
 
-Conventions (ARCHITECTURE.md): a pose ``T_a_b`` ``(..., 4, 4)`` maps points of frame ``b`` into frame
+Conventions (``docs/conventions.md``): a pose ``T_a_b`` ``(..., 4, 4)`` maps points of frame ``b`` into frame
 ``a``: ``p_a = T_a_b @ p_b``. Quaternions are ``(w, x, y, z)`` (Hamilton, kornia's order). Tangent
 vectors ``xi`` ``(..., 6)`` use the order of :meth:`kornia.geometry.liegroup.Se3.log`:
 ``[upsilon (3), omega (3)]``, translation part first, rotation vector last, where ``upsilon =

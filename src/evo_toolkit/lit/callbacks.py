@@ -25,8 +25,8 @@ class FreezeFlow(BaseFinetuning):
     """Keep ``pl_module.<attribute>`` frozen and in eval mode for the whole fit.
 
     Lightning puts the whole LightningModule into train mode at the start of every training epoch,
-    which would switch a frozen network's BatchNorm layers back to batch statistics (STYLE.md §3.6
-    item 11). This callback freezes the parameters before the optimiser is built and re-applies
+    which would switch a frozen network's BatchNorm layers back to batch statistics (``docs/models.md``
+    §5). This callback freezes the parameters before the optimiser is built and re-applies
     ``eval()`` at every training epoch start.
 
     Args:

@@ -1,8 +1,8 @@
 """Events from a TartanAir-v2 trajectory folder (or our simulated layout), streamed frame by frame.
 
 A folder holds ``image_<cam>/000000_<cam>.png ...`` and, for ``upsample="reprojection"``, also
-``depth_<cam>/000000_<cam>_depth.png ...`` and ``pose_<cam>.txt`` (``/work/shared/spec/formats.md``
-§4; codecs in :mod:`evo_toolkit.formats.tartanair`). Frame times come from ``timestamps_<cam>.txt``
+``depth_<cam>/000000_<cam>_depth.png ...`` and ``pose_<cam>.txt`` (``docs/formats.md``
+§5; codecs in :mod:`evo_toolkit.formats.tartanair`). Frame times come from ``timestamps_<cam>.txt``
 (integer µs, our addition) when present, else ``i / fps_in`` seconds. TartanAir-v2's frame rate is not
 stated in its package; ``fps_in = 10`` follows DEVO's TartanAir conversion (``fps.txt`` = 10).
 

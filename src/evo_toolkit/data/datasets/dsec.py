@@ -1,6 +1,6 @@
 """DSEC-Flow as a torch Dataset yielding the common sample dict (E-RAFT's input construction).
 
-Folder layouts accepted under ``root`` (``shared/spec/formats.md`` §1)::
+Folder layouts accepted under ``root`` (``docs/formats.md`` §2)::
 
     <root>/<split>/<seq>/events/left/{events.h5, rectify_map.h5}     (DSEC download layout)
     <root>/<split>/<seq>/events_left/{events.h5, rectify_map.h5}     (E-RAFT's test layout)
@@ -140,7 +140,7 @@ class DSECFlow(Dataset):
 
     No frames: DSEC's images come from separate frame cameras (``cam1``/``cam2``, 1440x1080, another
     viewpoint), not from the event camera whose view the flow GT lives in, and the layouts read here
-    (``shared/spec/formats.md`` §1) hold only image *timestamps*. ``include_images=True`` therefore
+    (``docs/formats.md`` §2) hold only image *timestamps*. ``include_images=True`` therefore
     raises instead of returning unregistered frames.
 
     Args:

@@ -1,6 +1,6 @@
 """TartanAir-v2 trajectory folders (and our simulated, TartanAir-v2-style folders) as a flow/pose dataset.
 
-Two folder layouts are found under ``root`` (``shared/spec/formats.md`` §4; the contract in
+Two folder layouts are found under ``root`` (``docs/formats.md`` §5 and §6; the contract in
 ``simulation/writer.py``):
 
 * real TartanAir-v2: ``<root>/<Env>/Data_<easy|hard>/P<NNN>/`` with ``image_<cam>/``, ``depth_<cam>/``,

@@ -3,7 +3,7 @@
 The layout follows Teed & Deng, "RAFT: Recurrent All-Pairs Field Transforms for Optical Flow" (ECCV 2020)
 with the first convolution taking ``in_channels`` voxel bins, as in Gehrig et al., "E-RAFT: Dense Optical
 Flow from Event Cameras" (3DV 2021). Module and parameter names are chosen so that the official E-RAFT
-state_dict loads with ``strict=True`` (see ``spec/models.md`` §1a).
+state_dict loads with ``strict=True`` (see ``docs/models.md`` §1).
 """
 
 from __future__ import annotations

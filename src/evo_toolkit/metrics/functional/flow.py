@@ -11,7 +11,7 @@ validity mask ``valid`` ``(B, H, W)`` (the ground truth's; all pixels when ``Non
 
 Values are pooled over all evaluated pixels of the batch (sum / count), never a mean of per-sample
 means, except ``end_point_error(..., reduction="samples")``, MVSEC's per-sample AEE. An empty pixel set
-gives NaN. Definitions: ``/work/shared/spec/metrics.md`` section 5.
+gives NaN. Definitions: ``docs/metrics.md`` §8.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Every function takes an *associated* estimate and reference (same length, pose ``k`` <-> pose ``k``;
 see :func:`evo_toolkit.trajectory.associate`) as :class:`~evo_toolkit.trajectory.Trajectory` objects or
 ``(N, 4, 4)`` camera-to-world poses (torch or numpy), and computes in float64 on the input's device.
-The protocols follow ``/work/shared/spec/metrics.md``; evo 1.38 is the reference implementation the
+The protocols follow ``docs/metrics.md`` §1-§7; evo 1.38 is the reference implementation the
 tests agree with (to 1e-9). Arguments are ``estimate`` first, ``reference`` second (evo's CLI takes
 the reference first; pass them by keyword when in doubt).
 """
