@@ -26,7 +26,7 @@ from pathlib import Path
 import h5py
 import hdf5plugin  # noqa: F401  (Blosc-compressed DSEC files)
 
-from evo_toolkit.utils.errors import EvoToolkitError
+from evo_toolkit.utils.errors import DataFormatError, EvoToolkitError
 
 __all__ = ["CheckItem", "Report", "SequenceReport", "check_data_root"]
 
@@ -437,4 +437,39 @@ def check_data_root(root: str | os.PathLike, deep: bool = True) -> Report:
             if m and m.group(1) == d.name:
                 report.sequences.append(_check_vector(d, d.name, deep))
                 claimed.add(d)
+        if d in claimed:
+            continue
+        if (d / "metadata.yaml").is_file() and (any(d.glob("*.db3")) or any(d.glob("*.mcap"))):
+            report.sequences.append(_check_camera(d, deep))  # a ROS 2 bag folder
+            claimed.add(d)
+            continue
+        for name in files:
+            if name.lower().endswith(_CAMERA_FILES) or name.lower() in ("events.txt", "events.csv"):
+                report.sequences.append(_check_camera(d / name, deep))
     return report
+
+
+#: Suffixes of camera recordings that ``check-data`` lists (text files only as events.txt/.csv).
+_CAMERA_FILES = (".raw", ".dat", ".aedat4", ".bag", ".mcap", ".db3")
+
+
+def _check_camera(path: Path, deep: bool) -> SequenceReport:
+    """A camera recording (:mod:`evo_toolkit.formats.cameras`): header, sensor size, first events."""
+    from evo_toolkit.formats.cameras import open_events
+
+    detail, problem, fmt = "", "", "camera recording"
+    try:
+        reader = open_events(path)
+        fmt = f"camera recording ({reader.format_name})"
+        try:
+            h, w = reader.sensor_size
+            detail = f"{h}x{w} (height x width)"
+        except DataFormatError:
+            detail = "sensor size not in the file: convert with --height/--width"
+        if deep and reader._size is not None:
+            first = next(iter(reader.iter_chunks(chunk_events=100_000)), None)
+            detail += f", first events from t = {int(first.t[0])} µs" if first is not None else ", no events"
+    except (DataFormatError, OSError, ValueError) as e:
+        problem = str(e)
+    item = CheckItem(path.name, True, problem=problem, detail=detail, needed_by="evo-toolkit convert")
+    return SequenceReport(fmt, path.name, path, [item])
