@@ -14,12 +14,22 @@ import torch
 from torch import nn
 
 from evo_toolkit.events import Events
+from evo_toolkit.representations import _kernels
 from evo_toolkit.representations._batch import CHUNK_EVENTS, FlatBatch, flatten_windows, pixel_index
 
 __all__ = ["EventHistogram", "events_to_histogram", "events_to_histogram_batch"]
 
 
 def _histogram_from_flat(fb: FlatBatch) -> torch.Tensor:
+    """``(B, 2, H, W)`` counts: the numba kernel on CPU (when available), else the torch path."""
+    if fb.device.type == "cpu" and _kernels.available():
+        out = _kernels.pixel_scatter(fb.x, fb.y, fb.t, fb.p, fb.offsets, fb.height, fb.width, latest=False)
+        return out.view(fb.num_windows, 2, fb.height, fb.width)
+    return _histogram_from_flat_torch(fb)
+
+
+def _histogram_from_flat_torch(fb: FlatBatch) -> torch.Tensor:
+    """The torch path (any device; the reference of the CPU kernel)."""
     b, h, w = fb.num_windows, fb.height, fb.width
     hw = h * w
     out = torch.zeros(b * 2 * hw, dtype=torch.float32, device=fb.device)

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from evo_toolkit.events import Events
+from evo_toolkit.representations import _kernels
 from evo_toolkit.representations._batch import CHUNK_EVENTS, FlatBatch, flatten_windows, pixel_index
 from evo_toolkit.utils.errors import ShapeError
 
@@ -30,9 +31,18 @@ def _check_tau(tau_us: float) -> float:
     return float(tau_us)
 
 
-def _time_surface_from_flat(
-    fb: FlatBatch, tau_us: float, t_ref_us: int | torch.Tensor | None
-) -> torch.Tensor:
+def _latest_times(fb: FlatBatch) -> torch.Tensor:
+    """``(B * 2 * H * W,)`` int64 time of the latest event per (window, polarity, pixel), ``_NONE`` if none.
+
+    The numba kernel on CPU (when available), else :func:`_latest_times_torch` (the reference).
+    """
+    if fb.device.type == "cpu" and _kernels.available():
+        return _kernels.pixel_scatter(fb.x, fb.y, fb.t, fb.p, fb.offsets, fb.height, fb.width, latest=True)
+    return _latest_times_torch(fb)
+
+
+def _latest_times_torch(fb: FlatBatch) -> torch.Tensor:
+    """The torch path of :func:`_latest_times` (any device)."""
     b, h, w = fb.num_windows, fb.height, fb.width
     hw = h * w
     total = b * 2 * hw
@@ -45,7 +55,14 @@ def _time_surface_from_flat(
         if inside is not None:
             idx = torch.where(inside, idx, torch.full_like(idx, total))
         latest.scatter_reduce_(0, idx, fb.t[i0:i1], reduce="amax", include_self=True)
-    latest = latest[:total].view(b, 2 * hw)
+    return latest[:total]
+
+
+def _time_surface_from_flat(
+    fb: FlatBatch, tau_us: float, t_ref_us: int | torch.Tensor | None
+) -> torch.Tensor:
+    b, h, w = fb.num_windows, fb.height, fb.width
+    latest = _latest_times(fb).view(b, 2 * h * w)
     _, t_last = fb.first_last_t()
     if t_ref_us is None:
         t_ref = t_last

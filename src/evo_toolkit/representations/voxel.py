@@ -52,8 +52,9 @@ import torch
 from torch import nn
 
 from evo_toolkit.events import Events
+from evo_toolkit.representations import _kernels
 from evo_toolkit.representations._batch import CHUNK_EVENTS, FlatBatch, flatten_windows, pixel_index
-from evo_toolkit.utils.checks import check_shape
+from evo_toolkit.utils.checks import check_shape, checks_enabled
 
 VoxelMode = Literal["dsec", "mvsec"]
 
@@ -105,7 +106,19 @@ def normalize_voxel_grid(voxel: torch.Tensor) -> torch.Tensor:
 
 
 def _normalize_(grids: torch.Tensor) -> torch.Tensor:
-    """In-place non-zero normalisation of ``(B, C, H, W)`` (the caller owns ``grids``)."""
+    """In-place non-zero normalisation of ``(B, C, H, W)`` (the caller owns ``grids``, contiguous).
+
+    float32 CPU grids go through the numba kernel (same values, bit for bit), others through
+    :func:`_normalize_torch_`.
+    """
+    if grids.device.type == "cpu" and grids.dtype == torch.float32 and grids.is_contiguous() and (
+            _kernels.available()):
+        return _kernels.normalize_(grids)
+    return _normalize_torch_(grids)
+
+
+def _normalize_torch_(grids: torch.Tensor) -> torch.Tensor:
+    """The torch reference of :func:`_normalize_` (any device and floating dtype)."""
     v = grids.view(grids.shape[0], -1)
     nz = v != 0
     count = nz.sum(dim=1, keepdim=True).to(v.dtype)
@@ -193,25 +206,47 @@ def _scatter_mvsec(fb: FlatBatch, grid: torch.Tensor, num_bins: int, i0: int, i1
 
 
 def _voxel_from_flat(fb: FlatBatch, num_bins: int, normalize: bool, mode: str) -> torch.Tensor:
+    """Voxel grids ``(B, C, H, W)``: the numba kernel on CPU (when available), else the torch path."""
+    if fb.device.type == "cpu" and _kernels.available():
+        return _voxel_from_flat_numba(fb, num_bins, normalize, mode)
+    return _voxel_from_flat_torch(fb, num_bins, normalize, mode)
+
+
+def _time_terms(fb: FlatBatch, mode: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(B,)`` first event time of each window and its span (float32 for dsec, float64 for mvsec; 1 if 0)."""
+    t_first, t_last = fb.first_last_t()
+    span_i = t_last - t_first
+    span = span_i.to(torch.float32 if mode == "dsec" else torch.float64)
+    span = torch.where(span_i == 0, torch.ones_like(span), span)  # all events at one time -> t_norm 0
+    return t_first, span
+
+
+def _voxel_from_flat_numba(fb: FlatBatch, num_bins: int, normalize: bool, mode: str) -> torch.Tensor:
+    """Single-pass CPU kernel: the torch path's additions in the torch path's order (bit for bit)."""
+    b, c, h, w = fb.num_windows, num_bins, fb.height, fb.width
+    t_first, span = _time_terms(fb, mode)
+    grid, counts = _kernels.voxel_grid(fb.x, fb.y, fb.t, fb.p, fb.offsets, t_first, span, c, h, w, mode,
+                                       CHUNK_EVENTS, keys_sorted=checks_enabled())
+    grid = grid.view(b, c, h, w)
+    if normalize:
+        _kernels.normalize_(grid, counts)
+    return grid
+
+
+def _voxel_from_flat_torch(fb: FlatBatch, num_bins: int, normalize: bool, mode: str) -> torch.Tensor:
+    """The torch path (any device; the reference of the CPU kernel)."""
     b, c, h, w = fb.num_windows, num_bins, fb.height, fb.width
     grid = torch.zeros(b * c * h * w, dtype=torch.float32, device=fb.device)
     n = fb.num_events
     if n:
-        t_first, t_last = fb.first_last_t()
-        span_i = t_last - t_first
-        if mode == "dsec":
-            span = span_i.to(torch.float32)
-            scatter = _scatter_dsec
-        else:
-            span = span_i.to(torch.float64)
-            scatter = _scatter_mvsec
-        span = torch.where(span_i == 0, torch.ones_like(span), span)  # all events at one time -> t_norm 0
+        t_first, span = _time_terms(fb, mode)
+        scatter = _scatter_dsec if mode == "dsec" else _scatter_mvsec
         index_dtype = torch.int32 if grid.numel() < 2**31 else torch.int64
         for i0 in range(0, n, CHUNK_EVENTS):
             scatter(fb, grid, c, i0, min(i0 + CHUNK_EVENTS, n), t_first, span, index_dtype)
     grid = grid.view(b, c, h, w)
     if normalize:
-        _normalize_(grid)
+        _normalize_torch_(grid)
     return grid
 
 

@@ -1,0 +1,239 @@
+"""Single-pass CPU kernels (numba) of the event representations; the torch code is the reference.
+
+The torch implementations in :mod:`~evo_toolkit.representations.voxel`, ``histogram`` and
+``time_surface`` are the reference (and the CUDA path). On CPU these kernels compute the same
+results in one pass over the events, without the per-corner index/weight temporaries:
+
+* **Voxel grids** reproduce the torch path's *summation order* exactly: events are taken chunk by
+  chunk (``CHUNK_EVENTS``), and inside a chunk corner by corner (E-RAFT's order: x outer, then y,
+  then t), event by event, with the same float32 operations and association. Every voxel therefore
+  receives the same additions in the same order, so the un-normalised grid is bit for bit the torch
+  path's (integer and rectified pixels).
+* **Threads** split a chunk into contiguous event ranges whose (window, time bin) keys do not
+  overlap (the events are sorted by time inside each window, so the key is non-decreasing); in one
+  corner pass every thread then writes its own time bins only, and each voxel still receives its
+  additions in event order. When the keys are not known to be sorted (``EVO_TOOLKIT_DISABLE_CHECKS``)
+  they are checked first and a single thread is used if they overlap. The result does not depend
+  on the number of threads.
+* **Normalisation** keeps torch's float32 reductions (``Tensor.sum`` of the grid and of the squared
+  deviations, the same tensors as the torch path sums) and does the element-wise passes here, so
+  the normalised grid is also bit for bit the torch path's (given the same torch thread count).
+* **Histograms / time surfaces**: per-thread private counts (or latest timestamps) over contiguous
+  event ranges, then a reduction. Counts are exact integers in float32 (below 2**24 events per
+  pixel), latest timestamps are a max: both independent of the order. The time surface's
+  ``exp`` stays in torch.
+
+numba is imported lazily, on the first CPU call; the functions are compiled once per process (and
+cached on disk, ``cache=True``, so later processes load them). Without numba, or with
+``EVO_TOOLKIT_NUMBA=0``, the torch path is used.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+import torch
+
+__all__ = ["available", "num_threads"]
+
+_STATE: dict[str, Any] = {}
+_LOCK = threading.Lock()  # numba's workqueue threading layer must not be entered by two threads at once
+
+
+def available() -> bool:
+    """True when the numba kernels can be used (numba importable and ``EVO_TOOLKIT_NUMBA`` not ``0``)."""
+    if os.environ.get("EVO_TOOLKIT_NUMBA", "1").strip().lower() in ("0", "false", "no", "off"):
+        return False
+    return _impl() is not None
+
+
+def num_threads() -> int:
+    """Threads the kernels use: torch's intra-op thread count (``torch.set_num_threads``)."""
+    return max(1, int(torch.get_num_threads()))
+
+
+def _impl() -> ModuleType | None:
+    """Import numba and build the kernels on first use (``None`` when numba is missing)."""
+    if "impl" not in _STATE:
+        with _LOCK:
+            if "impl" not in _STATE:
+                try:
+                    from evo_toolkit.representations import _numba_impl as impl
+                except ImportError:
+                    impl = None
+                _STATE["impl"] = impl
+    return _STATE["impl"]
+
+
+def _threads(n_events: int) -> int:
+    t = num_threads()
+    impl = _impl()
+    assert impl is not None
+    t = min(t, impl.max_threads())
+    # below ~64k events per thread the parallel region costs more than it saves
+    return max(1, min(t, n_events // 65536))
+
+
+def _np(x: torch.Tensor) -> np.ndarray:
+    return x.detach().contiguous().numpy()
+
+
+def _coords(c: torch.Tensor) -> np.ndarray:
+    """Coordinates as float32 (rectified) or int32 (integer pixels): one kernel signature each."""
+    return _np(c.to(torch.float32 if c.is_floating_point() else torch.int32))
+
+
+def voxel_grid(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    t: torch.Tensor,
+    p: torch.Tensor,
+    offsets: torch.Tensor,
+    t_first: torch.Tensor,
+    span: torch.Tensor,
+    num_bins: int,
+    height: int,
+    width: int,
+    mode: str,
+    chunk: int,
+    keys_sorted: bool,
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Un-normalised voxel grids, bit for bit the torch path's, and their non-zero counts when known.
+
+    Sorted windows are done time bin by time bin (each bin of each window is one independent task:
+    the events whose lower temporal corner falls in it are a contiguous range, and the bin's memory
+    stays in cache while it is filled); an unsorted stream falls back to one serial corner-major pass.
+
+    Args:
+        x: ``(N,)`` integer or float32 column of each event.
+        y: ``(N,)`` row, same dtype as ``x``.
+        t: ``(N,)`` int64 µs.
+        p: ``(N,)`` int8 polarity in {-1, +1}.
+        offsets: ``(B + 1,)`` int64 CSR offsets.
+        t_first: ``(B,)`` int64 first time of each window.
+        span: ``(B,)`` float32 (``"dsec"``) or float64 (``"mvsec"``) time span, 1 where it is 0.
+        num_bins: temporal bins ``C``.
+        height: sensor rows ``H``.
+        width: sensor columns ``W``.
+        mode: ``"dsec"`` or ``"mvsec"``.
+        chunk: events per chunk (the torch path's ``CHUNK_EVENTS``: its summation order).
+        keys_sorted: the times are known to be sorted inside each window (checked upstream).
+
+    Returns:
+        ``(B * C * H * W,)`` float32 grid and ``(B,)`` int64 non-zero counts (``None`` if not computed).
+    """
+    impl = _impl()
+    assert impl is not None
+    n = int(t.numel())
+    b = int(offsets.numel()) - 1
+    size = b * num_bins * height * width
+    rect = bool(x.is_floating_point())
+    dsec = mode == "dsec"
+    # one compiled signature per coordinate kind: int32 or float32 coordinates, float64 spans (a
+    # float32 span is exact in float64 and is cast back to float32 inside the kernel)
+    xs, ys = _coords(x), _coords(y)
+    ts, ps, off, tf, sp = (_np(v) for v in (t, p, offsets, t_first, span.to(torch.float64)))
+    c, h, w = int(num_bins), int(height), int(width)
+    if n and not keys_sorted:
+        keys_sorted = bool(impl.keys_sorted(ts, off, tf, sp, c, dsec, 0, n))
+    if not keys_sorted:
+        grid = torch.zeros(size, dtype=torch.float32)
+        g = grid.numpy()
+        for i0 in range(0, n, chunk):
+            impl.splat_serial(xs, ys, ts, ps, off, tf, sp, g, c, h, w, dsec, rect, i0, min(i0 + chunk, n))
+        return grid, None
+    single = n <= chunk
+    grid = torch.empty(size, dtype=torch.float32) if single else torch.zeros(size, dtype=torch.float32)
+    g = grid.numpy()
+    counts = None
+    nt = _threads(n)
+    for i0 in range(0, max(n, 1), chunk):
+        i1 = min(i0 + chunk, n)
+        args = (xs, ys, ts, ps, off, tf, sp, g, c, h, w, dsec, rect, i0, i1, single, single)
+        if nt > 1 and b * c > 1:
+            with _LOCK:
+                impl.set_threads(nt)
+                counts = impl.slabs_parallel(*args)
+        else:
+            counts = impl.slabs_serial(*args)
+    if single and counts is not None:
+        return grid, torch.from_numpy(counts.reshape(b, c).sum(axis=1))
+    return grid, None
+
+
+def normalize_(grids: torch.Tensor, counts: torch.Tensor | None = None) -> torch.Tensor:
+    """In-place non-zero normalisation of ``(B, C, H, W)`` float32 CPU grids, bit for bit the torch path's.
+
+    Args:
+        grids: contiguous float32 CPU grids (modified).
+        counts: ``(B,)`` non-zero voxels of each grid when already known (from :func:`voxel_grid`).
+    """
+    impl = _impl()
+    assert impl is not None
+    b = grids.shape[0]
+    v = grids.view(b, -1)
+    a = v.numpy()
+    nt = max(1, min(num_threads(), impl.max_threads(), a.size // (1 << 18)))
+    lock = _LOCK if nt > 1 else _NoLock()
+    with lock:
+        impl.set_threads(nt)
+        if counts is None:
+            counts = torch.from_numpy(impl.count_nonzero(a, nt > 1))
+        count = counts.to(v.dtype).view(b, 1)
+        mean = v.sum(dim=1, keepdim=True) / count  # torch's reduction, as in the torch path
+        sq = torch.empty_like(v)
+        impl.squared_deviation(a, mean.numpy().reshape(-1), sq.numpy(), nt > 1)
+        std = (sq.sum(dim=1, keepdim=True) / (count - 1)).sqrt()
+        std = torch.where(std > 0, std, torch.ones((), dtype=v.dtype))
+        impl.standardize(a, mean.numpy().reshape(-1), std.numpy().reshape(-1), nt > 1)
+    return grids
+
+
+class _NoLock:
+    def __enter__(self) -> None:
+        return None
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+def pixel_scatter(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    t: torch.Tensor,
+    p: torch.Tensor,
+    offsets: torch.Tensor,
+    height: int,
+    width: int,
+    latest: bool,
+) -> torch.Tensor:
+    """Per-(window, polarity, pixel) event counts (float32) or latest times (int64, ``INT64_MIN`` unseen).
+
+    Float coordinates are truncated toward zero and events outside the sensor are dropped; channel 0
+    holds the positive events, channel 1 the negative ones.
+
+    Returns:
+        ``(B * 2 * H * W,)`` float32 counts or int64 µs.
+    """
+    impl = _impl()
+    assert impl is not None
+    n = int(t.numel())
+    nt = _threads(n)
+    xs, ys, ps, off = _coords(x), _coords(y), _np(p), _np(offsets)
+    h, w = int(height), int(width)
+    if nt > 1:
+        with _LOCK:
+            impl.set_threads(nt)
+            if latest:
+                out = impl.latest_parallel(xs, ys, _np(t), ps, off, h, w, nt)
+            else:
+                out = impl.counts_parallel(xs, ys, ps, off, h, w, nt)
+    elif latest:
+        out = impl.latest_serial(xs, ys, _np(t), ps, off, h, w)
+    else:
+        out = impl.counts_serial(xs, ys, ps, off, h, w)
+    return torch.from_numpy(out)

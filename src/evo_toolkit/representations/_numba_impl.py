@@ -1,0 +1,648 @@
+"""numba kernels behind :mod:`evo_toolkit.representations._kernels` (imported lazily; needs numba).
+
+Every kernel has a serial driver (used with one thread: no thread pool is started, which keeps
+forked data-loader workers safe) and a parallel driver over independent event ranges or output
+blocks; both call the same per-range function, so they compute the same values.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    # workqueue: no second OpenMP runtime beside torch's, fork-safe (calls are serialised by a lock)
+    numba.config.THREADING_LAYER = "workqueue"
+
+_F1 = np.float32(1.0)
+_I64_MIN = np.iinfo(np.int64).min
+
+
+def max_threads() -> int:
+    """Largest thread count numba's pool offers."""
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
+def set_threads(n: int) -> None:
+    """Threads of the next parallel region (numba's setting is per calling thread)."""
+    numba.set_num_threads(max(1, min(int(n), max_threads())))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _count_block(a):  # noqa: ANN001, ANN202
+    # whole views and range(len): non-negative indices, so LLVM vectorises (no branch per element)
+    c = 0
+    for k in range(a.shape[0]):
+        c += a[k] != 0
+    return c
+
+
+# ----------------------------------------------------------------------------------------- voxel grids
+@njit(cache=True, nogil=True, error_model="numpy")
+def _window_of(off, e):  # noqa: ANN001, ANN202
+    return np.searchsorted(off, e, side="right") - 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _key(t, off, t_first, span, num_bins, dsec, e, wi):  # noqa: ANN001, ANN202
+    """(window, time bin of the lower temporal corner) of event ``e`` as one integer."""
+    if dsec:
+        tn = np.float32(np.float32(t[e] - t_first[wi]) / np.float32(span[wi])) * np.float32(num_bins - 1)
+        k = np.int64(np.trunc(tn))
+    else:
+        ts = np.float64((t[e] - t_first[wi]) * (num_bins - 1)) / span[wi]
+        k = np.int64(np.floor(ts))
+    return wi * (num_bins + 2) + k
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _splat_range(
+    x,
+    y,
+    t,
+    p,
+    off,
+    t_first,
+    span,
+    grid,
+    num_bins,
+    height,
+    width,  # noqa: ANN001, ANN202
+    dsec,
+    rect,
+    a,
+    b,
+    corner,
+):
+    """Add corner ``corner`` of events ``a:b`` to ``grid`` (E-RAFT's float32 weights, in event order)."""
+    if a >= b:
+        return
+    hw = height * width
+    chw = num_bins * hw
+    cm1 = np.float32(num_bins - 1)
+    wi = _window_of(off, a)
+    nxt = off[wi + 1]
+    ti = corner & 1
+    xi = corner >> 2
+    yi = (corner >> 1) & 1
+    for e in range(a, b):
+        while e >= nxt:
+            wi += 1
+            nxt = off[wi + 1]
+        base = wi * chw
+        val = np.float32(p[e])
+        if dsec:
+            tn = np.float32(np.float32(t[e] - t_first[wi]) / np.float32(span[wi])) * cm1
+            tc = np.trunc(tn) + np.float32(ti)
+            if not (tc >= 0 and tc < num_bins):
+                continue
+            wt = _F1 - abs(tc - tn)
+            if not rect:
+                grid[base + np.int64(tc) * hw + np.int64(y[e]) * width + np.int64(x[e])] += val * wt
+            else:
+                xf = np.float32(x[e])
+                xc = np.trunc(xf) + np.float32(xi)
+                if not (xc >= 0 and xc < width):
+                    continue
+                yf = np.float32(y[e])
+                yc = np.trunc(yf) + np.float32(yi)
+                if not (yc >= 0 and yc < height):
+                    continue
+                wx = _F1 - abs(xc - xf)
+                wy = _F1 - abs(yc - yf)
+                idx = base + np.int64(tc) * hw + np.int64(yc) * width + np.int64(xc)
+                grid[idx] += ((val * wx) * wy) * wt
+        else:
+            ts = np.float64((t[e] - t_first[wi]) * (num_bins - 1)) / span[wi]
+            tis = np.floor(ts)
+            frac = np.float32(ts - tis)
+            tb = tis + ti
+            if not (tb >= 0 and tb < num_bins):
+                continue
+            if rect:
+                xs = np.trunc(np.float32(x[e]))
+                ys = np.trunc(np.float32(y[e]))
+                if not (xs >= 0 and xs < width and ys >= 0 and ys < height):
+                    continue
+                pix = np.int64(ys) * width + np.int64(xs)
+            else:
+                pix = np.int64(y[e]) * width + np.int64(x[e])
+            src = val * (_F1 - frac) if ti == 0 else val * frac
+            grid[base + np.int64(tb) * hw + pix] += src
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def splat_serial(
+    x,
+    y,
+    t,
+    p,
+    off,
+    t_first,
+    span,
+    grid,
+    num_bins,
+    height,
+    width,  # noqa: ANN001, ANN201
+    dsec,
+    rect,
+    i0,
+    i1,
+):
+    """All corners of events ``i0:i1``, corner-major (the torch path's ``index_add_`` order)."""
+    ncorner = 8 if (dsec and rect) else 2
+    for corner in range(ncorner):
+        _splat_range(
+            x, y, t, p, off, t_first, span, grid, num_bins, height, width, dsec, rect, i0, i1, corner
+        )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def keys_sorted(t, off, t_first, span, num_bins, dsec, a, b):  # noqa: ANN001, ANN201
+    """True when the (window, lower time bin) keys of events ``a:b`` never decrease."""
+    if a >= b:
+        return True
+    wi = _window_of(off, a)
+    nxt = off[wi + 1]
+    prev = np.int64(-(2**62))
+    for e in range(a, b):
+        while e >= nxt:
+            wi += 1
+            nxt = off[wi + 1]
+        k = _key(t, off, t_first, span, num_bins, dsec, e, wi)
+        if k < prev:
+            return False
+        prev = k
+    return True
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _bin_of(t, t0, sp, num_bins, dsec, e):  # noqa: ANN001, ANN202
+    if dsec:
+        tn = np.float32(np.float32(t[e] - t0) / np.float32(sp)) * np.float32(num_bins - 1)
+        return np.int64(np.trunc(tn))
+    ts = np.float64((t[e] - t0) * (num_bins - 1)) / sp
+    return np.int64(np.floor(ts))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _bin_bounds(t, t0, sp, num_bins, dsec, a, b, out):  # noqa: ANN001, ANN202
+    """``out[k]`` = first event of ``a:b`` whose lower time bin is >= ``k`` (bins non-decreasing)."""
+    for k in range(num_bins + 1):
+        lo, hi = a, b
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if _bin_of(t, t0, sp, num_bins, dsec, mid) >= k:
+                hi = mid
+            else:
+                lo = mid + 1
+        out[k] = lo
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _slab(
+    x,
+    y,
+    t,
+    p,
+    t0,
+    sp,
+    grid,
+    num_bins,
+    height,
+    width,
+    dsec,
+    rect,  # noqa: ANN001, ANN202
+    wi,
+    k,
+    lo0,
+    hi0,
+    lo1,
+    hi1,
+    zero,
+    count,
+):
+    """Fill time bin ``k`` of window ``wi``; returns its non-zero count when ``count``.
+
+    Corners with t-offset 0 of events ``lo0:hi0`` (lower bin ``k``) and t-offset 1 of events
+    ``lo1:hi1`` (lower bin ``k - 1``), corner by corner in the torch path's order, so every voxel of
+    the bin gets its additions in the same order.
+    """
+    hw = height * width
+    base = (wi * num_bins + k) * hw
+    if zero:
+        grid[base : base + hw] = np.float32(0.0)
+    cm1 = np.float32(num_bins - 1)
+    kf = np.float32(k)
+    ncorner = 8 if (dsec and rect) else 2
+    for corner in range(ncorner):
+        ti = corner & 1
+        xi = corner >> 2
+        yi = (corner >> 1) & 1
+        a = lo0 if ti == 0 else lo1
+        b = hi0 if ti == 0 else hi1
+        for e in range(a, b):
+            val = np.float32(p[e])
+            if dsec:
+                tn = np.float32(np.float32(t[e] - t0) / np.float32(sp)) * cm1
+                wt = _F1 - abs(kf - tn)
+                if not rect:
+                    grid[base + np.int64(y[e]) * width + np.int64(x[e])] += val * wt
+                else:
+                    xf = np.float32(x[e])
+                    yf = np.float32(y[e])
+                    if not (xf > -2.0 and xf < width + 1.0 and yf > -2.0 and yf < height + 1.0):
+                        continue  # also drops NaN before the integer casts
+                    xc = np.float32(np.int64(xf) + xi)  # trunc toward zero, as Tensor.int()
+                    yc = np.float32(np.int64(yf) + yi)
+                    if not (xc >= 0 and xc < width and yc >= 0 and yc < height):
+                        continue
+                    wx = _F1 - abs(xc - xf)
+                    wy = _F1 - abs(yc - yf)
+                    grid[base + np.int64(yc) * width + np.int64(xc)] += ((val * wx) * wy) * wt
+            else:
+                ts = np.float64((t[e] - t0) * (num_bins - 1)) / sp
+                frac = np.float32(ts - np.floor(ts))
+                if rect:
+                    xf = np.float32(x[e])
+                    yf = np.float32(y[e])
+                    if not (xf > -1.0 and xf < width and yf > -1.0 and yf < height):
+                        continue
+                    pix = np.int64(yf) * width + np.int64(xf)
+                else:
+                    pix = np.int64(y[e]) * width + np.int64(x[e])
+                grid[base + pix] += val * (_F1 - frac) if ti == 0 else val * frac
+    return _count_block(grid[base : base + hw]) if count else 0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _slab_task(
+    x,
+    y,
+    t,
+    p,
+    off,
+    t_first,
+    span,
+    grid,
+    num_bins,
+    height,
+    width,
+    dsec,
+    rect,  # noqa: ANN001, ANN202
+    bounds,
+    i0,
+    i1,
+    q,
+    zero,
+    count,
+):
+    wi = q // num_bins
+    k = q % num_bins
+    bb = bounds[wi]
+    lo0, hi0 = bb[k], bb[k + 1]
+    lo1, hi1 = (bb[k - 1], bb[k]) if k > 0 else (lo0, lo0)
+    return _slab(
+        x,
+        y,
+        t,
+        p,
+        t_first[wi],
+        span[wi],
+        grid,
+        num_bins,
+        height,
+        width,
+        dsec,
+        rect,
+        wi,
+        k,
+        lo0,
+        hi0,
+        lo1,
+        hi1,
+        zero,
+        count,
+    )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _all_bounds(t, off, t_first, span, num_bins, dsec, i0, i1):  # noqa: ANN001, ANN202
+    nwin = off.shape[0] - 1
+    bounds = np.empty((nwin, num_bins + 1), dtype=np.int64)
+    for wi in range(nwin):
+        a = min(max(off[wi], i0), i1)
+        b = max(min(off[wi + 1], i1), a)
+        _bin_bounds(t, t_first[wi], span[wi], num_bins, dsec, a, b, bounds[wi])
+    return bounds
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def slabs_serial(
+    x,
+    y,
+    t,
+    p,
+    off,
+    t_first,
+    span,
+    grid,
+    num_bins,
+    height,
+    width,
+    dsec,
+    rect,  # noqa: ANN001, ANN201
+    i0,
+    i1,
+    zero,
+    count,
+):
+    """Events ``i0:i1`` (keys sorted) bin by bin; returns the ``(B * C,)`` non-zero counts if ``count``."""
+    bounds = _all_bounds(t, off, t_first, span, num_bins, dsec, i0, i1)
+    nq = (off.shape[0] - 1) * num_bins
+    counts = np.zeros(nq, dtype=np.int64)
+    for q in range(nq):
+        counts[q] = _slab_task(
+            x,
+            y,
+            t,
+            p,
+            off,
+            t_first,
+            span,
+            grid,
+            num_bins,
+            height,
+            width,
+            dsec,
+            rect,
+            bounds,
+            i0,
+            i1,
+            q,
+            zero,
+            count,
+        )
+    return counts
+
+
+@njit(cache=True, nogil=True, error_model="numpy", parallel=True)
+def slabs_parallel(
+    x,
+    y,
+    t,
+    p,
+    off,
+    t_first,
+    span,
+    grid,
+    num_bins,
+    height,
+    width,
+    dsec,
+    rect,  # noqa: ANN001, ANN201
+    i0,
+    i1,
+    zero,
+    count,
+):
+    """As :func:`slabs_serial`, the (window, bin) slabs in parallel (they share no voxel)."""
+    bounds = _all_bounds(t, off, t_first, span, num_bins, dsec, i0, i1)
+    nq = (off.shape[0] - 1) * num_bins
+    counts = np.zeros(nq, dtype=np.int64)
+    for q in prange(nq):
+        counts[q] = _slab_task(
+            x,
+            y,
+            t,
+            p,
+            off,
+            t_first,
+            span,
+            grid,
+            num_bins,
+            height,
+            width,
+            dsec,
+            rect,
+            bounds,
+            i0,
+            i1,
+            q,
+            zero,
+            count,
+        )
+    return counts
+
+
+# ------------------------------------------------------------------------------------- normalisation
+_BLOCK = 1 << 16
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _sqdev_block(a, mu, out):  # noqa: ANN001, ANN202
+    z = np.float32(0.0)
+    for k in range(a.shape[0]):
+        v = a[k]
+        d = v - mu
+        out[k] = d * d if v != 0 else z
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _std_block(a, mu, sd):  # noqa: ANN001, ANN202
+    z = np.float32(0.0)
+    for k in range(a.shape[0]):
+        v = a[k]
+        a[k] = (v - mu) / sd if v != 0 else z
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rowwise(op, a, m, mean, std, out, q, nb):  # noqa: ANN001, ANN202
+    """Block ``q`` of the ``(B, M)`` grid ``a`` (flat), ``nb`` blocks per row: op 0 count, 1 sq, 2 std."""
+    r, s = q // nb, q % nb
+    lo, hi = r * m + s * _BLOCK, r * m + min(m, (s + 1) * _BLOCK)
+    if op == 0:
+        return _count_block(a[lo:hi])
+    if op == 1:
+        _sqdev_block(a[lo:hi], mean[r], out[lo:hi])
+    else:
+        _std_block(a[lo:hi], mean[r], std[r])
+    return 0
+
+
+@njit(cache=True, nogil=True, error_model="numpy", parallel=True)
+def _rows_parallel(op, a, b, mean, std, out):  # noqa: ANN001, ANN202
+    m = a.shape[0] // b
+    nb = (m + _BLOCK - 1) // _BLOCK
+    part = np.zeros(b * nb, dtype=np.int64)
+    for q in prange(b * nb):
+        part[q] = _rowwise(op, a, m, mean, std, out, q, nb)
+    return part.reshape(b, nb).sum(axis=1)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _rows_serial(op, a, b, mean, std, out):  # noqa: ANN001, ANN202
+    m = a.shape[0] // b
+    nb = (m + _BLOCK - 1) // _BLOCK
+    part = np.zeros(b * nb, dtype=np.int64)
+    for q in range(b * nb):
+        part[q] = _rowwise(op, a, m, mean, std, out, q, nb)
+    return part.reshape(b, nb).sum(axis=1)
+
+
+def _rows(op, a, mean, std, out, parallel):  # noqa: ANN001, ANN202
+    b = a.shape[0]
+    flat = a.reshape(-1)
+    return (_rows_parallel if parallel else _rows_serial)(op, flat, b, mean, std, out.reshape(-1))
+
+
+def count_nonzero(a, parallel):  # noqa: ANN001, ANN201
+    """``(B,)`` int64 non-zero count of each row of the float32 ``(B, M)`` array ``a``."""
+    z = np.zeros(a.shape[0], dtype=np.float32)
+    return _rows(0, a, z, z, a, parallel)
+
+
+def squared_deviation(a, mean, out, parallel):  # noqa: ANN001, ANN201
+    """``out = (a - mean)**2`` where ``a != 0``, else 0 (float32, row ``r`` uses ``mean[r]``)."""
+    _rows(1, a, mean, mean, out, parallel)
+
+
+def standardize(a, mean, std, parallel):  # noqa: ANN001, ANN201
+    """In place: ``a = (a - mean) / std`` where ``a != 0``, 0 elsewhere (float32, per row)."""
+    _rows(2, a, mean, std, a, parallel)
+
+
+# ------------------------------------------------------------------------- histograms / time surfaces
+@njit(cache=True, nogil=True, error_model="numpy")
+def _pixel(x, y, height, width, e):  # noqa: ANN001, ANN202
+    """Flat pixel index of event ``e`` (coordinates truncated toward zero), -1 outside the sensor."""
+    xs = np.trunc(np.float64(x[e]))
+    ys = np.trunc(np.float64(y[e]))
+    if not (xs >= 0 and xs < width and ys >= 0 and ys < height):
+        return np.int64(-1)
+    return np.int64(ys) * width + np.int64(xs)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _count_range(x, y, p, off, height, width, a, b, w0, cnt):  # noqa: ANN001, ANN202
+    """Count events ``a:b`` per (window - ``w0``, polarity, pixel) into ``cnt`` (float32)."""
+    if a >= b:
+        return
+    hw = height * width
+    wi = _window_of(off, a)
+    nxt = off[wi + 1]
+    for e in range(a, b):
+        while e >= nxt:
+            wi += 1
+            nxt = off[wi + 1]
+        pix = _pixel(x, y, height, width, e)
+        if pix >= 0:
+            cnt[(wi - w0) * 2 * hw + (hw if p[e] < 0 else 0) + pix] += np.float32(1.0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _latest_range(x, y, t, p, off, height, width, a, b, w0, lat):  # noqa: ANN001, ANN202
+    """Latest time of events ``a:b`` per (window - ``w0``, polarity, pixel) into ``lat`` (int64)."""
+    if a >= b:
+        return
+    hw = height * width
+    wi = _window_of(off, a)
+    nxt = off[wi + 1]
+    for e in range(a, b):
+        while e >= nxt:
+            wi += 1
+            nxt = off[wi + 1]
+        pix = _pixel(x, y, height, width, e)
+        if pix >= 0:
+            idx = (wi - w0) * 2 * hw + (hw if p[e] < 0 else 0) + pix
+            if t[e] > lat[idx]:
+                lat[idx] = t[e]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def counts_serial(x, y, p, off, height, width):  # noqa: ANN001, ANN201
+    """``(B * 2 * H * W,)`` float32 per-polarity counts."""
+    cnt = np.zeros((off.shape[0] - 1) * 2 * height * width, dtype=np.float32)
+    _count_range(x, y, p, off, height, width, 0, x.shape[0], 0, cnt)
+    return cnt
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def latest_serial(x, y, t, p, off, height, width):  # noqa: ANN001, ANN201
+    """``(B * 2 * H * W,)`` int64 latest event times, INT64_MIN where a pixel saw none."""
+    lat = np.full((off.shape[0] - 1) * 2 * height * width, _I64_MIN, dtype=np.int64)
+    _latest_range(x, y, t, p, off, height, width, 0, x.shape[0], 0, lat)
+    return lat
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _private_layout(off, n, nt, hw2):  # noqa: ANN001, ANN202
+    """Event ranges of ``nt`` threads, the windows each touches and its private buffer's place."""
+    bounds = np.empty(nt + 1, dtype=np.int64)
+    for j in range(nt + 1):
+        bounds[j] = n * j // nt
+    wa = np.zeros(nt, dtype=np.int64)
+    wb = np.full(nt, -1, dtype=np.int64)
+    start = np.zeros(nt + 1, dtype=np.int64)
+    for j in range(nt):
+        if bounds[j] < bounds[j + 1]:
+            wa[j] = _window_of(off, bounds[j])
+            wb[j] = _window_of(off, bounds[j + 1] - 1)
+        start[j + 1] = start[j] + (wb[j] - wa[j] + 1) * hw2
+    return bounds, wa, wb, start
+
+
+_RBLOCK = 1 << 15
+
+
+@njit(cache=True, nogil=True, error_model="numpy", parallel=True)
+def counts_parallel(x, y, p, off, height, width, nt):  # noqa: ANN001, ANN201
+    """As :func:`counts_serial` with ``nt`` threads (private counts, then a sum: exact integers)."""
+    hw2 = 2 * height * width
+    nwin = off.shape[0] - 1
+    bounds, wa, wb, start = _private_layout(off, x.shape[0], nt, hw2)
+    buf = np.zeros(start[nt], dtype=np.float32)
+    for j in prange(nt):
+        _count_range(
+            x, y, p, off, height, width, bounds[j], bounds[j + 1], wa[j], buf[start[j] : start[j + 1]]
+        )
+    out = np.zeros(nwin * hw2, dtype=np.float32)
+    nblk = (hw2 + _RBLOCK - 1) // _RBLOCK
+    for q in prange(nwin * nblk):
+        r, s = q // nblk, q % nblk
+        lo, hi = s * _RBLOCK, min(hw2, (s + 1) * _RBLOCK)
+        for j in range(nt):
+            if wa[j] <= r <= wb[j]:
+                src = start[j] + (r - wa[j]) * hw2
+                for k in range(lo, hi):
+                    out[r * hw2 + k] += buf[src + k]
+    return out
+
+
+@njit(cache=True, nogil=True, error_model="numpy", parallel=True)
+def latest_parallel(x, y, t, p, off, height, width, nt):  # noqa: ANN001, ANN201
+    """As :func:`latest_serial` with ``nt`` threads (private maxima, then a max)."""
+    hw2 = 2 * height * width
+    nwin = off.shape[0] - 1
+    bounds, wa, wb, start = _private_layout(off, x.shape[0], nt, hw2)
+    buf = np.full(start[nt], _I64_MIN, dtype=np.int64)
+    for j in prange(nt):
+        _latest_range(
+            x, y, t, p, off, height, width, bounds[j], bounds[j + 1], wa[j], buf[start[j] : start[j + 1]]
+        )
+    out = np.full(nwin * hw2, _I64_MIN, dtype=np.int64)
+    nblk = (hw2 + _RBLOCK - 1) // _RBLOCK
+    for q in prange(nwin * nblk):
+        r, s = q // nblk, q % nblk
+        lo, hi = s * _RBLOCK, min(hw2, (s + 1) * _RBLOCK)
+        for j in range(nt):
+            if wa[j] <= r <= wb[j]:
+                src = start[j] + (r - wa[j]) * hw2
+                for k in range(lo, hi):
+                    v = buf[src + k]
+                    if v > out[r * hw2 + k]:
+                        out[r * hw2 + k] = v
+    return out

@@ -1,0 +1,121 @@
+"""The numba CPU kernels against the torch path (the reference): same values, bit for bit."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from evo_toolkit.events import Events
+from evo_toolkit.representations import _kernels, events_to_histogram_batch, events_to_time_surface_batch
+from evo_toolkit.representations import histogram as hist_mod
+from evo_toolkit.representations import time_surface as ts_mod
+from evo_toolkit.representations import voxel as voxel_mod
+from evo_toolkit.representations._batch import flatten_windows
+
+from .test_voxel import random_events
+
+pytestmark = pytest.mark.skipif(not _kernels.available(), reason="numba not installed")
+
+
+@pytest.fixture
+def threads():
+    """Restore torch's thread count after a test that changes it."""
+    before = torch.get_num_threads()
+    yield
+    torch.set_num_threads(before)
+
+
+def _both(fb, num_bins, normalize, mode):
+    return (
+        voxel_mod._voxel_from_flat_numba(fb, num_bins, normalize, mode),
+        voxel_mod._voxel_from_flat_torch(fb, num_bins, normalize, mode),
+    )
+
+
+@pytest.mark.parametrize("mode", ["dsec", "mvsec"])
+@pytest.mark.parametrize("rectified", [False, True])
+@pytest.mark.parametrize("normalize", [False, True])
+def test_voxel_equals_torch_path(mode, rectified, normalize, rng):
+    for n, (h, w), c in ((3000, (17, 23), 15), (700, (5, 9), 1), (1, (4, 4), 3), (0, (3, 5), 4)):
+        ev = random_events(n, h, w, rng, rectified=rectified)
+        ours, ref = _both(flatten_windows(ev), c, normalize, mode)
+        assert torch.equal(ours, ref)  # same additions in the same order: identical floats
+        if rectified:
+            torch.testing.assert_close(ours, ref, rtol=1e-6, atol=0)
+
+
+@pytest.mark.parametrize("mode", ["dsec", "mvsec"])
+@pytest.mark.parametrize("rectified", [False, True])
+def test_voxel_csr_batch_equals_torch_path(mode, rectified, rng):
+    ev = random_events(2500, 11, 13, rng, rectified=rectified)
+    off = torch.tensor([0, 0, 400, 401, 401, 1800, 2500])  # empty, single-event and long windows
+    for normalize in (False, True):
+        ours, ref = _both(flatten_windows(ev, off), 5, normalize, mode)
+        assert torch.equal(ours, ref)
+
+
+@pytest.mark.parametrize("rectified", [False, True])
+def test_voxel_multi_chunk_and_unsorted(rectified, rng, monkeypatch):
+    ev = random_events(1000, 9, 7, rng, rectified=rectified)
+    off = torch.tensor([0, 300, 1000])
+    monkeypatch.setattr(voxel_mod, "CHUNK_EVENTS", 128)  # several chunks: the chunk order is kept
+    ours, ref = _both(flatten_windows(ev, off), 4, True, "dsec")
+    assert torch.equal(ours, ref)
+    # unsorted times (checks disabled): the serial corner-major fallback, still the torch path's order
+    monkeypatch.setenv("EVO_TOOLKIT_DISABLE_CHECKS", "1")
+    perm = torch.randperm(len(ev), generator=rng)
+    shuffled = Events(ev.x[perm], ev.y[perm], ev.t[perm], ev.p[perm], ev.height, ev.width, validate=False)
+    for mode in ("dsec", "mvsec"):
+        ours, ref = _both(flatten_windows(shuffled, off), 4, False, mode)
+        assert torch.equal(ours, ref)
+
+
+def test_voxel_threads_do_not_change_the_result(rng, threads):
+    # >= 2 * 65536 events so that two threads are used
+    ev = random_events(140_000, 24, 32, rng, rectified=False)
+    evr = random_events(140_000, 24, 32, rng, rectified=True)
+    off = torch.tensor([0, 70_000, 140_000])
+    out = {}
+    for nt in (1, 2):
+        torch.set_num_threads(nt)
+        out[nt] = [
+            voxel_mod._voxel_from_flat_numba(flatten_windows(e, o), 6, True, m)
+            for e in (ev, evr)
+            for o in (None, off)
+            for m in ("dsec", "mvsec")
+        ]
+        out[nt] += [events_to_histogram_batch(e, off) for e in (ev, evr)]
+        out[nt] += [events_to_time_surface_batch(e, off, tau_us=3000.0) for e in (ev, evr)]
+    for a, b in zip(out[1], out[2]):
+        assert torch.equal(a, b)
+    torch.set_num_threads(1)
+    fb = flatten_windows(ev, off)
+    assert torch.equal(out[1][2], voxel_mod._voxel_from_flat_torch(fb, 6, True, "dsec"))
+
+
+@pytest.mark.parametrize("rectified", [False, True])
+def test_histogram_and_time_surface_equal_torch_path(rectified, rng):
+    ev = random_events(3000, 10, 12, rng, rectified=rectified)
+    for off in (None, torch.tensor([0, 0, 1000, 1001, 3000])):
+        fb = flatten_windows(ev, off)
+        assert torch.equal(hist_mod._histogram_from_flat(fb), hist_mod._histogram_from_flat_torch(fb))
+        assert torch.equal(ts_mod._latest_times(fb), ts_mod._latest_times_torch(fb))
+
+
+def test_env_switch_selects_the_torch_path(rng, monkeypatch):
+    ev = random_events(500, 6, 8, rng, rectified=True)
+    with_numba = voxel_mod.events_to_voxel_grid(ev, 5)
+    monkeypatch.setenv("EVO_TOOLKIT_NUMBA", "0")
+    assert not _kernels.available()
+    assert torch.equal(voxel_mod.events_to_voxel_grid(ev, 5), with_numba)
+
+
+def test_normalize_voxel_grid_kernel_equals_torch(rng):
+    grids = torch.randn(3, 4, 5, 6, generator=rng)
+    grids[grids.abs() < 0.7] = 0
+    grids[1] = 0  # empty grid
+    grids[2] = 0
+    grids[2, 0, 0, 0] = 2.5  # a single non-zero voxel
+    ours = _kernels.normalize_(grids.clone())
+    ref = voxel_mod._normalize_torch_(grids.clone())
+    assert torch.equal(ours, ref)
