@@ -24,6 +24,8 @@ from evo_toolkit.metrics.functional.flow import (
 
 __all__ = ["AngularError", "EndPointError", "FlowOutlierPercentage", "MVSECOutlier", "NPixelAccuracy"]
 
+_Mask = torch.Tensor | None
+
 
 def _fmt(t: float) -> str:
     return f"{float(t):g}"
@@ -37,13 +39,36 @@ def _check_thresholds(thresholds: Sequence[float], name: str) -> tuple[float, ..
 
 
 class _FlowMetric(Metric):
+    """Sum and count states; ``update`` checks nothing itself and hands the batch to :meth:`_add`.
+
+    ``compute()`` is ``_scale * total / count`` (NaN before any evaluated pixel).
+    """
+
     is_differentiable = False
     full_state_update = False
+    _scale: float = 1.0
 
     def _sum_count_states(self, size: int | None = None) -> None:
         shape = () if size is None else (size,)
         self.add_state("total", default=torch.zeros(shape, dtype=torch.float64), dist_reduce_fx="sum")
         self.add_state("count", default=torch.zeros((), dtype=torch.int64), dist_reduce_fx="sum")
+
+    def update(
+        self,
+        pred: torch.Tensor,
+        gt: torch.Tensor,
+        valid: torch.Tensor | None = None,
+        event_mask: torch.Tensor | None = None,
+    ) -> None:
+        """Add a batch: flows ``(B, 2, H, W)`` px, masks ``(B, H, W)`` (``None``: all pixels)."""
+        self._add(pred.detach(), gt, valid, event_mask)
+
+    def _add(self, pred: torch.Tensor, gt: torch.Tensor, valid: _Mask, event_mask: _Mask) -> None:
+        raise NotImplementedError
+
+    def compute(self) -> torch.Tensor:
+        """The pooled value (see the class)."""
+        return self._scale * self.total / self.count
 
 
 class EndPointError(_FlowMetric):
@@ -81,17 +106,10 @@ class EndPointError(_FlowMetric):
         self.key = "epe" if reduction == "pixels" else "epe_samples"
         self._sum_count_states()
 
-    def update(
-        self,
-        pred: torch.Tensor,
-        gt: torch.Tensor,
-        valid: torch.Tensor | None = None,
-        event_mask: torch.Tensor | None = None,
-    ) -> None:
-        """Add a batch; see the class docstring for shapes."""
+    def _add(self, pred: torch.Tensor, gt: torch.Tensor, valid: _Mask, event_mask: _Mask) -> None:
         if self.use_event_mask and event_mask is None:
             raise ValueError(f"{type(self).__name__}(use_event_mask=True): update() needs event_mask")
-        epe = endpoint_error_map(pred.detach(), gt)
+        epe = endpoint_error_map(pred, gt)
         mask = flow_pixel_mask(gt, valid, event_mask)
         if self.reduction == "pixels":
             self.total += (epe * mask).sum(dtype=torch.float64)
@@ -102,16 +120,11 @@ class EndPointError(_FlowMetric):
             self.total += per[n > 0].sum()
             self.count += (n > 0).sum()
 
-    def compute(self) -> torch.Tensor:
-        """The AEE in pixels."""
-        return self.total / self.count
-
 
 class _ThresholdCounts(_FlowMetric):
     """Per-threshold pixel counts: pixels whose EPE is strictly below (or above) each threshold."""
 
     _above: bool = False  # count EPE > threshold (outliers) instead of EPE < threshold
-    _percent: bool = False  # report percent instead of a fraction
     _key_format = "{}"
 
     def __init__(self, thresholds: Sequence[float], **kwargs: Any) -> None:
@@ -120,15 +133,8 @@ class _ThresholdCounts(_FlowMetric):
         self.keys = tuple(self._key_format.format(_fmt(t)) for t in self.thresholds)
         self._sum_count_states(len(self.thresholds))
 
-    def update(
-        self,
-        pred: torch.Tensor,
-        gt: torch.Tensor,
-        valid: torch.Tensor | None = None,
-        event_mask: torch.Tensor | None = None,
-    ) -> None:
-        """Add a batch."""
-        epe = endpoint_error_map(pred.detach(), gt)
+    def _add(self, pred: torch.Tensor, gt: torch.Tensor, valid: _Mask, event_mask: _Mask) -> None:
+        epe = endpoint_error_map(pred, gt)
         mask = flow_pixel_mask(gt, valid, event_mask)
         th = torch.tensor(self.thresholds, dtype=epe.dtype, device=epe.device)[:, None, None, None]
         hits = ((epe[None] > th) if self._above else (epe[None] < th)) & mask[None]
@@ -137,7 +143,7 @@ class _ThresholdCounts(_FlowMetric):
 
     def compute(self) -> dict[str, torch.Tensor]:
         """``{key: fraction}`` (or percent, see the class)."""
-        value = self.total / self.count * (100.0 if self._percent else 1.0)
+        value = self._scale * self.total / self.count
         return {k: value[i] for i, k in enumerate(self.keys)}
 
 
@@ -175,7 +181,7 @@ class FlowOutlierPercentage(_ThresholdCounts):
 
     higher_is_better = False
     _above = True
-    _percent = True
+    _scale = 100.0  # percent
     _key_format = "npe{}"
 
     def __init__(self, thresholds: Sequence[float] = (1, 2, 3), **kwargs: Any) -> None:
@@ -196,6 +202,7 @@ class MVSECOutlier(_FlowMetric):
     """
 
     higher_is_better = False
+    _scale = 100.0  # percent
 
     def __init__(self, exclude_zero_gt: bool = True, **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -203,15 +210,8 @@ class MVSECOutlier(_FlowMetric):
         self.key = "outlier_mvsec_pct"
         self._sum_count_states()
 
-    def update(
-        self,
-        pred: torch.Tensor,
-        gt: torch.Tensor,
-        valid: torch.Tensor | None = None,
-        event_mask: torch.Tensor | None = None,
-    ) -> None:
-        """Add a batch."""
-        epe = endpoint_error_map(pred.detach(), gt)
+    def _add(self, pred: torch.Tensor, gt: torch.Tensor, valid: _Mask, event_mask: _Mask) -> None:
+        epe = endpoint_error_map(pred, gt)
         if self.exclude_zero_gt:
             mask = mvsec_valid_mask(gt, valid, event_mask)
         else:
@@ -219,10 +219,6 @@ class MVSECOutlier(_FlowMetric):
         mag = _norm_dim1(gt.to(epe.dtype))
         self.total += ((epe > 3.0) & (epe > 0.05 * mag) & mask).sum().to(torch.float64)
         self.count += mask.sum()
-
-    def compute(self) -> torch.Tensor:
-        """The outlier percentage."""
-        return 100.0 * self.total / self.count
 
 
 class AngularError(_FlowMetric):
@@ -239,19 +235,8 @@ class AngularError(_FlowMetric):
         self.key = "ae_deg"
         self._sum_count_states()
 
-    def update(
-        self,
-        pred: torch.Tensor,
-        gt: torch.Tensor,
-        valid: torch.Tensor | None = None,
-        event_mask: torch.Tensor | None = None,
-    ) -> None:
-        """Add a batch."""
-        ae = angular_error_map(pred.detach(), gt)
+    def _add(self, pred: torch.Tensor, gt: torch.Tensor, valid: _Mask, event_mask: _Mask) -> None:
+        ae = angular_error_map(pred, gt)
         mask = flow_pixel_mask(gt, valid, event_mask)
         self.total += (ae * mask).sum(dtype=torch.float64)
         self.count += mask.sum()
-
-    def compute(self) -> torch.Tensor:
-        """The mean angular error, degrees."""
-        return self.total / self.count

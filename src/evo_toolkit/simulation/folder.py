@@ -304,25 +304,10 @@ def iter_folder_events(
                 parts.append(sim.step_log(sample, t))
             prev_pts = cur_pts
         prev = cur
-        parts = [e for e in parts if len(e)]
-        if not parts:
-            yield t0, t1, Events.empty(h, w, coord_dtype=_coord_dtype(h, w), device=dev)
-        elif len(parts) == 1:
-            yield t0, t1, parts[0]
+        if parts:
+            yield t0, t1, Events.concat(parts)
         else:
-            yield (
-                t0,
-                t1,
-                Events(
-                    x=torch.cat([e.x for e in parts]),
-                    y=torch.cat([e.y for e in parts]),
-                    t=torch.cat([e.t for e in parts]),
-                    p=torch.cat([e.p for e in parts]),
-                    height=h,
-                    width=w,
-                    validate=False,
-                ),
-            )
+            yield t0, t1, Events.empty(h, w, coord_dtype=_coord_dtype(h, w), device=dev)
 
 
 def _load_depth(frames: FolderFrames, i: int, shape: tuple[int, ...], dev: torch.device) -> torch.Tensor:
@@ -332,23 +317,12 @@ def _load_depth(frames: FolderFrames, i: int, shape: tuple[int, ...], dev: torch
     return torch.from_numpy(d).to(dev)
 
 
-def simulate_folder(
-    folder: str | Path,
-    *,
-    cp: float,
-    cn: float,
-    camera: str = "lcam_front",
-    fps_in: float = 10.0,
-    sample_rate_hz: float = 1000.0,
-    upsample: Upsample = "none",
-    refractory_us: int = 0,
-    log_eps: float = 1e-3,
-    intrinsics: Sequence[float] | None = None,
-    max_frames: int | None = None,
-    device: torch.device | str | None = None,
-    **realism: Any,
-) -> Events:
-    """All events of a trajectory folder (see :func:`iter_folder_events` for the arguments).
+def simulate_folder(folder: str | Path, **kwargs: Any) -> Events:
+    """All events of a trajectory folder, concatenated.
+
+    Args:
+        folder: trajectory folder with ``image_<camera>/``.
+        **kwargs: the keyword arguments of :func:`iter_folder_events` (``cp`` and ``cn`` required).
 
     Returns:
         :class:`Events` in ``(t_0, t_{N-1}]`` (µs, the folder's clock), sorted by time.
@@ -364,33 +338,4 @@ def simulate_folder(
         >>> len(ev), ev.p[:16].unique().tolist(), ev.t_end_us
         (64, [1], 200000)
     """
-    parts = [
-        ev
-        for _, _, ev in iter_folder_events(
-            folder,
-            cp=cp,
-            cn=cn,
-            camera=camera,
-            fps_in=fps_in,
-            sample_rate_hz=sample_rate_hz,
-            upsample=upsample,
-            refractory_us=refractory_us,
-            log_eps=log_eps,
-            intrinsics=intrinsics,
-            max_frames=max_frames,
-            device=device,
-            **realism,
-        )
-    ]
-    nonempty = [e for e in parts if len(e)]
-    if not nonempty:
-        return parts[0]
-    return Events(
-        x=torch.cat([e.x for e in nonempty]),
-        y=torch.cat([e.y for e in nonempty]),
-        t=torch.cat([e.t for e in nonempty]),
-        p=torch.cat([e.p for e in nonempty]),
-        height=parts[0].height,
-        width=parts[0].width,
-        validate=False,
-    )
+    return Events.concat([ev for _, _, ev in iter_folder_events(folder, **kwargs)])
