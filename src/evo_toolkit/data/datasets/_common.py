@@ -6,7 +6,7 @@ only looks up the samples of a pose track that bracket a query time (:func:`pose
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 import torch
@@ -123,3 +123,36 @@ def pose_at_time(timestamps_us: np.ndarray, poses: np.ndarray, t_us: int) -> np.
     a = (t_us - ts[i]) / float(ts[j] - ts[i])
     out = interpolate_pose(torch.from_numpy(poses[i]), torch.from_numpy(poses[j]), a)
     return out.numpy()
+
+
+class _WindowReader(Protocol):
+    def window(self, t0_us: int, t1_us: int) -> Events: ...
+
+
+def frame_window(
+    frames: np.ndarray, frame_ts: np.ndarray, dt_frames: int, index: int
+) -> tuple[int, int, int]:
+    """``(frame i, t0_us, t1_us)`` of item ``index`` of a frame-paced dataset.
+
+    ``frames`` holds the first frame of every item, ``frame_ts`` the frame times (µs); the item spans
+    frames ``i`` to ``i + dt_frames``.
+
+    Raises:
+        IndexError: for an index outside ``[-len(frames), len(frames))``.
+    """
+    n = int(frames.size)
+    if not -n <= index < n:
+        raise IndexError(f"index {index} out of range for {n} samples")
+    i = int(frames[index])
+    return i, int(frame_ts[i]), int(frame_ts[i + dt_frames])
+
+
+def flow_window_events(reader: _WindowReader, t0_us: int, t1_us: int) -> tuple[Events, Events]:
+    """The events of ``[t0 - (t1 - t0), t0)`` and of ``[t0, t1)`` (E-RAFT's two voxel-grid windows)."""
+    return reader.window(t0_us - (t1_us - t0_us), t0_us), reader.window(t0_us, t1_us)
+
+
+def reject_images(include_images: bool, dataset: str, why: str) -> None:
+    """Raise ``DataFormatError`` when frames are asked of a dataset without event-aligned frames."""
+    if include_images:
+        raise DataFormatError(f"{dataset}: include_images=True, but {why}")

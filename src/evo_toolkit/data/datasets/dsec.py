@@ -26,7 +26,13 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from evo_toolkit.data.datasets._common import apply_rectify_map, event_mask, histogram, voxel_grid
+from evo_toolkit.data.datasets._common import (
+    apply_rectify_map,
+    event_mask,
+    histogram,
+    reject_images,
+    voxel_grid,
+)
 from evo_toolkit.events import Events
 from evo_toolkit.events.h5 import EventReader
 from evo_toolkit.formats import dsec as fmt
@@ -174,12 +180,13 @@ class DSECFlow(Dataset):
         include_histogram: bool = False,
         include_images: bool = False,
     ) -> None:
-        if include_images:
-            raise DataFormatError(
-                "DSECFlow: include_images=True, but DSEC has no frames registered to the event camera "
-                "(its frame cameras cam1/cam2 are 1440x1080 in another view; the layout holds only image "
-                "timestamps). Use the event inputs, or a dataset with event-aligned frames (MVSEC, simulated)"
-            )
+        reject_images(
+            include_images,
+            "DSECFlow",
+            "DSEC has no frames registered to the event camera (its frame cameras cam1/cam2 are 1440x1080 "
+            "in another view; the layout holds only image timestamps). Use the event inputs, or a dataset "
+            "with event-aligned frames (MVSEC, simulated)",
+        )
         if split not in ("train", "test"):
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
         if num_bins < 1:

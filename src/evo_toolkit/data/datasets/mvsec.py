@@ -36,6 +36,8 @@ from torch.utils.data import Dataset
 
 from evo_toolkit.data.datasets._common import (
     event_mask,
+    flow_window_events,
+    frame_window,
     gray_frame,
     histogram,
     pose_at_time,
@@ -182,15 +184,12 @@ class _MVSECWindows(Dataset):
 
     def window(self, index: int) -> tuple[int, int, int]:
         """``(frame i, t0_us, t1_us)`` of item ``index``."""
-        if not -len(self) <= index < len(self):
-            raise IndexError(f"index {index} out of range for {len(self)} samples")
-        i = int(self.frames[index])
-        return i, int(self.image_ts[i]), int(self.image_ts[i + self.dt_frames])
+        return frame_window(self.frames, self.image_ts, self.dt_frames, index)
 
     def window_events(self, index: int) -> tuple[Events, Events]:
         """Events of ``[t0 - (t1 - t0), t0)`` and ``[t0, t1)`` (µs ROS time, integer pixels)."""
         _, t0, t1 = self.window(index)
-        return self.reader.window(t0 - (t1 - t0), t0), self.reader.window(t0, t1)
+        return flow_window_events(self.reader, t0, t1)
 
     def gt_flow(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """GT flow over item ``index``'s window: ``((2, H, W) float32 px, (H, W) bool valid)``.

@@ -27,8 +27,11 @@ from torch.utils.data import Dataset
 from evo_toolkit.data.datasets._common import (
     apply_rectify_map,
     event_mask,
+    flow_window_events,
+    frame_window,
     histogram,
     pose_at_time,
+    reject_images,
     voxel_grid,
 )
 from evo_toolkit.events import Events
@@ -89,12 +92,12 @@ class VECtorOdometry(Dataset):
         include_histogram: bool = False,
         include_images: bool = False,
     ) -> None:
-        if include_images:
-            raise DataFormatError(
-                f"VECtorOdometry({sequence!r}): include_images=True, but VECtor's frames "
-                "(<seq>1.synced.left_camera/*.png) come from the 1224x1024 regular camera, not from the "
-                "640x480 event camera, so no frames are registered to the event samples"
-            )
+        reject_images(
+            include_images,
+            f"VECtorOdometry({sequence!r})",
+            "VECtor's frames (<seq>1.synced.left_camera/*.png) come from the 1224x1024 regular camera, not "
+            "from the 640x480 event camera, so no frames are registered to the event samples",
+        )
         if dt_frames < 1 or num_bins < 1 or stride < 1:
             raise ValueError("dt_frames, num_bins and stride must be >= 1, got "
                              f"{(dt_frames, num_bins, stride)}")
@@ -142,15 +145,12 @@ class VECtorOdometry(Dataset):
 
     def window(self, index: int) -> tuple[int, int, int]:
         """``(frame i, t0_us, t1_us)`` of item ``index``."""
-        if not -len(self) <= index < len(self):
-            raise IndexError(f"index {index} out of range for {len(self)} samples")
-        i = int(self.frames[index])
-        return i, int(self.frame_ts[i]), int(self.frame_ts[i + self.dt_frames])
+        return frame_window(self.frames, self.frame_ts, self.dt_frames, index)
 
     def window_events(self, index: int) -> tuple[Events, Events]:
         """Events of ``[t0 - (t1 - t0), t0)`` and ``[t0, t1)`` (undistorted if ``undistort``)."""
         _, t0, t1 = self.window(index)
-        prev, curr = self.reader.window(t0 - (t1 - t0), t0), self.reader.window(t0, t1)
+        prev, curr = flow_window_events(self.reader, t0, t1)
         if self.rectify_map is not None:
             where = f"VECtor {self.sequence} undistortion map"
             prev, curr = (apply_rectify_map(e, self.rectify_map, where) for e in (prev, curr))
