@@ -18,8 +18,9 @@ import pytest
 import torch
 import yaml
 
-from evo_toolkit.cli import METRIC_COLUMNS, demo_summary
 from evo_toolkit.flow import ERAFT
+from evo_toolkit.jobs.demo import demo_summary
+from evo_toolkit.jobs.odometry import METRIC_COLUMNS
 from evo_toolkit.lit import FlowModule, PoseModule
 from evo_toolkit.metrics.functional import absolute_trajectory_error, relative_pose_error
 from evo_toolkit.odometry import load_tartanevo
@@ -255,6 +256,39 @@ class TestOdometry:
         args = ["odometry", "--data", str(sim128 / "val"), "--checkpoint", str(tartanevo_ckpt),
                 "--output", str(tmp_path / "o"), "--pose-head", "stage1"]
         _clear_failure(run_cli(args), "tartanevo_test.pt", "stage-1")
+
+
+def test_parser_imports_neither_torch_nor_lightning():
+    # `evo-toolkit --help` and argument errors answer without loading the heavy stack: the parser,
+    # every subcommand's --help and a bad argument leave torch / lightning out of sys.modules
+    import subprocess
+    import sys
+
+    code = """
+import contextlib, io, sys
+import evo_toolkit.cli as cli
+parser = cli.build_parser()
+for argv in (["--help"], ["odometry", "--help"], ["demo", "--speed", "bogus"], ["odometry"], []):
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        try:
+            cli.main(argv)
+        except SystemExit:
+            pass
+print(sorted(m for m in sys.modules if m.split(".")[0] in ("torch", "lightning", "numpy", "jsonargparse")))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]", out
+
+
+def test_moved_names_still_importable_from_cli():
+    import evo_toolkit.cli as cli
+    from evo_toolkit.jobs import demo, odometry
+    from evo_toolkit.lit.cli import EvoCLI
+
+    assert cli.EvoCLI is EvoCLI and cli.run_demo is demo.run_demo and cli.demo_summary is demo.demo_summary
+    assert cli.run_odometry_command is odometry.run_odometry_command
+    with pytest.raises(AttributeError, match="no_such_name"):
+        cli.no_such_name  # noqa: B018
 
 
 def test_parser_choices_match_the_library():

@@ -1,7 +1,7 @@
 """Every recipe under ``recipes/`` parses, composes with the base presets and builds (``make check-recipes``).
 
 LightningCLI recipes (those with ``model:``) go through the real entry point: ``evo-toolkit fit --config R
---print_config`` must exit 0 and print the resolved config, and :class:`~evo_toolkit.cli.EvoCLI` with
+--print_config`` must exit 0 and print the resolved config, and :class:`~evo_toolkit.lit.cli.EvoCLI` with
 ``run=False`` must instantiate the model, the datamodule and the trainer once the data is pointed at
 the tiny simulated dataset (no data is read: ``setup`` is not called). Evaluation recipes
 (``recipes/eval/*.yaml``) load with :func:`evo_toolkit.evaluation.load_recipe` and name a registered
@@ -18,9 +18,9 @@ import pytest
 import torch
 import yaml
 
-from evo_toolkit.cli import EvoCLI
 from evo_toolkit.data.protocols import get_protocol, list_protocols
 from evo_toolkit.evaluation import load_recipe
+from evo_toolkit.lit.cli import EvoCLI
 from evo_toolkit.utils.errors import EvoToolkitError
 from helpers_cli import run_cli, sim_data_args
 
@@ -213,7 +213,7 @@ def test_eval_recipe_loads(recipe):
     assert r["protocol"] in list_protocols()
     kinds = {m["kind"] for m in r["methods"]}
     assert kinds == {protocol.task}, f"{recipe.name}: methods {kinds} under a {protocol.task} protocol"
-    assert not Path(r["output_dir"]).is_absolute()  # no absolute paths in recipes (STYLE.md §3.6)
+    assert not Path(r["output_dir"]).is_absolute()  # no absolute paths in recipes (docs/conventions.md)
     assert not Path(r["dataset"]["init_args"]["root"]).is_absolute()
     # the dataset class resolves and takes the recipe's init arguments (and the per-sequence one)
     import importlib

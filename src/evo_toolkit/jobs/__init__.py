@@ -11,6 +11,9 @@ nothing itself.
 * :mod:`~evo_toolkit.jobs.demo`: the main job on built-in data (``demo``).
 * :mod:`~evo_toolkit.jobs.evaluate`: an evaluation recipe and its tables (``evaluate``).
 * :mod:`~evo_toolkit.jobs.export`: a stage-2 checkpoint -> a TartanEVO file (``export``).
+* :mod:`~evo_toolkit.jobs.check_data`: what a data root holds (``check-data``).
+* :mod:`~evo_toolkit.jobs.traj_metrics`: two trajectory files compared (``traj-metrics``).
+* :mod:`~evo_toolkit.jobs.convert`: a camera recording -> DSEC-layout events.h5 (``convert``).
 """
 
 from __future__ import annotations
