@@ -168,3 +168,27 @@ def test_property_windows_never_lose_or_duplicate(
     bounds = sorted(set(cuts + [-1, 10_001]))
     parts = [ev.slice_time(a, b) for a, b in zip(bounds, bounds[1:])]
     assert torch.equal(Events.concat(parts).t, ev.t)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("t", torch.tensor([1, 2], dtype=torch.int32), r"stream\.t: expected int64"),
+        ("p", torch.tensor([1, -1], dtype=torch.int64), r"stream\.p: expected int8"),
+        ("y", torch.tensor([0.0, 1.0]), r"stream\.x/y: dtypes differ"),
+    ],
+)
+def test_check_dtypes_of_unvalidated_streams(field: str, value: torch.Tensor, match: str) -> None:
+    fields = {
+        "x": torch.tensor([0, 1], dtype=torch.int32),
+        "y": torch.tensor([0, 1], dtype=torch.int32),
+        "t": torch.tensor([1, 2], dtype=torch.int64),
+        "p": torch.tensor([1, -1], dtype=torch.int8),
+    }
+    Events(**fields, height=2, width=2, validate=False).check_dtypes("stream")  # a valid stream passes
+    fields[field] = value
+    ev = Events(**fields, height=2, width=2, validate=False)
+    with pytest.raises(EventFormatError, match=match):
+        ev.check_dtypes("stream")
+    with pytest.raises(EventFormatError):
+        Events(**fields, height=2, width=2)  # validation runs the same checks

@@ -75,6 +75,22 @@ class Events:
             self._check()
 
     # ------------------------------------------------------------------ validation
+    def check_dtypes(self, name: str = "events") -> None:
+        """Cheap dtype checks that read no data (for streams built with ``validate=False``).
+
+        Raises:
+            EventFormatError: ``t`` not int64, ``p`` not int8, ``x``/``y`` dtypes that differ or are
+                neither integer nor float32 (the message starts with ``name``).
+        """
+        if self.t.dtype != torch.int64:
+            raise EventFormatError(f"{name}.t: expected int64 microseconds, got {self.t.dtype}")
+        if self.p.dtype != torch.int8:
+            raise EventFormatError(f"{name}.p: expected int8 in {{-1, +1}}, got {self.p.dtype}")
+        if self.x.dtype != self.y.dtype:
+            raise EventFormatError(f"{name}.x/y: dtypes differ ({self.x.dtype} vs {self.y.dtype})")
+        if self.x.dtype not in _INT_DTYPES and self.x.dtype != torch.float32:
+            raise EventFormatError(f"{name}.x: expected an integer dtype or float32, got {self.x.dtype}")
+
     def _check(self) -> None:
         h, w = self.height, self.width
         if not (isinstance(h, int) and isinstance(w, int)) or h <= 0 or w <= 0:
@@ -93,14 +109,7 @@ class Events:
         devices = {v.device for v in fields.values()}
         if len(devices) > 1:
             raise EventFormatError(f"events: fields live on different devices {devices}")
-        if self.t.dtype != torch.int64:
-            raise EventFormatError(f"events.t: expected int64 microseconds, got {self.t.dtype}")
-        if self.p.dtype != torch.int8:
-            raise EventFormatError(f"events.p: expected int8 in {{-1, +1}}, got {self.p.dtype}")
-        if self.x.dtype != self.y.dtype:
-            raise EventFormatError(f"events.x/y: dtypes differ ({self.x.dtype} vs {self.y.dtype})")
-        if self.x.dtype not in _INT_DTYPES and self.x.dtype != torch.float32:
-            raise EventFormatError(f"events.x: expected an integer dtype or float32, got {self.x.dtype}")
+        self.check_dtypes()
         if n == 0:
             return
         bad_p = (self.p != 1) & (self.p != -1)

@@ -23,6 +23,15 @@ _MODES = ("bilinear", "nearest")
 _PADDINGS = ("zeros", "border", "reflection")
 
 
+
+def _flow_targets(flow: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Target pixel coordinates ``p + flow(p)``: ``(x, y)``, each ``(B, H, W)`` (flow's dtype and device)."""
+    _, _, h, w = flow.shape
+    ys = torch.arange(h, device=flow.device, dtype=flow.dtype)
+    xs = torch.arange(w, device=flow.device, dtype=flow.dtype)
+    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
+    return gx + flow[:, 0], gy + flow[:, 1]
+
 def backward_warp(
     image: torch.Tensor,
     flow: torch.Tensor,
@@ -60,11 +69,7 @@ def backward_warp(
     if padding_mode not in _PADDINGS:
         raise ValueError(f"backward_warp: padding_mode must be one of {_PADDINGS}, got {padding_mode!r}")
     _, _, h, w = image.shape
-    ys = torch.arange(h, device=flow.device, dtype=flow.dtype)
-    xs = torch.arange(w, device=flow.device, dtype=flow.dtype)
-    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
-    x = gx + flow[:, 0]
-    y = gy + flow[:, 1]
+    x, y = _flow_targets(flow)
     # align_corners=True: pixel 0 -> -1, pixel W-1 -> +1 (a 1-pixel axis maps everything to 0).
     xn = 2.0 * x / max(w - 1, 1) - 1.0
     yn = 2.0 * y / max(h - 1, 1) - 1.0
@@ -83,11 +88,7 @@ def flow_target_in_image(flow: torch.Tensor) -> torch.Tensor:
     """
     check_shape(flow, "B 2 H W", "flow")
     _, _, h, w = flow.shape
-    ys = torch.arange(h, device=flow.device, dtype=flow.dtype)
-    xs = torch.arange(w, device=flow.device, dtype=flow.dtype)
-    gy, gx = torch.meshgrid(ys, xs, indexing="ij")
-    x = gx + flow[:, 0]
-    y = gy + flow[:, 1]
+    x, y = _flow_targets(flow)
     return (x >= 0) & (x <= w - 1) & (y >= 0) & (y <= h - 1)
 
 
