@@ -6,7 +6,7 @@ only looks up the samples of a pose track that bracket a query time (:func:`pose
 
 from __future__ import annotations
 
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 import torch
@@ -156,3 +156,47 @@ def reject_images(include_images: bool, dataset: str, why: str) -> None:
     """Raise ``DataFormatError`` when frames are asked of a dataset without event-aligned frames."""
     if include_images:
         raise DataFormatError(f"{dataset}: include_images=True, but {why}")
+
+
+def event_sample(
+    prev: Events,
+    curr: Events,
+    window_us: tuple[int, int],
+    sequence: str,
+    index: int,
+    num_bins: int,
+    normalize: bool,
+    mode: VoxelMode = "dsec",
+    include_histogram: bool = False,
+) -> dict[str, Any]:
+    """The event part of a sample dict (``docs/conventions.md``, Samples).
+
+    Args:
+        prev: events of the window before the flow window (-> ``voxel_t0``).
+        curr: events of the flow window ``[t0, t1)`` (-> ``voxel_t1``, ``event_mask``, ``histogram``).
+        window_us: ``(t0, t1)`` of the flow window, µs.
+        sequence: sequence name.
+        index: the dataset's own index of the sample (frame or row number).
+        num_bins: voxel-grid bins.
+        normalize: normalise the voxel grids (E-RAFT).
+        mode: voxel-grid construction, ``"dsec"`` or ``"mvsec"``.
+        include_histogram: add ``histogram`` (per-polarity counts of ``curr``).
+
+    Returns:
+        ``{"voxel_t0", "voxel_t1", "event_mask", "dt_us", "t0_us", "timestamp_us", "sequence", "index"}``
+        (+ ``"histogram"``).
+    """
+    t0, t1 = window_us
+    sample: dict[str, Any] = {
+        "voxel_t0": voxel_grid(prev, num_bins, normalize, mode),
+        "voxel_t1": voxel_grid(curr, num_bins, normalize, mode),
+        "event_mask": event_mask(curr),
+        "dt_us": t1 - t0,
+        "t0_us": t0,
+        "timestamp_us": t1,
+        "sequence": sequence,
+        "index": index,
+    }
+    if include_histogram:
+        sample["histogram"] = histogram(curr)
+    return sample

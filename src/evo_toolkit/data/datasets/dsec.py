@@ -28,10 +28,8 @@ from torch.utils.data import Dataset
 
 from evo_toolkit.data.datasets._common import (
     apply_rectify_map,
-    event_mask,
-    histogram,
+    event_sample,
     reject_images,
-    voxel_grid,
 )
 from evo_toolkit.events import Events
 from evo_toolkit.events.h5 import EventReader
@@ -307,18 +305,9 @@ class DSECFlow(Dataset):
         ts = self.timestamps[name]
         t0, t1 = int(ts.from_us[row]), int(ts.to_us[row])
         prev, curr = self.window_events(index)
-        sample: dict[str, Any] = {
-            "voxel_t0": voxel_grid(prev, self.num_bins, self.normalize),
-            "voxel_t1": voxel_grid(curr, self.num_bins, self.normalize),
-            "event_mask": event_mask(curr),
-            "dt_us": t1 - t0,
-            "t0_us": t0,
-            "timestamp_us": t1,
-            "sequence": name,
-            "index": row,
-        }
-        if self.include_histogram:
-            sample["histogram"] = histogram(curr)
+        sample = event_sample(
+            prev, curr, (t0, t1), name, row, self.num_bins, self.normalize, "dsec", self.include_histogram
+        )
         if self.split == "train":
             path = self.flow_files[name][row]
             flow, valid = fmt.read_flow_png(path)

@@ -35,13 +35,11 @@ import torch
 from torch.utils.data import Dataset
 
 from evo_toolkit.data.datasets._common import (
-    event_mask,
+    event_sample,
     flow_window_events,
     frame_window,
     gray_frame,
-    histogram,
     pose_at_time,
-    voxel_grid,
 )
 from evo_toolkit.events import Events
 from evo_toolkit.formats import mvsec as fmt
@@ -210,18 +208,10 @@ class _MVSECWindows(Dataset):
     def __getitem__(self, index: int) -> dict[str, Any]:
         i, t0, t1 = self.window(index)
         prev, curr = self.window_events(index)
-        sample: dict[str, Any] = {
-            "voxel_t0": voxel_grid(prev, self.num_bins, self.normalize, self.voxel_mode),
-            "voxel_t1": voxel_grid(curr, self.num_bins, self.normalize, self.voxel_mode),
-            "event_mask": event_mask(curr),
-            "dt_us": t1 - t0,
-            "t0_us": t0,
-            "timestamp_us": t1,
-            "sequence": self.sequence,
-            "index": i,
-        }
-        if self.include_histogram:
-            sample["histogram"] = histogram(curr)
+        sample = event_sample(
+            prev, curr, (t0, t1), self.sequence, i, self.num_bins, self.normalize, self.voxel_mode,
+            self.include_histogram,
+        )
         if self.include_images:
             frames = fmt.read_mvsec_images(self.files["data"], [i, i + self.dt_frames])
             where = f"{self.files['data']}: davis/left/image_raw"

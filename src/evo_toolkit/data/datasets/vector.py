@@ -26,13 +26,11 @@ from torch.utils.data import Dataset
 
 from evo_toolkit.data.datasets._common import (
     apply_rectify_map,
-    event_mask,
+    event_sample,
     flow_window_events,
     frame_window,
-    histogram,
     pose_at_time,
     reject_images,
-    voxel_grid,
 )
 from evo_toolkit.events import Events
 from evo_toolkit.events.h5 import EventReader
@@ -92,15 +90,15 @@ class VECtorOdometry(Dataset):
         include_histogram: bool = False,
         include_images: bool = False,
     ) -> None:
+        if dt_frames < 1 or num_bins < 1 or stride < 1:
+            raise ValueError("dt_frames, num_bins and stride must be >= 1, got "
+                             f"{(dt_frames, num_bins, stride)}")
         reject_images(
             include_images,
             f"VECtorOdometry({sequence!r})",
             "VECtor's frames (<seq>1.synced.left_camera/*.png) come from the 1224x1024 regular camera, not "
             "from the 640x480 event camera, so no frames are registered to the event samples",
         )
-        if dt_frames < 1 or num_bins < 1 or stride < 1:
-            raise ValueError("dt_frames, num_bins and stride must be >= 1, got "
-                             f"{(dt_frames, num_bins, stride)}")
         self.root, self.sequence = Path(root), sequence
         self.dt_frames, self.num_bins, self.stride = int(dt_frames), int(num_bins), int(stride)
         self.undistort, self.normalize, self.voxel_mode = undistort, normalize, voxel_mode
@@ -163,21 +161,13 @@ class VECtorOdometry(Dataset):
         p1 = pose_at_time(self.pose_ts, self.poses, t1)
         if p0 is None or p1 is None:  # pragma: no cover - filtered in __init__
             raise DataFormatError(f"{self.paths['gt']}: no GT pose at {t0} or {t1} µs")
-        sample: dict[str, Any] = {
-            "voxel_t0": voxel_grid(prev, self.num_bins, self.normalize, self.voxel_mode),
-            "voxel_t1": voxel_grid(curr, self.num_bins, self.normalize, self.voxel_mode),
-            "event_mask": event_mask(curr),
-            "T_prev_curr": relative_pose(torch.from_numpy(p0), torch.from_numpy(p1)),
-            "T_world_cam": torch.from_numpy(p1),
-            "intrinsics": torch.from_numpy(self.intrinsics.copy()),
-            "dt_us": t1 - t0,
-            "t0_us": t0,
-            "timestamp_us": t1,
-            "sequence": self.sequence,
-            "index": i,
-        }
-        if self.include_histogram:
-            sample["histogram"] = histogram(curr)
+        sample = event_sample(
+            prev, curr, (t0, t1), self.sequence, i, self.num_bins, self.normalize, self.voxel_mode,
+            self.include_histogram,
+        )
+        sample["T_prev_curr"] = relative_pose(torch.from_numpy(p0), torch.from_numpy(p1))
+        sample["T_world_cam"] = torch.from_numpy(p1)
+        sample["intrinsics"] = torch.from_numpy(self.intrinsics.copy())
         if self.transform is not None:
             sample = self.transform(sample)
         return sample
