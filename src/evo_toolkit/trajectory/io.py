@@ -44,7 +44,7 @@ import numpy as np
 import torch
 from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_matrix_to_quaternion
 
-from evo_toolkit.trajectory._se3 import SE3_ATOL, as_float64, check_se3
+from evo_toolkit.geometry.se3 import SE3_ATOL, as_float64, check_se3
 from evo_toolkit.trajectory.trajectory import Trajectory
 from evo_toolkit.utils.errors import DataFormatError
 from evo_toolkit.utils.io import write_text_atomic
