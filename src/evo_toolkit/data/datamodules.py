@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Literal
 
 import lightning as L
 from torch.utils.data import DataLoader, Dataset
@@ -129,6 +130,10 @@ class SimulatedDataModule(_FlowDataModuleBase):
             ``t1``; needed by the frame baseline :class:`~evo_toolkit.flow.FrameRAFT`).
         simulate_events: ``False`` writes and reads ground truth only (no events, no voxel grids;
             about 50x cheaper to generate): enough for stage 1 of the pose fine-tuning.
+        sampling: ``"fixed"`` renders at ``render_rate_hz`` (the thesis); ``"adaptive"`` only as often as
+            needed to keep every pixel within ``max_displacement_px`` between samples (vid2e's
+            criterion; :func:`evo_toolkit.simulation.sampling.adaptive_render_timestamps`).
+        max_displacement_px: the adaptive bound, pixels.
     """
 
     def __init__(
@@ -158,6 +163,8 @@ class SimulatedDataModule(_FlowDataModuleBase):
         include_histogram: bool = False,
         include_images: bool = False,
         simulate_events: bool = True,
+        sampling: Literal["fixed", "adaptive"] = "fixed",
+        max_displacement_px: float = 1.0,
     ) -> None:
         super().__init__(
             num_bins,
@@ -205,6 +212,8 @@ class SimulatedDataModule(_FlowDataModuleBase):
             contrast_high=high,
             refractory_us=self.hparams.refractory_us,
             simulate_events=self.hparams.simulate_events,
+            sampling=self.hparams.sampling,
+            max_displacement_px=self.hparams.max_displacement_px,
         )
         for split, n in self.split_sizes.items():
             if n <= 0:

@@ -49,6 +49,7 @@ from evo_toolkit.events.h5 import EventReader, EventWriter, write_events
 from evo_toolkit.events.types import Events
 from evo_toolkit.formats import tartanair as tfmt
 from evo_toolkit.simulation.esim import EventSimulator, sample_contrast_thresholds
+from evo_toolkit.simulation.sampling import KeyframeReprojector, adaptive_render_timestamps
 from evo_toolkit.simulation.sequence import SequenceRenderer, SequenceSpec
 from evo_toolkit.utils.errors import EvoToolkitError
 from evo_toolkit.utils.io import replace_dir, torch_save_atomic, write_json_atomic
@@ -90,6 +91,18 @@ class SimulatorSettings:
         simulate_events: ``False`` writes ground truth only (frames, depth, flow, poses; no
             ``events.h5``), about 50x cheaper at 1 kHz sampling: for stage 1 of the pose fine-tuning,
             which trains on ground-truth flow.
+        sampling: ``"fixed"``: render every sample of the sequence's ``render_rate_hz`` grid (the
+            thesis: 1 kHz); ``"adaptive"``: only the samples that keep every pixel's displacement
+            between consecutive samples within ``max_displacement_px`` (vid2e's criterion, computed
+            from the exact depth and poses:
+            :func:`~evo_toolkit.simulation.sampling.adaptive_render_timestamps`), several times
+            cheaper for slow motion.
+        max_displacement_px: the adaptive bound (pixels).
+        keyframe_displacement_px: with ``sampling="adaptive"``, render only the key frames of a
+            coarser adaptive schedule with this bound (pixels; e.g. 8) and re-project the samples in
+            between from the two bracketing key frames with their exact depth
+            (:class:`~evo_toolkit.simulation.sampling.KeyframeReprojector`); ``None`` renders every
+            sample.
     """
 
     contrast_low: float = 0.15
@@ -105,6 +118,9 @@ class SimulatorSettings:
     frames_per_segment: int = 50
     compression: Literal["blosc-zstd"] | None = "blosc-zstd"
     simulate_events: bool = True
+    sampling: Literal["fixed", "adaptive"] = "fixed"
+    max_displacement_px: float = 1.0
+    keyframe_displacement_px: float | None = None
 
     def __post_init__(self) -> None:
         if (self.cp is None) != (self.cn is None):
@@ -120,6 +136,35 @@ class SimulatorSettings:
             )
         if self.refractory_us < 0:
             raise ValueError(f"SimulatorSettings.refractory_us must be >= 0, got {self.refractory_us}")
+        if self.sampling not in ("fixed", "adaptive"):
+            raise ValueError(
+                f"SimulatorSettings.sampling must be 'fixed' or 'adaptive', got {self.sampling!r}"
+            )
+        if self.keyframe_displacement_px is not None and (
+            self.sampling != "adaptive" or not self.keyframe_displacement_px >= self.max_displacement_px
+        ):
+            raise ValueError(
+                "SimulatorSettings.keyframe_displacement_px needs sampling='adaptive' and a bound >= "
+                f"max_displacement_px ({self.max_displacement_px}), got {self.keyframe_displacement_px}"
+            )
+        if not self.max_displacement_px > 0:
+            raise ValueError(
+                f"SimulatorSettings.max_displacement_px must be > 0, got {self.max_displacement_px}"
+            )
+
+    def render_schedule(self, renderer: SequenceRenderer) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Sample timestamps ``(M,)`` int64 µs of a sequence, and the rendered key frames among them.
+
+        Returns:
+            ``(samples, keyframes)``: ``keyframes`` is ``None`` when every sample is rendered.
+        """
+        if self.sampling == "fixed":
+            return torch.as_tensor(renderer.render_timestamps_us, dtype=torch.int64), None
+        samples = adaptive_render_timestamps(renderer, max_displacement_px=self.max_displacement_px)
+        if self.keyframe_displacement_px is None:
+            return samples, None
+        keys = adaptive_render_timestamps(renderer, max_displacement_px=self.keyframe_displacement_px)
+        return torch.unique(torch.cat([samples, keys])), keys
 
     def thresholds(self, seed: int) -> tuple[float, float]:
         """``(cp, cn)`` for a sequence: the fixed pair, or one drawn reproducibly from ``seed``."""
@@ -219,12 +264,23 @@ def _simulate_events(
     seed: int,
     device: torch.device,
     progress: bool,
-) -> tuple[Path, int]:
-    """Simulate the events of a sequence segment by segment (resumable) and assemble ``events.h5``."""
+) -> tuple[Path, int, int]:
+    """Simulate the events of a sequence segment by segment (resumable) and assemble ``events.h5``.
+
+    Returns:
+        ``(events.h5 path, number of events, number of rendered samples)``.
+    """
     partial = seq_dir / "_sim"
     partial.mkdir(parents=True, exist_ok=True)
     state_path = partial / "state.pt"
-    ts = torch.as_tensor(renderer.render_timestamps_us, dtype=torch.int64)
+    schedule_path = partial / "schedule.pt"
+    if schedule_path.is_file():
+        schedule = torch.load(schedule_path, map_location="cpu", weights_only=True)
+        ts, keys = schedule["samples"], schedule["keyframes"]
+    else:
+        ts, keys = settings.render_schedule(renderer)
+        torch_save_atomic({"samples": ts, "keyframes": keys}, schedule_path)
+    source = renderer if keys is None else KeyframeReprojector(renderer, keys)
     height, width = renderer.spec.height, renderer.spec.width
     sim = settings.simulator(cp, cn, seed)
     seg_len = settings.frames_per_segment
@@ -233,7 +289,7 @@ def _simulate_events(
         sim.load_state_dict(state["simulator"])
         next_frame, segment = int(state["next_frame"]), int(state["segment"])
     else:
-        first = renderer.render_image(int(ts[0]))
+        first = source.images(ts[:1])[0]
         sim.reset(_to_frame(torch.as_tensor(first)).to(device), int(ts[0]))
         next_frame, segment = 1, 0
     bar = tqdm(
@@ -247,7 +303,7 @@ def _simulate_events(
     while next_frame < len(ts):
         stop = min(next_frame + seg_len, len(ts))
         chunk_ts = ts[next_frame:stop]
-        images = torch.as_tensor(renderer.render_images(chunk_ts))
+        images = torch.as_tensor(source.images(chunk_ts))
         pieces = [sim.step(_to_frame(images[k]).to(device), int(chunk_ts[k])) for k in range(len(chunk_ts))]
         seg_events = Events.concat(pieces) if pieces else Events.empty(height, width)
         write_events(partial / f"events_{segment:05d}.h5", seg_events.to("cpu"), compression=None)
@@ -265,7 +321,7 @@ def _simulate_events(
                 for chunk in r.iter_chunks():
                     w.append(chunk)
         count = len(w)
-    return out, count
+    return out, count, len(ts)
 
 
 def write_sequence(
@@ -324,12 +380,12 @@ def write_sequence(
     cp, cn = settings.thresholds(spec.seed)
     _write_ground_truth(renderer, seq_dir, progress)
     if settings.simulate_events:
-        events_path, count = _simulate_events(
+        events_path, count, num_samples = _simulate_events(
             renderer, seq_dir, settings, cp, cn, spec.seed, device, progress
         )
         events_file: str | None = str(events_path.relative_to(seq_dir))
     else:
-        count, events_file = 0, None
+        count, events_file, num_samples = 0, None, len(renderer.gt_timestamps_us)
     duration_s = (int(renderer.render_timestamps_us[-1]) - int(renderer.render_timestamps_us[0])) * 1e-6
     meta = {
         "complete": True,
@@ -345,9 +401,10 @@ def write_sequence(
             "refractory_us": settings.refractory_us,
             "log_eps": settings.log_eps,
             "render_rate_hz": spec.render_rate_hz,
+            "sampling": settings.sampling,
         },
         "num_frames": len(renderer.gt_timestamps_us),
-        "num_rendered_frames": len(renderer.render_timestamps_us),
+        "num_rendered_frames": num_samples,
         "num_events": count,
         "duration_s": duration_s,
         "events_per_pixel_per_s": count / max(duration_s, 1e-9) / (spec.height * spec.width),
