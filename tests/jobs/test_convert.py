@@ -83,8 +83,21 @@ _SLOW_CONVERT = textwrap.dedent(
 )
 
 
+def test_rerun_removes_a_dead_runs_temporary_file(tmp_path):
+    # what kill -9 leaves (the slow test below really kills a conversion): a hidden temporary file of
+    # the writer and the lock file, no output
+    x, y, t, p = _recording(tmp_path / "rec.raw", 5_000)
+    out = tmp_path / "events.h5"
+    (tmp_path / ".events.h5.0badc0de.tmp.h5").write_bytes(b"\x89HDF half written")
+    (tmp_path / ".events.h5.lock").touch()
+    convert_events(tmp_path / "rec.raw", out, progress=False)
+    assert _no_temporaries(tmp_path)
+    np.testing.assert_array_equal(read_events(out).t.numpy(), t)
+
+
+@pytest.mark.slow
 def test_kill_9_then_rerun(tmp_path):
-    x, y, t, p = _recording(tmp_path / "rec.raw", 100_000, seed=1)
+    x, y, t, p = _recording(tmp_path / "rec.raw", 60_000, seed=1)
     out = tmp_path / "events.h5"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(
@@ -93,7 +106,7 @@ def test_kill_9_then_rerun(tmp_path):
     deadline = time.time() + 120
     while time.time() < deadline and not _temporaries(out) and proc.poll() is None:
         time.sleep(0.02)
-    time.sleep(0.5)  # some chunks written (each append sleeps 50 ms: 100 appends in all)
+    time.sleep(0.3)  # some chunks written (each append sleeps 50 ms: 60 appends in all)
     assert proc.poll() is None, "the conversion ended before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
@@ -108,14 +121,25 @@ def test_kill_9_then_rerun(tmp_path):
 
 _MEASURE = textwrap.dedent(
     """
-    import resource, sys
+    import os, sys, threading, time
     from evo_toolkit.jobs.convert import convert_events
     from evo_toolkit.formats.cameras import open_events
-    open_events(sys.argv[1])  # imports and page cache warm before the baseline
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    PAGE = os.sysconf("SC_PAGE_SIZE")
+    def rss():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * PAGE
+    open_events(sys.argv[1])  # imports done before the baseline
+    before, peak, done = rss(), [0], threading.Event()
+    def sample():
+        while not done.is_set():
+            peak[0] = max(peak[0], rss())
+            time.sleep(0.005)
+    th = threading.Thread(target=sample)
+    th.start()
     info = convert_events(sys.argv[1], sys.argv[2], progress=False)
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(info["num_events"], (after - before) / 1024)  # ru_maxrss is in KiB on Linux
+    done.set()
+    th.join()
+    print(info["num_events"], (max(peak[0], rss()) - before) / 2**20)
     """
 )
 #: Peak resident-memory growth allowed for a conversion (MiB), whatever the recording's length.
@@ -134,11 +158,25 @@ def _peak_growth(tmp_path: Path, n: int) -> float:
     return float(growth)
 
 
-def test_memory_bounded_small(tmp_path):
-    assert _peak_growth(tmp_path, 300_000) < MEMORY_BOUND_MIB
+def _traced_peak(tmp_path: Path, n: int) -> int:
+    import tracemalloc
+
+    _recording(tmp_path / f"rec{n}.raw", n, seed=3)
+    tracemalloc.start()
+    try:
+        convert_events(tmp_path / f"rec{n}.raw", tmp_path / f"o{n}.h5", chunk_events=100_000, progress=False)
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_memory_does_not_grow_with_length(tmp_path):
+    # numpy's allocations are traced: streaming keeps the peak flat when the recording is 5x longer
+    small, large = _traced_peak(tmp_path, 200_000), _traced_peak(tmp_path, 1_000_000)
+    assert large < 1.3 * small + 4 * 2**20, (small, large)
 
 
 @pytest.mark.slow
 def test_memory_bounded_10m(tmp_path):
-    # 10 M events are ~170 MB as arrays: a reader that loaded the recording would exceed the bound
+    # 10 M events are ~170 MB as arrays (x, y int32, t int64, p int8): loading the recording would not fit
     assert _peak_growth(tmp_path, 10_000_000) < MEMORY_BOUND_MIB
