@@ -64,3 +64,29 @@ def test_missing_extra_names_it(tmp_path, monkeypatch):
     monkeypatch.delitem(__import__("sys").modules, "aedat", raising=False)
     with pytest.raises(MissingExtraError, match=r"evo_toolkit\[cameras\]"):
         Aedat4Reader(path)
+
+
+@pytest.mark.parametrize("compression", ["LZ4", "ZSTD", "NONE"])
+@pytest.mark.parametrize(("camera", "size"), [("DAVIS346", (346, 260)), ("DVXplorer", (640, 480))])
+def test_read_back_dv_processing_writer(tmp_path, compression, camera, size):
+    dv = pytest.importorskip("dv_processing")  # iniVation's own writer
+    rng = np.random.default_rng(1)
+    n = 2000
+    t = np.sort(rng.integers(1_700_000_000_000_000, 1_700_000_002_000_000, n))
+    x, y, on = rng.integers(0, size[0], n), rng.integers(0, size[1], n), rng.integers(0, 2, n)
+    cfg = dv.io.MonoCameraWriter.EventOnlyConfig(
+        f"{camera}_test", size, getattr(dv.CompressionType, compression)
+    )
+    writer = dv.io.MonoCameraWriter(str(tmp_path / "dv.aedat4"), cfg)
+    store = dv.EventStore()
+    for i in range(n):
+        store.push_back(int(t[i]), int(x[i]), int(y[i]), bool(on[i]))
+    writer.writeEvents(store)
+    del writer  # closes the file
+    reader = open_events(tmp_path / "dv.aedat4")
+    assert reader.sensor_size == (size[1], size[0])
+    got = reader.read()
+    np.testing.assert_array_equal(got.t.numpy(), t)
+    np.testing.assert_array_equal(got.x.numpy(), x)
+    np.testing.assert_array_equal(got.y.numpy(), y)
+    np.testing.assert_array_equal(got.p.numpy(), on * 2 - 1)
