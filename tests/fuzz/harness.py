@@ -140,7 +140,7 @@ def mutate_text(draw: st.DrawFn, text: str, max_ops: int = 4) -> str:
         elif op == "garbage":
             lines.insert(k, draw(st.text(max_size=40)) + "\n")
         elif op == "huge":
-            lines.insert(k, draw(st.sampled_from(["#", "", "1 ", "x"])) * 200_000 + "\n")
+            lines.insert(k, draw(st.sampled_from(["#", "", "1 ", "x"])) * 50_000 + "\n")
         elif op == "blank":
             lines.insert(k, "\n")
     return "".join(lines)

@@ -7,7 +7,8 @@ older imports).
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -20,13 +21,16 @@ from evo_toolkit.utils.errors import DataFormatError
 from evo_toolkit.utils.io import write_bytes_atomic, write_text_atomic
 
 __all__ = [
+    "H5_DAMAGE_ERRORS",
     "LazyH5File",
     "PathLike",
     "as_numpy",
     "check_array",
+    "h5_damage",
     "imread_unchanged",
     "imwrite_png_atomic",
     "open_h5",
+    "read_h5",
     "require_file",
     "search_sorted_column",
     "write_text_atomic",
@@ -89,8 +93,34 @@ def open_h5(path: PathLike) -> h5py.File:
     p = require_file(path)
     try:
         return h5py.File(p, "r")
-    except OSError as e:
+    except (OSError, RuntimeError, ValueError) as e:
         raise DataFormatError(f"{p}: not a readable HDF5 file ({e})") from e
+
+
+#: What h5py raises on a damaged file (truncated, overwritten B-trees or headers): ``OSError`` for
+#: data reads, ``RuntimeError`` for link lookups (``"key" in f``), ``KeyError`` for object headers.
+H5_DAMAGE_ERRORS: tuple[type[BaseException], ...] = (OSError, RuntimeError, KeyError)
+
+
+@contextmanager
+def h5_damage(path: PathLike, what: str = "") -> Iterator[None]:
+    """Turn h5py's errors on a damaged file inside the block into a :class:`DataFormatError` naming it.
+
+    Only for blocks that look keys up with ``in`` first: a ``KeyError`` there comes from a damaged
+    object header, not from a missing key.
+    """
+    try:
+        yield
+    except H5_DAMAGE_ERRORS as e:
+        where = f" ({what})" if what else ""
+        raise DataFormatError(f"{path}: damaged HDF5 file, cannot be read{where}: {e}") from e
+
+
+@contextmanager
+def read_h5(path: PathLike) -> Iterator[h5py.File]:
+    """``with open_h5(path) as f`` whose h5py errors on a damaged file become a :class:`DataFormatError`."""
+    with open_h5(path) as f, h5_damage(path):
+        yield f
 
 
 class LazyH5File:
@@ -124,12 +154,18 @@ class LazyH5File:
         if self._file is None:
             f = open_h5(self.path)
             try:
-                self._on_open(f)
+                with h5_damage(self.path):
+                    self._on_open(f)
             except BaseException:
                 f.close()
                 raise
             self._file = f
         return self._file
+
+    def _read_rows(self, key: str, sel: Any) -> np.ndarray:
+        """``file[key][sel]``; h5py's errors on a damaged file become a :class:`DataFormatError`."""
+        with h5_damage(self.path, f"{key}[{sel}]"):
+            return np.asarray(self._h5()[key][sel])
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()

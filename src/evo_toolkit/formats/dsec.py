@@ -27,7 +27,7 @@ import hdf5plugin  # noqa: F401  (registers Blosc; DSEC's h5 files need it)
 import numpy as np
 import yaml
 
-from evo_toolkit.formats._io import PathLike, as_numpy, imread_unchanged, open_h5, require_file
+from evo_toolkit.formats._io import PathLike, as_numpy, imread_unchanged, read_h5, require_file
 from evo_toolkit.formats.png16 import read_png16, write_png16
 from evo_toolkit.utils.errors import DataFormatError
 from evo_toolkit.utils.io import atomic_h5, write_text_atomic
@@ -199,7 +199,7 @@ def read_rectify_map(path: PathLike) -> np.ndarray:
         DataFormatError: unreadable HDF5, no ``rectify_map`` dataset, wrong shape or dtype.
     """
     p = require_file(path)
-    with open_h5(p) as f:
+    with read_h5(p) as f:
         if "rectify_map" not in f:
             raise DataFormatError(f"{p}: missing dataset 'rectify_map' (have {sorted(f.keys())})")
         d = f["rectify_map"]
@@ -317,7 +317,10 @@ def _read_int_table(path: PathLike, what: str) -> np.ndarray:
             raise DataFormatError(f"{p}:{lineno}: {len(rows[-1])} columns, expected {len(rows[0])}")
     if not rows:
         return np.zeros((0, 0), np.int64)
-    return np.asarray(rows, dtype=np.int64)
+    try:
+        return np.asarray(rows, dtype=np.int64)
+    except OverflowError as e:
+        raise DataFormatError(f"{p}: a value is outside the int64 range (expected {what})") from e
 
 
 def read_flow_timestamps(path: PathLike) -> FlowTimestamps:

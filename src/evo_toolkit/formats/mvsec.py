@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Literal
 
@@ -34,7 +35,7 @@ import torch
 import yaml
 
 from evo_toolkit.events import Events
-from evo_toolkit.formats._io import LazyH5File, PathLike, open_h5, require_file, search_sorted_column
+from evo_toolkit.formats._io import LazyH5File, PathLike, read_h5, require_file, search_sorted_column
 from evo_toolkit.utils.errors import DataFormatError, EventFormatError
 
 __all__ = [
@@ -76,11 +77,21 @@ INDOOR_FLYING_DISTORTION = (-0.048031442223833355, 0.011330957517194437, -0.0553
 """Equidistant (``cv2.fisheye``) distortion coefficients of the same camera."""
 
 
-def seconds_to_us(t_s: Any) -> np.ndarray:
-    """ROS seconds (float64) -> int64 µs, ``rint(t_s * 1e6)`` (the module's one time conversion)."""
-    t = np.asarray(t_s, dtype=np.float64)
+def seconds_to_us(t_s: Any, where: str = "timestamps") -> np.ndarray:
+    """ROS seconds (float64) -> int64 µs, ``rint(t_s * 1e6)`` (the module's one time conversion).
+
+    Raises:
+        DataFormatError: (message starting with ``where``) for non-finite values or times beyond the
+            int64 µs range (|t| >= 9.2e12 s).
+    """
+    try:
+        t = np.asarray(t_s, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise DataFormatError(f"{where}: expected numeric timestamps in seconds ({e})") from e
     if t.size and not np.isfinite(t).all():
-        raise DataFormatError("timestamps hold non-finite values")
+        raise DataFormatError(f"{where}: timestamps hold non-finite values")
+    if t.size and float(np.abs(t).max()) >= 9.2e12:
+        raise DataFormatError(f"{where}: timestamp {float(np.abs(t).max())} s is outside the int64 µs range")
     return np.rint(t * 1e6).astype(np.int64)
 
 
@@ -131,6 +142,9 @@ class MVSECEventReader(LazyH5File):
             img = f.get(f"davis/{self.camera}/image_raw")
             self._size = (int(img.shape[1]), int(img.shape[2])) if img is not None and img.ndim == 3 \
                 else MVSEC_SIZE
+        if min(self._size) <= 0:
+            raise DataFormatError(f"{self.path}: sensor size {self._size} (davis/{self.camera}/image_raw), "
+                                  "expected positive height and width")
 
     def _dset(self) -> h5py.Dataset:
         return self._h5()[self.key]
@@ -147,17 +161,25 @@ class MVSECEventReader(LazyH5File):
     @property
     def t_start_us(self) -> int:
         """Time of the first event (µs ROS time)."""
-        return int(seconds_to_us(self._dset()[0, 2]))
+        return int(seconds_to_us(self._read_rows(self.key, np.s_[0, 2]), self._where()))
 
     @property
     def t_end_us(self) -> int:
         """Time of the last event (µs ROS time)."""
-        return int(seconds_to_us(self._dset()[len(self) - 1, 2]))
+        return int(seconds_to_us(self._read_rows(self.key, np.s_[len(self) - 1, 2]), self._where()))
 
     def _search(self, t_us: int) -> int:
         """Index of the first event with ``rint(t * 1e6) >= t_us``."""
-        d = self._dset()
-        return search_sorted_column(lambda i0, i1: seconds_to_us(d[i0:i1, 2]), 0, d.shape[0], t_us)
+        n = len(self)
+        return search_sorted_column(
+            lambda i0, i1: seconds_to_us(self._read_rows(self.key, np.s_[i0:i1, 2]), self._where()),
+            0,
+            n,
+            t_us,
+        )
+
+    def _where(self) -> str:
+        return f"{self.path}: {self.key} (column t)"
 
     def index_range(self, t0_us: int, t1_us: int) -> tuple[int, int]:
         """Row indices ``[i0, i1)`` of the half-open window ``[t0_us, t1_us)``."""
@@ -167,12 +189,18 @@ class MVSECEventReader(LazyH5File):
 
     def read_range(self, i0: int, i1: int) -> Events:
         """Rows ``[i0, i1)`` as :class:`Events` (integer pixels, µs, p ±1)."""
-        a = self._dset()[i0:i1]
+        a = self._read_rows(self.key, np.s_[i0:i1])
         h, w = self.sensor_size
         x, y = a[:, 0], a[:, 1]
         if a.shape[0] and (not np.array_equal(x, np.round(x)) or not np.array_equal(y, np.round(y))):
             raise DataFormatError(f"{self.path}: {self.key} rows [{i0}, {i1}) hold non-integer pixel "
                                   "coordinates")
+        for name, v, size in (("x", x, w), ("y", y, h)):  # before the int32 cast (no wrap-around)
+            out = (v < 0) | (v >= size)
+            if out.any():
+                k = int(np.argmax(out))
+                raise DataFormatError(f"{self.path}: {self.key}[{i0 + k}] {name} = {v[k]}, expected 0 <= "
+                                      f"{name} < {size}")
         p = a[:, 3]
         bad = (p != 1) & (p != -1) & (p != 0)
         if bad.any():
@@ -180,7 +208,7 @@ class MVSECEventReader(LazyH5File):
             raise DataFormatError(f"{self.path}: {self.key}[{i0 + i}, 3] = {p[i]}, expected polarity ±1")
         try:
             return Events(x=torch.from_numpy(x.astype(np.int32)), y=torch.from_numpy(y.astype(np.int32)),
-                          t=torch.from_numpy(seconds_to_us(a[:, 2])),
+                          t=torch.from_numpy(seconds_to_us(a[:, 2], self._where())),
                           p=torch.from_numpy(np.where(p > 0, 1, -1).astype(np.int8)), height=h, width=w)
         except EventFormatError as e:
             raise DataFormatError(f"{self.path}: {self.key} rows [{i0}, {i1}) are invalid: {e}") from e
@@ -223,11 +251,11 @@ def read_mvsec_image_timestamps(data_h5: PathLike, camera: Literal["left", "righ
         DataFormatError: missing dataset, wrong shape or decreasing timestamps.
     """
     key = f"davis/{camera}/image_raw_ts"
-    with open_h5(data_h5) as f:
+    with read_h5(data_h5) as f:
         d = _dataset(f, key, data_h5)
         if d.ndim != 1:
             raise DataFormatError(f"{data_h5}: {key} has shape {d.shape}, expected (M,)")
-        ts = seconds_to_us(d[()])
+        ts = seconds_to_us(d[()], f"{data_h5}: {key}")
     if ts.size > 1 and (np.diff(ts) < 0).any():
         raise DataFormatError(f"{data_h5}: {key} decreases at index {int(np.argmax(np.diff(ts) < 0)) + 1}")
     return ts
@@ -237,7 +265,7 @@ def read_mvsec_images(data_h5: PathLike, indices: Any | None = None,
                       camera: Literal["left", "right"] = "left") -> np.ndarray:
     """Grayscale frames ``davis/<camera>/image_raw`` (all, or the sorted ``indices``): ``(K, H, W)`` uint8."""
     key = f"davis/{camera}/image_raw"
-    with open_h5(data_h5) as f:
+    with read_h5(data_h5) as f:
         d = _dataset(f, key, data_h5)
         if d.ndim != 3 or d.dtype != np.uint8:
             raise DataFormatError(f"{data_h5}: {key} is {d.shape} {d.dtype}, expected (M, H, W) uint8")
@@ -263,13 +291,13 @@ def read_mvsec_poses(
     if source not in ("pose", "odometry"):
         raise ValueError(f"source must be 'pose' or 'odometry', got {source!r}")
     key = f"davis/{camera}/{source}"
-    with open_h5(gt_h5) as f:
+    with read_h5(gt_h5) as f:
         d = _dataset(f, key, gt_h5)
         t = _dataset(f, f"{key}_ts", gt_h5)
         if d.ndim != 3 or d.shape[1:] != (4, 4):
             raise DataFormatError(f"{gt_h5}: {key} has shape {d.shape}, expected (P, 4, 4)")
         poses = np.asarray(d[()], dtype=np.float64)
-        ts = seconds_to_us(t[()])
+        ts = seconds_to_us(t[()], f"{gt_h5}: {key}_ts")
     if ts.shape != (poses.shape[0],):
         raise DataFormatError(f"{gt_h5}: {key}_ts has shape {ts.shape}, expected ({poses.shape[0]},)")
     if not np.isfinite(poses).all():
@@ -300,11 +328,11 @@ def read_mvsec_depth(
         ``(timestamps_us, depth)``: all ``(D,)`` int64 µs timestamps and float32 depth.
     """
     key = f"davis/{camera}/depth_image_{'rect' if rectified else 'raw'}"
-    with open_h5(gt_h5) as f:
+    with read_h5(gt_h5) as f:
         d = _dataset(f, key, gt_h5)
         if d.ndim != 3 or not np.issubdtype(d.dtype, np.floating):
             raise DataFormatError(f"{gt_h5}: {key} is {d.shape} {d.dtype}, expected (D, H, W) float32")
-        ts = seconds_to_us(_dataset(f, f"{key}_ts", gt_h5)[()])
+        ts = seconds_to_us(_dataset(f, f"{key}_ts", gt_h5)[()], f"{gt_h5}: {key}_ts")
         if index is not None and not 0 <= index < d.shape[0]:
             raise IndexError(f"{gt_h5}: depth index {index} out of range [0, {d.shape[0]})")
         depth = np.asarray(d[()] if index is None else d[int(index)], dtype=np.float32)
@@ -331,12 +359,12 @@ def read_mvsec_gt_flow(path: PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarr
             if missing:
                 raise DataFormatError(f"{p}: missing key(s) {missing} (have {sorted(z.files)})")
             ts, fx, fy = z["timestamps"], z["x_flow_dist"], z["y_flow_dist"]
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error) as e:
         raise DataFormatError(f"{p}: not a readable .npz file ({e})") from e
     if ts.ndim != 1 or fx.ndim != 3 or fx.shape != fy.shape or fx.shape[0] != ts.shape[0]:
         raise DataFormatError(f"{p}: timestamps {ts.shape}, x_flow_dist {fx.shape}, y_flow_dist {fy.shape}: "
                               "expected (D,), (D, H, W), (D, H, W)")
-    tus = seconds_to_us(ts)
+    tus = seconds_to_us(ts, f"{p}: timestamps")
     if tus.size > 1 and (np.diff(tus) <= 0).any():
         raise DataFormatError(f"{p}: timestamps are not strictly increasing")
     return tus, fx.astype(np.float32, copy=False), fy.astype(np.float32, copy=False)
@@ -364,10 +392,13 @@ def read_mvsec_calibration(path: PathLike, camera: str = "cam0") -> dict[str, An
         k = np.asarray(cam["intrinsics"], np.float64).reshape(-1)
         dist = np.asarray(cam.get("distortion_coeffs", []), np.float64).reshape(-1)
         res = tuple(int(v) for v in cam["resolution"])
-    except (KeyError, TypeError, ValueError) as e:
+    except (KeyError, TypeError, ValueError, OverflowError) as e:
         raise DataFormatError(f"{p}: {camera} needs intrinsics [fx, fy, cx, cy] and resolution ({e})") from e
     if k.shape != (4,) or len(res) != 2:
         raise DataFormatError(f"{p}: {camera}.intrinsics must have 4 values and resolution 2")
+    if not (np.isfinite(k).all() and np.isfinite(dist).all()) or min(res) <= 0:
+        raise DataFormatError(f"{p}: {camera}: intrinsics and distortion_coeffs must be finite and "
+                              f"resolution positive, got {k.tolist()}, {dist.tolist()}, {res}")
     return {"intrinsics": k.astype(np.float32), "distortion_coeffs": dist,
             "distortion_model": str(cam.get("distortion_model", "")), "resolution": res, "raw": cam}
 

@@ -38,6 +38,8 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
@@ -315,8 +317,12 @@ def read_flow_npy(path: PathLike, mask_path: PathLike | None = None) -> tuple[np
     p = require_file(path)
     try:
         a = np.load(p, allow_pickle=False)
-    except ValueError as e:
+    except (ValueError, OSError, EOFError) as e:
         raise DataFormatError(f"{p}: not a numpy .npy array ({e})") from e
+    if not isinstance(a, np.ndarray):
+        raise DataFormatError(f"{p}: an .npz archive, expected a numpy .npy array (H, W, 2)")
+    if a.dtype.kind not in "iuf":
+        raise DataFormatError(f"{p}: flow has dtype {a.dtype}, expected float32")
     check_array(a, ndim=3, last=2, where=str(p))
     flow = np.ascontiguousarray(a.astype(np.float32).transpose(2, 0, 1))
     valid = np.isfinite(flow).all(axis=0)
@@ -435,7 +441,11 @@ def matrix_to_quaternion_xyzw(r: np.ndarray) -> np.ndarray:
 def _load_table(path: PathLike, ncols: int, what: str, dtype: type = np.float64) -> np.ndarray:
     p = require_file(path)
     rows: list[list[str]] = []
-    for lineno, line in enumerate(p.read_text(encoding="utf-8").splitlines(), start=1):
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise DataFormatError(f"{p}: not a UTF-8 text file ({e}); expected {what} rows") from e
+    for lineno, line in enumerate(text.splitlines(), start=1):
         s = line.strip()
         if not s or s.startswith("#"):
             continue
@@ -449,7 +459,7 @@ def _load_table(path: PathLike, ncols: int, what: str, dtype: type = np.float64)
         if dtype is np.int64:
             return np.array([[int(v) for v in r] for r in rows], dtype=np.int64)
         arr = np.array(rows, dtype=np.float64)
-    except ValueError as e:
+    except (ValueError, OverflowError) as e:
         raise DataFormatError(f"{p}: cannot parse {what} ({e})") from e
     if not np.isfinite(arr).all():
         i = int(np.argwhere(~np.isfinite(arr))[0, 0])
@@ -479,7 +489,11 @@ def read_poses(path: PathLike) -> np.ndarray:
         [0.0, 0.0, 1.0]
     """
     arr = _load_table(path, 7, "pose 'x y z qx qy qz qw'")
-    norms = np.linalg.norm(arr[:, 3:], axis=1)
+    with np.errstate(over="ignore"):
+        norms = np.linalg.norm(arr[:, 3:], axis=1)
+    if not np.isfinite(norms).all():
+        i = int(np.argmax(~np.isfinite(norms)))
+        raise DataFormatError(f"{path}: pose row {i} has a quaternion too large to normalise: {arr[i, 3:]}")
     if (norms < 1e-6).any():
         i = int(np.argmax(norms < 1e-6))
         raise DataFormatError(f"{path}: pose row {i} has a zero quaternion {arr[i, 3:].tolist()}")
@@ -588,17 +602,30 @@ def read_event_npz(path: PathLike, height: int, width: int) -> Events:
     """
     p = require_file(path)
     try:
-        with np.load(p, allow_pickle=False) as z:
+        z = np.load(p, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise DataFormatError(f"{p}: not an .npz archive (expected key 'event_data')")
+        with z:
             if "event_data" not in z.files:
                 raise DataFormatError(f"{p}: missing key 'event_data' (keys: {z.files})")
             a = z["event_data"]
-    except (ValueError, OSError) as e:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:
         raise DataFormatError(f"{p}: not a readable .npz file ({e})") from e
     if a.ndim != 2 or a.shape[1] != 4:
         raise DataFormatError(f"{p}: event_data has shape {a.shape}, expected (N, 4) [t, x, y, p]")
     if not np.issubdtype(a.dtype, np.integer):
         raise DataFormatError(f"{p}: event_data has dtype {a.dtype}, expected integers (t in µs)")
+    if a.dtype == np.uint64 and a.size and int(a.max()) >= 2**63:
+        raise DataFormatError(f"{p}: event_data holds values beyond the int64 range")
     a = a.astype(np.int64)
+    for col, name, size in ((1, "x", width), (2, "y", height)):  # before the int32 cast (no wrap-around)
+        out = (a[:, col] < 0) | (a[:, col] >= int(size))
+        if out.any():
+            i = int(np.argmax(out))
+            raise DataFormatError(
+                f"{p}: invalid events: event_data[{i}] {name} = {int(a[i, col])}, "
+                f"expected 0 <= {name} < {size}"
+            )
     if a.shape[0] > 1 and (np.diff(a[:, 0]) < 0).any():
         a = a[np.argsort(a[:, 0], kind="stable")]
     try:
@@ -664,7 +691,7 @@ def read_meta(path: PathLike) -> dict[str, Any]:
     p = require_file(path)
     try:
         meta = json.loads(p.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise DataFormatError(f"{p}: invalid JSON ({e})") from e
     return _check_meta(meta, str(p))
 

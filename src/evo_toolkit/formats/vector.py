@@ -95,6 +95,16 @@ def _numeric_rows(path: PathLike, ncols: int, what: str) -> np.ndarray:
     return a
 
 
+#: Largest accepted deviation of a ground-truth quaternion's norm from 1 (they are normalised after).
+QUAT_NORM_TOL = 1e-2
+
+
+def _seconds_to_us(t_s: np.ndarray, path: PathLike) -> np.ndarray:
+    if t_s.size and not float(np.abs(t_s).max()) < 9.2e12:
+        raise DataFormatError(f"{path}: timestamp {float(np.abs(t_s).max())} s is outside the int64 µs range")
+    return np.rint(t_s * 1e6).astype(np.int64)
+
+
 def read_vector_gt(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
     """``<seq>1.synced.gt.txt``: ``t[s] px py pz qx qy qz qw`` rows (scipy xyzw quaternions).
 
@@ -105,7 +115,14 @@ def read_vector_gt(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
         DataFormatError: wrong column count, non-numeric data, unsorted timestamps.
     """
     a = _numeric_rows(path, 8, "t px py pz qx qy qz qw")
-    ts = np.rint(a[:, 0] * 1e6).astype(np.int64)
+    ts = _seconds_to_us(a[:, 0], path)
+    with np.errstate(over="ignore"):
+        norms = np.linalg.norm(a[:, 4:8], axis=1)
+    bad = ~(np.abs(norms - 1.0) <= QUAT_NORM_TOL)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise DataFormatError(f"{path}: row {i} quaternion (qx qy qz qw) has norm {norms[i]:.6g}, expected a "
+                              f"unit quaternion (|norm - 1| <= {QUAT_NORM_TOL})")
     if ts.size > 1 and (np.diff(ts) < 0).any():
         raise DataFormatError(f"{path}: timestamps are not sorted")
     T = np.tile(np.eye(4), (a.shape[0], 1, 1))
@@ -117,7 +134,7 @@ def read_vector_gt(path: PathLike) -> tuple[np.ndarray, np.ndarray]:
 def read_vector_frame_timestamps(path: PathLike) -> np.ndarray:
     """``timestamp.txt`` of a camera folder: the mean of its two second columns, as ``(N,)`` int64 µs."""
     a = _numeric_rows(path, 2, "two timestamps in seconds")
-    ts = np.rint(a.mean(axis=1) * 1e6).astype(np.int64)
+    ts = _seconds_to_us(a.mean(axis=1), path)
     if ts.size > 1 and (np.diff(ts) <= 0).any():
         raise DataFormatError(f"{path}: frame timestamps are not strictly increasing")
     return ts
@@ -163,10 +180,21 @@ def read_ros_camera_info(path: PathLike) -> dict[str, Any]:
         raise DataFormatError(f"{path}: missing 'camera_matrix'")
     K = _matrix(data["camera_matrix"], 3, 3, f"{path}: camera_matrix")
     dist_v = data.get("distortion_coefficients", {"data": []})
-    dist = np.asarray(dist_v.get("data", []) if isinstance(dist_v, dict) else dist_v, np.float64).reshape(-1)
-    w, h = data.get("image_width"), data.get("image_height")
-    return {"K": K, "dist": dist, "width": None if w is None else int(w),
-            "height": None if h is None else int(h),
+    try:
+        values = dist_v.get("data", []) if isinstance(dist_v, dict) else dist_v
+        dist = np.asarray(values, np.float64).reshape(-1)
+    except (TypeError, ValueError) as e:
+        raise DataFormatError(f"{path}: distortion_coefficients must be numbers, got {dist_v!r}") from e
+    if not np.isfinite(dist).all():
+        raise DataFormatError(f"{path}: distortion_coefficients hold non-finite values")
+    size = {}
+    for key in ("image_width", "image_height"):
+        v = data.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v <= 0):
+            raise DataFormatError(f"{path}: {key} is {v!r}, expected a positive integer")
+        size[key] = v
+    w, h = size["image_width"], size["image_height"]
+    return {"K": K, "dist": dist, "width": w, "height": h,
             "distortion_model": str(data.get("distortion_model", "plumb_bob")),
             "intrinsics": np.array([K[0, 0], K[1, 1], K[0, 2], K[1, 2]], np.float32)}
 
