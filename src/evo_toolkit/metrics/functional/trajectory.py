@@ -16,10 +16,11 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from evo_toolkit.trajectory._se3 import as_float64, check_se3, relative_se3, rotation_angle
-from evo_toolkit.trajectory.align import AlignmentError, AlignmentMode, align_poses
+from evo_toolkit.geometry.se3 import SE3_ATOL, as_float64, check_se3
+from evo_toolkit.metrics.functional import _trajectory_kernels as _kernels
+from evo_toolkit.trajectory.align import AlignmentError, AlignmentMode, align_poses, umeyama_alignment
 from evo_toolkit.trajectory.trajectory import Trajectory
-from evo_toolkit.utils.checks import check_shape
+from evo_toolkit.utils.checks import check_shape, checks_enabled
 from evo_toolkit.utils.errors import ShapeError
 
 __all__ = [
@@ -42,8 +43,45 @@ def _poses(x: PoseInput | Any, name: str) -> torch.Tensor:
     P = x.poses if isinstance(x, Trajectory) else as_float64(x, name)
     check_shape(P, "N 4 4", name)
     if not isinstance(x, Trajectory):
-        check_se3(P, name)
+        _check_se3_fast(P, name)
     return P
+
+
+def _components(P: torch.Tensor) -> torch.Tensor:
+    """``(16, N)`` contiguous entries of ``(N, 4, 4)`` poses: row ``4 a + b`` holds ``P[:, a, b]``.
+
+    The metrics below work on these rows: element-wise operations on long contiguous vectors are much
+    faster than batched 3x3 products or reductions over the short strided matrix axes.
+    """
+    return P.reshape(-1, 16).transpose(0, 1).contiguous()
+
+
+def _check_se3_fast(P: torch.Tensor, name: str) -> None:
+    """:func:`~evo_toolkit.geometry.se3.check_se3` on ``(N, 4, 4)`` poses, element-wise on columns.
+
+    The same tests (finite, last row, ``R^T R = I``, ``det R = 1`` within ``SE3_ATOL``) without batched
+    3x3 products or determinants; any failure is handed to ``check_se3``, which raises its message.
+    """
+    if not checks_enabled() or P.shape[0] == 0:
+        return
+    if _kernels.usable(P):
+        if not bool((_kernels.se3_error(P) <= SE3_ATOL).all()):
+            check_se3(P, name)
+        return
+    c = _components(P)
+    col = [(c[b], c[4 + b], c[8 + b]) for b in range(3)]
+
+    def dot(u: tuple[torch.Tensor, ...], v: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
+
+    err = torch.maximum((c[12:15].abs().amax(dim=0)), (c[15] - 1.0).abs())
+    for a, b in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)):
+        err = torch.maximum(err, (dot(col[a], col[b]) - (1.0 if a == b else 0.0)).abs())
+    c1, c2 = col[1], col[2]
+    cross = (c1[1] * c2[2] - c1[2] * c2[1], c1[2] * c2[0] - c1[0] * c2[2], c1[0] * c2[1] - c1[1] * c2[0])
+    err = torch.maximum(err, (dot(col[0], cross) - 1.0).abs())
+    if not bool((err <= SE3_ATOL).all()) or not bool(torch.isfinite(c[(3, 7, 11), :]).all()):
+        check_se3(P, name)
 
 
 def _pair(estimate: PoseInput, reference: PoseInput) -> tuple[torch.Tensor, torch.Tensor]:
@@ -71,16 +109,18 @@ def error_statistics(errors: torch.Tensor) -> dict[str, float]:
     e = errors.reshape(-1).to(torch.float64)
     if e.numel() == 0:
         raise ValueError("no errors to summarise (empty error vector)")
-    s = torch.sort(e).values
-    n = s.numel()
-    median = s[n // 2] if n % 2 else 0.5 * (s[n // 2 - 1] + s[n // 2])
+    n = e.numel()
+    # the middle order statistics by selection (O(n)), not a full sort
+    a = e.detach().cpu().numpy()
+    mid = np.partition(a, [n // 2 - 1, n // 2] if n > 1 else [0])
+    median = float(mid[n // 2]) if n % 2 else 0.5 * (float(mid[n // 2 - 1]) + float(mid[n // 2]))
     return {
         "rmse": math.sqrt(float((e * e).mean())),
         "mean": float(e.mean()),
-        "median": float(median),
+        "median": median,
         "std": float(e.std(correction=0)),
-        "min": float(s[0]),
-        "max": float(s[-1]),
+        "min": float(a.min()),
+        "max": float(a.max()),
     }
 
 
@@ -96,8 +136,30 @@ def absolute_translation_errors(
     evo ``APE`` with ``PoseRelation.translation_part``; see :func:`absolute_trajectory_error`.
     """
     P, Q = _pair(estimate, reference)
-    P, _ = align_poses(P, Q, alignment, align_first_n)
-    return torch.linalg.vector_norm(P[:, :3, 3] - Q[:, :3, 3], dim=-1)
+    return torch.linalg.vector_norm(_aligned_positions(P, Q, alignment, align_first_n) - Q[:, :3, 3], dim=-1)
+
+
+def _aligned_positions(
+    P: torch.Tensor, Q: torch.Tensor, alignment: str, align_first_n: int | None = None
+) -> torch.Tensor:
+    """``(N, 3)`` estimate positions after :func:`~evo_toolkit.trajectory.align_poses` (positions only).
+
+    The Umeyama modes move the positions only (``(s p) R^T + t``, the same expression as
+    ``SimilarityTransform.apply``), so the orientations are not multiplied for nothing; the other
+    modes (and every error) go through ``align_poses`` itself.
+    """
+    if alignment == "none":
+        return P[:, :3, 3]
+    if alignment not in ("se3", "sim3", "scale") or P.shape[0] == 0:
+        return align_poses(P, Q, alignment, align_first_n)[0][:, :3, 3]  # type: ignore[arg-type]
+    n = P.shape[0] if align_first_n is None else int(align_first_n)
+    if n < 2 or n > P.shape[0]:
+        raise AlignmentError(f"align_first_n must be in [2, {P.shape[0]}], got {align_first_n}")
+    R, t, scale = umeyama_alignment(P[:n, :3, 3], Q[:n, :3, 3], with_scale=alignment != "se3")
+    if alignment == "scale":
+        R = torch.eye(3, dtype=P.dtype, device=P.device)
+        t = torch.zeros(3, dtype=P.dtype, device=P.device)
+    return scale * P[:, :3, 3] @ R.transpose(0, 1) + t
 
 
 def absolute_trajectory_error(
@@ -175,7 +237,13 @@ def rpe_pairs(
     Raises:
         ValueError: for an unknown unit or a bad ``delta``.
     """
-    P = _poses(poses, "poses")
+    return _rpe_pairs(_poses(poses, "poses"), delta, unit, all_pairs, rel_delta_tol)
+
+
+def _rpe_pairs(
+    P: torch.Tensor, delta: float, unit: str, all_pairs: bool, rel_delta_tol: float = 0.1
+) -> torch.Tensor:
+    """:func:`rpe_pairs` on validated ``(N, 4, 4)`` poses."""
     n = P.shape[0]
     if unit == "frames":
         if float(delta) != int(delta) or int(delta) < 1:
@@ -234,16 +302,69 @@ def relative_pose_errors(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per-pair RPE: translation (P,) m, rotation (P,) deg, pairs (P, 2); see :func:`relative_pose_error`."""
     P, Q = _pair(estimate, reference)
-    P, _ = align_poses(P, Q, alignment)
-    pairs = rpe_pairs(Q if pairs_from_reference else P, delta, unit, all_pairs, rel_delta_tol)
+    if alignment != "none":
+        P, _ = align_poses(P, Q, alignment)
+    pairs = _rpe_pairs(Q if pairs_from_reference else P, delta, unit, all_pairs, rel_delta_tol)
     if pairs.shape[0] == 0:
         z = torch.zeros(0, dtype=torch.float64, device=P.device)
         return z, z.clone(), pairs
-    i, j = pairs[:, 0].to(P.device), pairs[:, 1].to(P.device)
-    E = relative_se3(relative_se3(Q[i], Q[j]), relative_se3(P[i], P[j]))
-    trans = torch.linalg.vector_norm(E[:, :3, 3], dim=-1)
-    rot = torch.rad2deg(rotation_angle(E[:, :3, :3]))
+    trans, rot, _ = _pair_errors(P, Q, pairs, rotation=True)
     return trans, rot, pairs
+
+
+def _pair_errors(
+    P: torch.Tensor, Q: torch.Tensor, pairs: torch.Tensor, rotation: bool
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """Translation (m), rotation (deg) of ``E_ij = (Q_i^-1 Q_j)^-1 (P_i^-1 P_j)``, ``|trans(Q_i^-1 Q_j)|``.
+
+    Without forming 4x4 products: ``trans(E_ij) = R_dQ^T (t_dP - t_dQ)``, so its norm is
+    ``|t_dP - t_dQ|`` with ``t_dP = R_Pi^T (p_Pj - p_Pi)``; and ``R(E_ij)`` is conjugate (by
+    ``R_Qj``) to ``M = C_i C_j^T`` with ``C_k = R_Qk R_Pk^T``, hence has the same angle, read from its
+    trace and skew part as :func:`~evo_toolkit.geometry.se3.rotation_angle` does
+    (``atan2(|vee(M - M^T)| / 2, (tr M - 1) / 2)``). Everything runs on ``(P,)`` vectors.
+
+    Returns:
+        ``(P,)`` translation errors, ``(P,)`` rotation errors in degrees (``None`` unless
+        ``rotation``) and ``(P,)`` reference motions, float64.
+    """
+    if _kernels.usable(P, Q):
+        trans, rot, ref_motion = _kernels.pair_errors(P, Q, pairs, rotation)
+        return trans, None if rot is None else torch.rad2deg(rot), ref_motion
+    i, j = pairs[:, 0].to(P.device), pairs[:, 1].to(P.device)
+    cp, cq = _components(P), _components(Q)
+    cpi, cqi = cp[:, i], cq[:, i]
+    dpos_p = cp[(3, 7, 11), :][:, j] - cpi[(3, 7, 11), :]
+    dpos_q = cq[(3, 7, 11), :][:, j] - cqi[(3, 7, 11), :]
+
+    def rotate_inverse(c: torch.Tensor, d: torch.Tensor) -> torch.Tensor:  # R^T d, R = rows of c
+        return torch.stack([c[a] * d[0] + c[4 + a] * d[1] + c[8 + a] * d[2] for a in range(3)])
+
+    d = rotate_inverse(cpi, dpos_p) - rotate_inverse(cqi, dpos_q)
+    trans = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+    dq = rotate_inverse(cqi, dpos_q)
+    ref_motion = (dq[0] * dq[0] + dq[1] * dq[1] + dq[2] * dq[2]).sqrt()
+    if not rotation:
+        return trans, None, ref_motion
+
+    def rot_products(c_q: torch.Tensor, c_p: torch.Tensor) -> list[list[torch.Tensor]]:  # C = R_Q R_P^T
+        return [[c_q[4 * a] * c_p[4 * b] + c_q[4 * a + 1] * c_p[4 * b + 1] + c_q[4 * a + 2] * c_p[4 * b + 2]
+                 for b in range(3)] for a in range(3)]
+
+    if 2 * pairs.shape[0] < P.shape[0]:
+        ci, cj = rot_products(cqi, cpi), rot_products(cq[:, j], cp[:, j])
+    else:
+        c_all = torch.stack([torch.stack(r) for r in rot_products(cq, cp)])  # (3, 3, N)
+        gi, gj = c_all[:, :, i], c_all[:, :, j]
+        ci = [[gi[a, b] for b in range(3)] for a in range(3)]
+        cj = [[gj[a, b] for b in range(3)] for a in range(3)]
+
+    def m(a: int, b: int) -> torch.Tensor:  # entry (a, b) of M = C_i C_j^T
+        return ci[a][0] * cj[b][0] + ci[a][1] * cj[b][1] + ci[a][2] * cj[b][2]
+
+    v0, v1, v2 = m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1)
+    sin = 0.5 * (v0 * v0 + v1 * v1 + v2 * v2).sqrt()
+    cos = 0.5 * (m(0, 0) + m(1, 1) + m(2, 2) - 1.0)
+    return trans, torch.rad2deg(torch.atan2(sin, cos)), ref_motion
 
 
 def relative_pose_error(
@@ -330,19 +451,17 @@ def mean_position_error(
         ValueError: if no pair is left.
     """
     P, Q = _pair(estimate, reference)
-    P, _ = align_poses(P, Q, alignment)
-    pairs = rpe_pairs(P, delta, "frames", all_pairs)
-    i, j = pairs[:, 0].to(P.device), pairs[:, 1].to(P.device)
-    Q_ij = relative_se3(Q[i], Q[j])
-    E = relative_se3(Q_ij, relative_se3(P[i], P[j]))
-    ref_motion = torch.linalg.vector_norm(Q_ij[:, :3, 3], dim=-1)
+    if alignment != "none":
+        P, _ = align_poses(P, Q, alignment)
+    pairs = _rpe_pairs(P, delta, "frames", all_pairs)
+    trans, _, ref_motion = _pair_errors(P, Q, pairs, rotation=False)
     keep = ref_motion >= float(min_ref_motion_m)
     if not bool(keep.any()):
         raise ValueError(
             f"no pair with reference motion >= {min_ref_motion_m} m for delta={delta} frames "
             f"({pairs.shape[0]} pairs before the guard)"
         )
-    ratio = torch.linalg.vector_norm(E[keep, :3, 3], dim=-1) / ref_motion[keep]
+    ratio = trans[keep] / ref_motion[keep]
     return 100.0 * float(ratio.mean())
 
 
@@ -396,13 +515,13 @@ def normalized_ape(
         n = int(((ts - ts[0]) <= round(float(align_window_s) * 1e6)).sum())
         if n < 2:
             raise AlignmentError(f"only {n} pose(s) within the first {align_window_s} s: cannot align")
-        P, _ = align_poses(P, Q, "se3", align_first_n=n)
+        p = _aligned_positions(P, Q, "se3", n)
     elif alignment in ("sim3", "se3"):
-        P, _ = align_poses(P, Q, alignment)
+        p = _aligned_positions(P, Q, alignment)
     else:
         raise ValueError(f"alignment must be 'se3_first_5s', 'sim3' or 'se3', got {alignment!r}")
     length = float(torch.linalg.vector_norm(Q[1:, :3, 3] - Q[:-1, :3, 3], dim=-1).sum())
     if not length > 0:
         raise ValueError("the reference path length is zero: the normalised APE is undefined")
-    err = torch.linalg.vector_norm(P[:, :3, 3] - Q[:, :3, 3], dim=-1)
+    err = torch.linalg.vector_norm(p - Q[:, :3, 3], dim=-1)
     return 100.0 * float(err.mean()) / length

@@ -1,0 +1,116 @@
+"""Optional numba kernels for the trajectory metrics on CPU (one pass over the poses or the pairs).
+
+:mod:`evo_toolkit.metrics.functional.trajectory` computes the same quantities with torch (any
+device); these kernels are used for float64 CPU tensors when numba imports (and
+``EVO_TOOLKIT_NUMBA`` is not ``0``). Same formulas, so the values agree to float64 rounding.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import torch
+
+_STATE: dict[str, Any] = {}
+
+
+def available() -> bool:
+    """True when numba can be used (importable, and ``EVO_TOOLKIT_NUMBA`` not ``0``)."""
+    if os.environ.get("EVO_TOOLKIT_NUMBA", "1").strip().lower() in ("0", "false", "no", "off"):
+        return False
+    if "impl" not in _STATE:
+        try:
+            _STATE["impl"] = _build()
+        except ImportError:
+            _STATE["impl"] = None
+    return _STATE["impl"] is not None
+
+
+def usable(*tensors: torch.Tensor) -> bool:
+    """The kernels apply: CPU float64 tensors and numba available."""
+    return all(t.device.type == "cpu" and t.dtype == torch.float64 for t in tensors) and available()
+
+
+def _build() -> dict[str, Any]:
+    from numba import njit
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def se3_error(P):  # noqa: ANN001, ANN202
+        n = P.shape[0]
+        out = np.empty(n)
+        for k in range(n):
+            e = max(abs(P[k, 3, 0]), abs(P[k, 3, 1]), abs(P[k, 3, 2]), abs(P[k, 3, 3] - 1.0))
+            for a in range(3):
+                for b in range(a, 3):
+                    d = P[k, 0, a] * P[k, 0, b] + P[k, 1, a] * P[k, 1, b] + P[k, 2, a] * P[k, 2, b]
+                    e = max(e, abs(d - (1.0 if a == b else 0.0)))
+            det = (
+                P[k, 0, 0] * (P[k, 1, 1] * P[k, 2, 2] - P[k, 2, 1] * P[k, 1, 2])
+                - P[k, 0, 1] * (P[k, 1, 0] * P[k, 2, 2] - P[k, 2, 0] * P[k, 1, 2])
+                + P[k, 0, 2] * (P[k, 1, 0] * P[k, 2, 1] - P[k, 2, 0] * P[k, 1, 1])
+            )
+            e = max(e, abs(det - 1.0))
+            total = 0.0
+            for a in range(4):
+                for b in range(4):
+                    total += P[k, a, b]
+            out[k] = e if total - total == 0.0 else np.inf  # NaN or inf anywhere -> inf (fails any tolerance)
+        return out
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def pair_errors(P, Q, ii, jj, rotation):  # noqa: ANN001, ANN202
+        m = ii.shape[0]
+        trans = np.empty(m)
+        rot = np.empty(m if rotation else 0)
+        ref = np.empty(m)
+        ci = np.empty((3, 3))
+        cj = np.empty((3, 3))
+        for k in range(m):
+            i, j = ii[k], jj[k]
+            sq = 0.0
+            sr = 0.0
+            for a in range(3):
+                dp = 0.0
+                dq = 0.0
+                for c in range(3):
+                    dp += P[i, c, a] * (P[j, c, 3] - P[i, c, 3])
+                    dq += Q[i, c, a] * (Q[j, c, 3] - Q[i, c, 3])
+                sq += (dp - dq) * (dp - dq)
+                sr += dq * dq
+            trans[k] = np.sqrt(sq)
+            ref[k] = np.sqrt(sr)
+            if rotation:
+                for a in range(3):
+                    for b in range(3):  # C = R_Q R_P^T at i and at j
+                        ci[a, b] = Q[i, a, 0] * P[i, b, 0] + Q[i, a, 1] * P[i, b, 1] + Q[i, a, 2] * P[i, b, 2]
+                        cj[a, b] = Q[j, a, 0] * P[j, b, 0] + Q[j, a, 1] * P[j, b, 1] + Q[j, a, 2] * P[j, b, 2]
+                tr = 0.0
+                for a in range(3):
+                    tr += ci[a, 0] * cj[a, 0] + ci[a, 1] * cj[a, 1] + ci[a, 2] * cj[a, 2]
+
+                def mm(a, b):  # noqa: ANN001, ANN202  (M = C_i C_j^T)
+                    return ci[a, 0] * cj[b, 0] + ci[a, 1] * cj[b, 1] + ci[a, 2] * cj[b, 2]
+
+                v0, v1, v2 = mm(2, 1) - mm(1, 2), mm(0, 2) - mm(2, 0), mm(1, 0) - mm(0, 1)
+                rot[k] = np.arctan2(0.5 * np.sqrt(v0 * v0 + v1 * v1 + v2 * v2), 0.5 * (tr - 1.0))
+        return trans, rot, ref
+
+    return {"se3_error": se3_error, "pair_errors": pair_errors}
+
+
+def se3_error(P: torch.Tensor) -> torch.Tensor:
+    """``(N,)`` largest deviation of each pose from SE(3) (last row, ``R^T R - I``, ``det R - 1``)."""
+    return torch.from_numpy(_STATE["impl"]["se3_error"](P.contiguous().numpy()))
+
+
+def pair_errors(
+    P: torch.Tensor, Q: torch.Tensor, pairs: torch.Tensor, rotation: bool
+) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """Translation error, rotation error (rad, ``None`` unless ``rotation``), reference motion per pair."""
+    idx = pairs.to(torch.int64).contiguous().numpy()
+    trans, rot, ref = _STATE["impl"]["pair_errors"](
+        P.contiguous().numpy(), Q.contiguous().numpy(), idx[:, 0].copy(), idx[:, 1].copy(), rotation
+    )
+    return torch.from_numpy(trans), torch.from_numpy(rot) if rotation else None, torch.from_numpy(ref)
