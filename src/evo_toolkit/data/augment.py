@@ -222,7 +222,26 @@ class CenterCrop:
         return f"CenterCrop(size={self.size})"
 
 
-class RandomHorizontalFlip:
+class _RandomFlip:
+    """With probability ``p``, apply the subclass's flip (``_flip``) to a sample."""
+
+    _flip: Callable[[Sample], Sample]
+
+    def __init__(self, p: float = 0.5, generator: torch.Generator | None = None) -> None:
+        self.p = _check_p(p, type(self).__name__)
+        self.generator = generator
+
+    def __call__(self, sample: Sample) -> Sample:
+        """Return the transformed sample (a new dict; the input is not modified)."""
+        if float(torch.rand(1, generator=self.generator)) < self.p:
+            return self._flip(sample)
+        return dict(sample)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(p={self.p})"
+
+
+class RandomHorizontalFlip(_RandomFlip):
     """With probability ``p``, apply :func:`hflip_sample` (flow x, ``cx`` and poses follow).
 
     Args:
@@ -230,21 +249,10 @@ class RandomHorizontalFlip:
         generator: CPU generator (``None``: torch's global RNG).
     """
 
-    def __init__(self, p: float = 0.5, generator: torch.Generator | None = None) -> None:
-        self.p = _check_p(p, "RandomHorizontalFlip")
-        self.generator = generator
-
-    def __call__(self, sample: Sample) -> Sample:
-        """Return the transformed sample (a new dict; the input is not modified)."""
-        if float(torch.rand(1, generator=self.generator)) < self.p:
-            return hflip_sample(sample)
-        return dict(sample)
-
-    def __repr__(self) -> str:
-        return f"RandomHorizontalFlip(p={self.p})"
+    _flip = staticmethod(hflip_sample)
 
 
-class RandomVerticalFlip:
+class RandomVerticalFlip(_RandomFlip):
     """With probability ``p``, apply :func:`vflip_sample` (flow y, ``cy`` and poses follow).
 
     Args:
@@ -252,18 +260,7 @@ class RandomVerticalFlip:
         generator: CPU generator (``None``: torch's global RNG).
     """
 
-    def __init__(self, p: float = 0.5, generator: torch.Generator | None = None) -> None:
-        self.p = _check_p(p, "RandomVerticalFlip")
-        self.generator = generator
-
-    def __call__(self, sample: Sample) -> Sample:
-        """Return the transformed sample (a new dict; the input is not modified)."""
-        if float(torch.rand(1, generator=self.generator)) < self.p:
-            return vflip_sample(sample)
-        return dict(sample)
-
-    def __repr__(self) -> str:
-        return f"RandomVerticalFlip(p={self.p})"
+    _flip = staticmethod(vflip_sample)
 
 
 class Compose:
