@@ -68,3 +68,10 @@ def test_exception_no_size(tmp_path):
     path.write_text("0.1 1 1 1\n")
     with pytest.raises(DataFormatError, match="--height/--width"):
         _ = open_events(path).sensor_size
+
+
+def test_size_line_then_csv(tmp_path):
+    path = tmp_path / "e.csv"
+    path.write_text("8 4\n0.5,1,2,1\n0.75,3,0,0\n")
+    ev = open_events(path).read()
+    assert (ev.height, ev.width) == (4, 8) and ev.t.tolist() == [500_000, 750_000] and ev.x.tolist() == [1, 3]

@@ -109,6 +109,8 @@ class TextReader(CameraReader):
                     self._skip += 1
                     continue
                 first_data = line
+                if self.delimiter is None:  # decided by the first data line (not a size line)
+                    self.delimiter = "," if "," in line else " "
                 break
         self._seconds = False
         if first_data is not None and self.time_unit == "auto":
@@ -117,9 +119,8 @@ class TextReader(CameraReader):
         self._resolve_size(size, "--height/--width, or a 'width height' first line")
 
     def _split(self, line: str) -> list[str]:
-        if self.delimiter is None:
-            self.delimiter = "," if "," in line else " "
-        return [f for f in (line.split(",") if self.delimiter == "," else line.split()) if f != ""]
+        comma = "," in line if self.delimiter is None else self.delimiter == ","
+        return [f for f in (line.split(",") if comma else line.split()) if f != ""]
 
     def _scale(self) -> float:
         if self.time_unit == "auto":
