@@ -249,3 +249,36 @@ class TestDat:
                 DatReader(bad).read()
         with pytest.raises(DataFormatError, match="height and width"):
             _ = DatReader(write_dat(tmp_path / "n.dat", [1], [1], [5], [1], None)).sensor_size
+
+
+class TestEvt3Kernel:
+    """The compiled kernel against the numpy reference, on random streams of every defined word type."""
+
+    def _random_words(self, n: int, seed: int) -> np.ndarray:
+        rng = np.random.default_rng(seed)
+        types = rng.choice([0x0, 0x2, 0x3, 0x4, 0x5, 0x6, 0x7, 0x8, 0xA, 0xE, 0xF], n)
+        return ((types << 12) | rng.integers(0, 4096, n)).astype("<u2")
+
+    def test_module_equals_numpy(self):
+        from evo_toolkit.formats.cameras.prophesee import _evt3_kernel
+
+        if _evt3_kernel() is None:
+            pytest.skip("numba not available")
+        words = self._random_words(20_000, 0)
+        for cuts in ([], [1, 2, 5000, 5001, 19_999]):
+            bounds = [0, *cuts, len(words)]
+            fast, ref = Evt3Decoder(), Evt3Decoder()
+            for a, b in zip(bounds[:-1], bounds[1:]):
+                c1, c2 = fast.decode(words[a:b]), ref.decode_numpy(words[a:b])
+                for f in ("x", "y", "t", "p"):
+                    np.testing.assert_array_equal(getattr(c1, f), getattr(c2, f))
+                assert (c1.triggers is None) == (c2.triggers is None)
+                if c1.triggers is not None:
+                    np.testing.assert_array_equal(c1.triggers, c2.triggers)
+            assert vars(fast) == vars(ref)
+
+    def test_exception_same_word_named(self):
+        words = np.array([0x8000, 0x6001, 0x1234], "<u2")
+        for method in ("decode", "decode_numpy"):
+            with pytest.raises(DataFormatError, match=r"word 2 .* type 0x1"):
+                getattr(Evt3Decoder(), method)(words)

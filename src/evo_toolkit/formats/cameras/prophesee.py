@@ -139,6 +139,22 @@ def _triggers(t: np.ndarray, ids: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------- EVT 3.0
+_KERNEL: dict[str, object] = {}
+
+
+def _evt3_kernel():  # noqa: ANN202 - a module or None
+    """The numba EVT 3.0 kernel module, ``None`` without numba or with ``EVO_TOOLKIT_NUMBA=0``."""
+    if os.environ.get("EVO_TOOLKIT_NUMBA", "1").strip().lower() in ("0", "false", "no", "off"):
+        return None
+    if "evt3" not in _KERNEL:
+        try:
+            from evo_toolkit.formats.cameras import _evt3_numba as kernel
+        except ImportError:
+            kernel = None
+        _KERNEL["evt3"] = kernel
+    return _KERNEL["evt3"]
+
+
 class Evt3Decoder:
     """Streaming, vectorised EVT 3.0 decoder (state carried between :meth:`decode` calls).
 
@@ -163,7 +179,46 @@ class Evt3Decoder:
         self.pol = 0
 
     def decode(self, words: np.ndarray) -> EventChunk:
-        """Decode a block of little-endian uint16 words into events (µs)."""
+        """Decode a block of little-endian uint16 words into events (µs).
+
+        Runs the compiled kernel (:mod:`~evo_toolkit.formats.cameras._evt3_numba`) when numba is
+        available (``EVO_TOOLKIT_NUMBA=0`` disables it), else :meth:`decode_numpy`; both give the
+        same events and state.
+        """
+        kernel = _evt3_kernel()
+        if kernel is None or words.shape[0] == 0:
+            return self.decode_numpy(words)
+        th_abs = -1 if self.th_abs is None else self.th_abs
+        state = np.array(
+            [
+                self.th_last is not None,
+                self.th_last or 0,
+                self.wraps,
+                th_abs,
+                self.tl,
+                self.y,
+                self.base_x,
+                self.pol,
+            ],
+            np.int64,
+        )
+        out = kernel.decode(np.ascontiguousarray(words, dtype=np.uint16), state)
+        if isinstance(out, int):
+            typ = int(words[out]) >> 12
+            raise _bad_type(self.path, "EVT 3.0", self.words_done + out, typ, self.offset, 2)
+        x, y, t, p, tr_t, tr_id, tr_v = out
+        self.th_last = int(state[1]) if state[0] else None
+        self.wraps = int(state[2])
+        self.th_abs = int(state[3]) if state[3] >= 0 else None
+        self.tl, self.y, self.base_x, self.pol = (int(v) for v in state[4:8])
+        self.words_done += words.shape[0]
+        chunk = EventChunk(x=x, y=y, t=t, p=p)
+        if tr_t.size:
+            chunk.triggers = _triggers(tr_t, tr_id, tr_v)
+        return chunk
+
+    def decode_numpy(self, words: np.ndarray) -> EventChunk:
+        """The vectorised numpy decoder (the reference of the compiled kernel)."""
         w = words.astype(np.int64)
         n = w.shape[0]
         if n == 0:
