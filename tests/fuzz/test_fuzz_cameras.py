@@ -88,10 +88,10 @@ def samples(tmp_path_factory) -> dict[str, bytes]:
     try:
         from formats.cameras.test_rosbag import _array_msgs, _write
 
-        for storage in ("ros1", "mcap"):
+        for storage in ("ros1", "mcap", "sqlite3"):
             path = _write(d / f"bag_{storage}", storage, "/ev", "dvs_msgs/msg/EventArray",
                           _array_msgs("dvs_msgs", x % 64, y % 48, t, p, [100, 200]))  # fmt: skip
-            files = [path] if path.is_file() else sorted(path.glob("*.mcap"))
+            files = [path] if path.is_file() else sorted(path.glob("*.mcap")) + sorted(path.glob("*.db3"))
             out[f"bag_{storage}"] = files[0].read_bytes()
     except ImportError:
         pass
@@ -99,7 +99,7 @@ def samples(tmp_path_factory) -> dict[str, bytes]:
 
 
 SUFFIX = {"evt3": ".raw", "evt2": ".raw", "evt21": ".raw", "dat": ".dat", "txt": ".txt", "aedat4": ".aedat4",
-          "bag_ros1": ".bag", "bag_mcap": ".mcap"}  # fmt: skip
+          "bag_ros1": ".bag", "bag_mcap": ".mcap", "bag_sqlite3": ".db3"}  # fmt: skip
 
 
 @pytest.mark.parametrize("kind", list(SUFFIX))
@@ -114,6 +114,17 @@ def test_mutated_file_gives_named_error_or_valid_events(tmp_path, samples, kind,
     _valid_read(
         path, **({"height": 48, "width": 64} if kind.startswith("bag") is False and kind != "aedat4" else {})
     )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["evt3", "evt2", "evt21", "dat", "txt"])
+@settings(FUZZ, max_examples=1500)
+@given(mutation=_mutations())
+def test_mutated_file_many(tmp_path, samples, kind, mutation):
+    count_case(f"camera {kind}")
+    path = tmp_path / f"f{SUFFIX[kind]}"
+    path.write_bytes(_mutate(samples[kind], mutation))
+    _valid_read(path, height=48, width=64)
 
 
 @FUZZ
