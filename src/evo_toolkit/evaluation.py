@@ -75,7 +75,11 @@ def apply_overrides(recipe: dict[str, Any], overrides: Sequence[str]) -> dict[st
             raise ValueError(
                 f"override {item!r}: expected KEY=VALUE (e.g. dataset.init_args.root=/data/mvsec)"
             )
-        key, value = item.split("=", 1)
+        key, text = item.split("=", 1)
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError as e:
+            raise ValueError(f"override {item!r}: the value is not valid YAML ({e})") from e
         parts = key.strip().split(".")
         node: Any = out
         for depth, p in enumerate(parts):
@@ -87,14 +91,14 @@ def apply_overrides(recipe: dict[str, Any], overrides: Sequence[str]) -> dict[st
                         f"{len(node)}; {p!r} is not an index into it"
                     )
                 if last:
-                    node[int(p)] = yaml.safe_load(value)
+                    node[int(p)] = value
                     break
                 if not isinstance(node[int(p)], (dict, list)):
                     node[int(p)] = {}
                 node = node[int(p)]
                 continue
             if last:
-                node[p] = yaml.safe_load(value)
+                node[p] = value
                 break
             if not isinstance(node.get(p), (dict, list)):
                 node[p] = {}
@@ -113,8 +117,8 @@ def load_recipe(path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[
     if not p.is_file():
         raise FileNotFoundError(f"evaluation recipe not found: {p}")
     try:
-        recipe = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
+        recipe = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError, RecursionError) as e:
         raise ValueError(f"{p}: not valid YAML ({e})") from e
     if not isinstance(recipe, dict):
         raise ValueError(f"{p}: expected a mapping at the top level")
@@ -122,7 +126,10 @@ def load_recipe(path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[
     for key in ("protocol", "dataset", "methods", "output_dir"):
         if key not in recipe:
             raise ValueError(f"{p}: missing field {key!r}")
-    get_protocol(recipe["protocol"])  # raises with the registered names
+    try:
+        get_protocol(recipe["protocol"])  # raises with the registered names
+    except ValueError as e:
+        raise ValueError(f"{p}: field 'protocol': {e}") from e
     ds = recipe["dataset"]
     if not isinstance(ds, dict) or "class_path" not in ds:
         raise ValueError(f"{p}: field 'dataset' needs class_path (and init_args)")
