@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -85,7 +86,7 @@ def samples(tmp_path_factory) -> dict[str, bytes]:
         out["aedat4"] = (d / "e.aedat4").read_bytes()
     except ImportError:
         pass
-    try:
+    if importlib.util.find_spec("rosbags") is not None:
         from formats.cameras.test_rosbag import _array_msgs, _write
 
         for storage in ("ros1", "mcap", "sqlite3"):
@@ -93,8 +94,6 @@ def samples(tmp_path_factory) -> dict[str, bytes]:
                           _array_msgs("dvs_msgs", x % 64, y % 48, t, p, [100, 200]))  # fmt: skip
             files = [path] if path.is_file() else sorted(path.glob("*.mcap")) + sorted(path.glob("*.db3"))
             out[f"bag_{storage}"] = files[0].read_bytes()
-    except ImportError:
-        pass
     return out
 
 
