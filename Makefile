@@ -58,6 +58,7 @@ bench: $(STAMP)  ## run the throughput benchmarks (ours vs a straightforward ref
 	$(PY) benchmarks/bench_render.py
 	$(PY) benchmarks/bench_flow.py
 	$(PY) benchmarks/bench_metrics.py
+	$(PY) benchmarks/bench_camera_readers.py
 
 demo: $(STAMP)  ## the main job on built-in synthetic data, results under outputs/demo/
 	$(CLI) demo --output outputs/demo $(ARGS)
