@@ -176,3 +176,16 @@ def test_exception(tmp_path):
         RosbagReader(path, topic="/b")
     with pytest.raises(DataFormatError, match=r"180x240.*200x240"):
         RosbagReader(path, height=200, width=240)
+
+
+def test_evt3_packets_keep_their_triggers(tmp_path):
+    words = np.array([0x8001, 0x6002, 0x0003, 0x2805, 0xA301, 0x6004, 0x2806], "<u2")
+    parts = [words[:3].tobytes(), words[3:].tobytes()]
+    msgs = _packet_msgs("evt3", parts, [0, 0], "event_camera_msgs/msg/EventPacket")
+    path = _write(tmp_path / "bag", "mcap", "/ev", "event_camera_msgs/msg/EventPacket", msgs)
+    reader = open_events(path)
+    ev = reader.read()
+    t0 = (1 << 12) | 2
+    assert ev.t.tolist() == [t0, (1 << 12) | 4] and ev.x.tolist() == [5, 6] and ev.y.tolist() == [3, 3]
+    trig = np.concatenate(list(reader.iter_triggers()))
+    assert trig["t"].tolist() == [t0] and trig["id"].tolist() == [3] and trig["value"].tolist() == [1]

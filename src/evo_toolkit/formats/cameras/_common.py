@@ -75,16 +75,18 @@ class EventChunk:
 
     @staticmethod
     def concat(chunks: list[EventChunk]) -> EventChunk:
-        """One chunk holding ``chunks`` in order (triggers dropped)."""
+        """One chunk holding ``chunks`` in order (their triggers too)."""
         if not chunks:
             return EventChunk.empty()
         if len(chunks) == 1:
             return chunks[0]
+        trig = [c.triggers for c in chunks if c.triggers is not None and len(c.triggers)]
         return EventChunk(
             np.concatenate([c.x for c in chunks]),
             np.concatenate([c.y for c in chunks]),
             np.concatenate([c.t for c in chunks]),
             np.concatenate([c.p for c in chunks]),
+            triggers=np.concatenate(trig) if trig else None,
         )
 
     def slice(self, i0: int, i1: int) -> EventChunk:
