@@ -59,6 +59,7 @@ def run_camera_odometry(
     num_bins: int = 15,
     flow_iters: int | None = None,
     progress: bool = True,
+    pose_head: str = "auto",
 ) -> dict[str, Any]:
     """TartanEVO over one event recording: a TUM trajectory and a plot (translation scale: the network's).
 
@@ -77,6 +78,8 @@ def run_camera_odometry(
         num_bins: voxel-grid bins (the checkpoint's).
         flow_iters: E-RAFT iterations (default: the checkpoint's).
         progress: progress bars.
+        pose_head: ``"auto"`` (the checkpoint's stage-2 head), ``"stage2"``, ``"stage1"`` or
+            ``"geometric"`` (two-view geometry on the network's flow), as ``--pose-head``.
 
     Returns:
         ``{"sequence", "num_poses", "trajectory"}`` (the TUM file's path).
@@ -84,7 +87,7 @@ def run_camera_odometry(
     import torch
 
     from evo_toolkit.data.datasets.event_file import EventFileSequence
-    from evo_toolkit.lit.odometry_module import write_odometry_outputs
+    from evo_toolkit.evaluation import write_odometry_outputs
     from evo_toolkit.odometry import default_checkpoint, load_tartanevo_for, run_odometry
 
     out = Path(output)
@@ -96,7 +99,7 @@ def run_camera_odometry(
         t_end_us=t_end_us, name=name,
     )  # fmt: skip
     ckpt = checkpoint or default_checkpoint()
-    model, _, pose_head = load_tartanevo_for(ckpt, "network", "auto", flow_iters=flow_iters)
+    model, _, pose_head = load_tartanevo_for(ckpt, "network", pose_head, flow_iters=flow_iters)  # type: ignore[arg-type]
     model.to(torch.device(device))
     samples = (dataset[i] for i in range(len(dataset)))
     result = run_odometry(model, samples, scale_from_gt=False, progress=progress, total=len(dataset))
@@ -159,4 +162,5 @@ def run_odometry_any(data: str, **kwargs: Any) -> Any:
         num_bins=kwargs.get("num_bins", 15),
         flow_iters=kwargs.get("flow_iters"),
         progress=kwargs.get("progress", True),
+        pose_head=kwargs.get("pose_head", "auto"),
     )
