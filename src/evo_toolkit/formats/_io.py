@@ -7,7 +7,10 @@ older imports).
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterator
+import tokenize
+import zipfile
+import zlib
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -29,6 +32,8 @@ __all__ = [
     "h5_damage",
     "imread_unchanged",
     "imwrite_png_atomic",
+    "load_npy",
+    "load_npz",
     "open_h5",
     "read_h5",
     "require_file",
@@ -86,6 +91,52 @@ def check_array(a: np.ndarray, *, ndim: int, where: str, last: int | None = None
     if a.ndim != ndim or (last is not None and a.shape[-1] != last):
         want = f"{ndim} dims" + (f" with {last} channels" if last is not None else "")
         raise DataFormatError(f"{where}: array of shape {a.shape}, expected {want}")
+
+
+#: What ``np.load(..., allow_pickle=False)`` raises on a damaged ``.npy``/``.npz`` (the header is parsed
+#: with ``ast.literal_eval``, members are zip entries, compressed with zlib).
+NPY_DAMAGE_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError, OSError, EOFError, SyntaxError, tokenize.TokenError, zipfile.BadZipFile, zlib.error,
+    NotImplementedError, RecursionError, MemoryError,
+)  # fmt: skip
+
+
+def load_npy(path: PathLike) -> np.ndarray:
+    """``np.load`` of a ``.npy`` array (no pickles); damaged files and ``.npz`` raise DataFormatError."""
+    p = require_file(path)
+    try:
+        a = np.load(p, allow_pickle=False)
+    except NPY_DAMAGE_ERRORS as e:
+        raise DataFormatError(f"{p}: not a readable numpy .npy array ({type(e).__name__}: {e})") from e
+    if not isinstance(a, np.ndarray):
+        a.close()
+        raise DataFormatError(f"{p}: an .npz archive, expected a numpy .npy array")
+    return a
+
+
+def load_npz(path: PathLike, keys: Sequence[str]) -> dict[str, np.ndarray]:
+    """The arrays ``keys`` of an ``.npz`` archive (no pickles), each checked to be an array.
+
+    Raises:
+        FileNotFoundError: missing file.
+        DataFormatError: a damaged archive, not an ``.npz``, a missing key or a member that is not an array.
+    """
+    p = require_file(path)
+    try:
+        z = np.load(p, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise DataFormatError(f"{p}: not an .npz archive (expected keys {list(keys)})")
+        with z:
+            missing = [k for k in keys if k not in z.files]
+            if missing:
+                raise DataFormatError(f"{p}: missing key(s) {missing} (have {sorted(z.files)})")
+            out = {k: z[k] for k in keys}
+    except NPY_DAMAGE_ERRORS as e:
+        raise DataFormatError(f"{p}: not a readable .npz file ({type(e).__name__}: {e})") from e
+    for k, v in out.items():
+        if not isinstance(v, np.ndarray):
+            raise DataFormatError(f"{p}: member {k!r} is not a numpy array")
+    return out
 
 
 def open_h5(path: PathLike) -> h5py.File:

@@ -23,8 +23,6 @@ camera axes are the optical frame is our reading of the dataset, not stated in t
 from __future__ import annotations
 
 import os
-import zipfile
-import zlib
 from pathlib import Path
 from typing import Any, Literal
 
@@ -35,7 +33,14 @@ import torch
 import yaml
 
 from evo_toolkit.events import Events
-from evo_toolkit.formats._io import LazyH5File, PathLike, read_h5, require_file, search_sorted_column
+from evo_toolkit.formats._io import (
+    LazyH5File,
+    PathLike,
+    load_npz,
+    read_h5,
+    require_file,
+    search_sorted_column,
+)
 from evo_toolkit.utils.errors import DataFormatError, EventFormatError
 
 __all__ = [
@@ -239,6 +244,9 @@ def read_mvsec_events(
             return Events.empty(h, w, coord_dtype=torch.int32)
         t0 = r.t_start_us if t0_s is None else int(seconds_to_us(t0_s))
         t1 = r.t_end_us + 1 if t1_s is None else int(seconds_to_us(t1_s))
+        if t0_s is None and t1_s is None and t1 <= t0:
+            raise DataFormatError(f"{data_h5}: {r.key}: the last event ({t1 - 1} µs) is before the first "
+                                  f"({t0} µs); expected events sorted by time")
         return r.window(t0, t1)
     finally:
         r.close()
@@ -353,14 +361,10 @@ def read_mvsec_gt_flow(path: PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarr
         DataFormatError: not an npz, missing key, or inconsistent shapes.
     """
     p = require_file(path)
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            missing = [k for k in ("timestamps", "x_flow_dist", "y_flow_dist") if k not in z.files]
-            if missing:
-                raise DataFormatError(f"{p}: missing key(s) {missing} (have {sorted(z.files)})")
-            ts, fx, fy = z["timestamps"], z["x_flow_dist"], z["y_flow_dist"]
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError, zlib.error) as e:
-        raise DataFormatError(f"{p}: not a readable .npz file ({e})") from e
+    z = load_npz(p, ("timestamps", "x_flow_dist", "y_flow_dist"))
+    ts, fx, fy = z["timestamps"], z["x_flow_dist"], z["y_flow_dist"]
+    if fx.dtype.kind not in "iuf" or fy.dtype.kind not in "iuf":
+        raise DataFormatError(f"{p}: x_flow_dist / y_flow_dist are {fx.dtype} / {fy.dtype}, expected float")
     if ts.ndim != 1 or fx.ndim != 3 or fx.shape != fy.shape or fx.shape[0] != ts.shape[0]:
         raise DataFormatError(f"{p}: timestamps {ts.shape}, x_flow_dist {fx.shape}, y_flow_dist {fy.shape}: "
                               "expected (D,), (D, H, W), (D, H, W)")

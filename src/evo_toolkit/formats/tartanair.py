@@ -38,8 +38,6 @@ from __future__ import annotations
 
 import json
 import math
-import zipfile
-import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
@@ -55,6 +53,8 @@ from evo_toolkit.formats._io import (
     check_array,
     imread_unchanged,
     imwrite_png_atomic,
+    load_npy,
+    load_npz,
     require_file,
 )
 from evo_toolkit.formats.png16 import read_png16, write_png16
@@ -315,12 +315,7 @@ def read_flow_npy(path: PathLike, mask_path: PathLike | None = None) -> tuple[np
         DataFormatError: wrong shape or dtype.
     """
     p = require_file(path)
-    try:
-        a = np.load(p, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as e:
-        raise DataFormatError(f"{p}: not a numpy .npy array ({e})") from e
-    if not isinstance(a, np.ndarray):
-        raise DataFormatError(f"{p}: an .npz archive, expected a numpy .npy array (H, W, 2)")
+    a = load_npy(p)
     if a.dtype.kind not in "iuf":
         raise DataFormatError(f"{p}: flow has dtype {a.dtype}, expected float32")
     check_array(a, ndim=3, last=2, where=str(p))
@@ -328,7 +323,7 @@ def read_flow_npy(path: PathLike, mask_path: PathLike | None = None) -> tuple[np
     valid = np.isfinite(flow).all(axis=0)
     if mask_path is not None:
         mp = require_file(mask_path)
-        m = np.load(mp, allow_pickle=False)
+        m = load_npy(mp)
         if m.shape != a.shape[:2]:
             raise DataFormatError(f"{mp}: mask has shape {m.shape}, expected {a.shape[:2]}")
         valid &= m == 0
@@ -601,16 +596,7 @@ def read_event_npz(path: PathLike, height: int, width: int) -> Events:
         DataFormatError: missing key, wrong shape, floating timestamps, bad polarity or coordinates.
     """
     p = require_file(path)
-    try:
-        z = np.load(p, allow_pickle=False)
-        if not isinstance(z, np.lib.npyio.NpzFile):
-            raise DataFormatError(f"{p}: not an .npz archive (expected key 'event_data')")
-        with z:
-            if "event_data" not in z.files:
-                raise DataFormatError(f"{p}: missing key 'event_data' (keys: {z.files})")
-            a = z["event_data"]
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as e:
-        raise DataFormatError(f"{p}: not a readable .npz file ({e})") from e
+    a = load_npz(p, ["event_data"])["event_data"]
     if a.ndim != 2 or a.shape[1] != 4:
         raise DataFormatError(f"{p}: event_data has shape {a.shape}, expected (N, 4) [t, x, y, p]")
     if not np.issubdtype(a.dtype, np.integer):
