@@ -16,7 +16,7 @@ events", CVPR 2020, whose ``esim_torch`` made the TartanAir events of the thesis
   dropped crossing still moves the reference (dropped, not postponed), as in both references. The
   test uses the emitted integer-µs timestamps; ``t_last`` carries over between steps.
 
-Differences from the references, on purpose (see ``/work/shared/spec/simulator.md``):
+Differences from the references, on purpose (see ``docs/simulator.md`` §4):
 
 * Timestamps are integer **microseconds**. The crossing time is computed in float64 as an offset from
   the integer ``t0`` (``t0 + round(r * (t1 - t0))``, round half to even), so there is no float32
