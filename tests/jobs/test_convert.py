@@ -128,7 +128,7 @@ _MEASURE = textwrap.dedent(
     def rss():
         with open("/proc/self/statm") as f:
             return int(f.read().split()[1]) * PAGE
-    open_events(sys.argv[1])  # imports done before the baseline
+    next(open_events(sys.argv[1]).iter_chunks(1000))  # imports (numba kernel too) before the baseline
     before, peak, done = rss(), [0], threading.Event()
     def sample():
         while not done.is_set():
