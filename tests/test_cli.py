@@ -201,6 +201,23 @@ class TestOdometry:
         assert metrics["checkpoint"] == str(tartanevo_ckpt)
         assert seq in out and "ate_sim3_m" in out
 
+    def test_lightning_test_recipe_gives_the_command_s_numbers(self, sim128, tartanevo_ckpt, tmp_path):
+        # the OdometryModule path (Trainer.test, batches of 2, metrics gathered by the torchmetrics
+        # class) and the odometry command (run_odometry over the sequence) report the same metrics
+        data = sim128 / "val"
+        (seq,) = [p.name for p in data.iterdir() if p.is_dir()]
+        _ok(run_cli(["odometry", "--data", str(data), "--checkpoint", str(tartanevo_ckpt),
+                     "--output", str(tmp_path / "cmd")]))
+        _ok(run_cli(["test", "--config", str(REPO / "recipes" / "pose" / "test_tartanevo.yaml"),
+                     "--model.init_args.checkpoint", str(tartanevo_ckpt),
+                     "--model.init_args.output_dir", str(tmp_path / "lit"),
+                     "--trainer.default_root_dir", str(tmp_path / "runs"),
+                     "--data", "evo_toolkit.data.FolderDataModule", "--data.init_args.test_root", str(data)]))
+        cmd = json.loads((tmp_path / "cmd" / "metrics.json").read_text())["sequences"][seq]
+        lit = _check_odometry_outputs(tmp_path / "lit", seq)["sequences"][seq]
+        for key, value in lit.items():
+            assert value == pytest.approx(cmd[key], rel=1e-4, abs=1e-7), key
+
     @pytest.mark.slow
     def test_network_scale(self, sim128, tartanevo_ckpt, tmp_path):
         out_dir = tmp_path / "odo"

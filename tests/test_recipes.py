@@ -130,6 +130,8 @@ class TestLightningRecipe:
         """
         from lightning.pytorch.callbacks import ModelCheckpoint
 
+        if "callbacks" not in yaml.safe_load(recipe.read_text())["trainer"]:
+            pytest.skip("a test recipe (Trainer.test): it writes no checkpoints")
         declared = yaml.safe_load(recipe.read_text())["trainer"]["callbacks"]
         args = [c.get("init_args", {}) for c in declared if c["class_path"].endswith(".ModelCheckpoint")]
         monitored = [a for a in args if a.get("monitor")]

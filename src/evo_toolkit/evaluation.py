@@ -39,7 +39,7 @@ from tqdm.auto import tqdm
 
 from evo_toolkit.data.collate import collate_samples
 from evo_toolkit.data.protocols import EvalProtocol, get_protocol
-from evo_toolkit.odometry import FLOW_SOURCES, POSE_HEAD_CHOICES
+from evo_toolkit.odometry import FLOW_SOURCES, POSE_HEAD_CHOICES, OdometryResult
 
 __all__ = [
     "apply_overrides",
@@ -50,6 +50,7 @@ __all__ = [
     "run_evaluation",
     "score_odometry",
     "write_dsec_submission",
+    "write_odometry_outputs",
     "write_tables",
 ]
 
@@ -249,20 +250,30 @@ def evaluate_flow(
     (MVSEC rule: > 3 px and > 5 % of the GT magnitude), ``num_samples``.
     """
     from evo_toolkit.flow.predict import predict_flow
-    from evo_toolkit.metrics.functional import (
-        angular_error,
-        end_point_error,
-        mvsec_outlier_percentage,
-        mvsec_valid_mask,
-        n_pixel_accuracy,
-        outlier_percentage,
+    from evo_toolkit.metrics import (
+        AngularError,
+        EndPointError,
+        FlowOutlierPercentage,
+        MVSECOutlier,
+        NPixelAccuracy,
     )
+    from evo_toolkit.metrics.functional import mvsec_valid_mask
 
     device = torch.device(device)
     backbone = backbone.to(device).eval()
-    per_sample_mean = protocol.dataset == "mvsec"
-    sums: dict[str, dict[str, float]] = defaultdict(lambda: defaultdict(float))
-    weights: dict[str, float] = defaultdict(float)
+    reduction = "samples" if protocol.dataset == "mvsec" else "pixels"
+
+    def metric_set() -> dict[str, Any]:
+        return {
+            "epe": EndPointError(reduction=reduction),
+            "ae_deg": AngularError(reduction=reduction),
+            "outlier_pct": MVSECOutlier(reduction=reduction),
+            "acc": NPixelAccuracy((1, 3, 5), reduction=reduction),
+            "npe": FlowOutlierPercentage((1, 2, 3), reduction=reduction),
+        }
+
+    per_sequence: dict[str, dict[str, Any]] = {}
+    counts: dict[str, int] = defaultdict(int)
     for ds in datasets:
         loader = DataLoader(ds, batch_size=batch_size, shuffle=False, collate_fn=collate_samples)
         for batch in tqdm(loader, desc=f"flow {protocol.name}", disable=not progress, leave=False):
@@ -283,32 +294,25 @@ def evaluate_flow(
             elif protocol.mask == "all":
                 valid = torch.ones_like(valid)
             pred, gt, valid = (_center_crop(t, protocol.crop) for t in (pred, gt, valid))
-            for b in range(pred.shape[0]):
-                name = batch["sequence"][b] if "sequence" in batch else "all"
-                p, g, v = pred[b : b + 1], gt[b : b + 1], valid[b : b + 1]
-                n = float(v.sum())
-                if n == 0:
+            names = list(batch["sequence"]) if "sequence" in batch else ["all"] * pred.shape[0]
+            for name in dict.fromkeys(names):
+                rows = [b for b, n in enumerate(names) if n == name and bool(valid[b].any())]
+                if not rows:
                     continue
-                w = 1.0 if per_sample_mean else n
-                vals = {
-                    "epe": float(end_point_error(p, g, v)),
-                    "ae_deg": float(angular_error(p, g, v)),
-                    "outlier_pct": float(mvsec_outlier_percentage(p, g, v)),
-                }
-                for t in (1, 3, 5):
-                    vals[f"acc_{t}px"] = float(n_pixel_accuracy(p, g, v, t))
-                for t in (1, 2, 3):
-                    vals[f"npe{t}"] = float(outlier_percentage(p, g, v, t))
-                for k, val in vals.items():
-                    sums[name][k] += w * val
-                weights[name] += w
-                sums[name]["num_samples"] += 1
-    if not weights:
+                metrics = per_sequence.setdefault(name, metric_set())
+                for m in metrics.values():
+                    m.update(pred[rows], gt[rows], valid[rows])
+                counts[name] += len(rows)
+    if not per_sequence:
         raise ValueError(f"evaluate_flow: no sample with evaluated pixels under protocol {protocol.name}")
-    table = {}
-    for name in sorted(weights):
-        row = {k: v / weights[name] for k, v in sums[name].items() if k != "num_samples"}
-        row["num_samples"] = sums[name]["num_samples"]
+    table: dict[str, dict[str, float]] = {}
+    for name in sorted(per_sequence):
+        row: dict[str, float] = {}
+        for key, m in per_sequence[name].items():
+            value = m.compute()
+            values = value if isinstance(value, dict) else {key: value}
+            row.update({k: float(v) for k, v in values.items()})
+        row["num_samples"] = counts[name]
         table[name] = row
     table["mean"] = _mean_row(table)
     return table
@@ -369,7 +373,7 @@ def score_odometry(
         ``{sequence: metrics, ..., "mean": metrics}``; TUM files, plots and ``metrics.json`` go to
         ``output_dir``.
     """
-    from evo_toolkit.lit.odometry_module import trajectory_metrics, write_odometry_outputs
+    from evo_toolkit.metrics.comparison import trajectory_metrics
     from evo_toolkit.odometry import run_odometry
 
     if protocol.task != "odometry":
@@ -400,6 +404,27 @@ def score_odometry(
     table = dict(sorted(table.items()))
     table["mean"] = _mean_row(table)
     return table
+
+
+def write_odometry_outputs(
+    results: Sequence[OdometryResult], metrics: dict[str, Any], out_dir: Path
+) -> None:
+    """Write each run's TUM trajectories (estimate, reference) and plot, and ``metrics.json``."""
+    from evo_toolkit.trajectory.io import write_tum
+    from evo_toolkit.viz import plot_trajectories
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for r in results:
+        write_tum(out_dir / f"{r.sequence}_estimate.tum", r.estimate)
+        if r.reference is not None:
+            write_tum(out_dir / f"{r.sequence}_reference.tum", r.reference)
+        plot_trajectories(
+            r.estimate.positions.numpy(),
+            r.reference.positions.numpy() if r.reference is not None else None,
+            labels=("TartanEVO" if r.flow_source == "network" else "pose head on GT flow", "ground truth"),
+            path=out_dir / f"{r.sequence}_trajectory.png",
+        )
+    _atomic_text(out_dir / "metrics.json", json.dumps(metrics, indent=2, sort_keys=True))
 
 
 def _method_dir(out_dir: Path, name: str) -> Path:

@@ -1,16 +1,13 @@
-"""PoseModule (two-stage fine-tuning) and OdometryModule (trajectory evaluation)."""
+"""PoseModule (two-stage fine-tuning); OdometryModule is tested in test_odometry_module.py."""
 
 from __future__ import annotations
-
-import json
 
 import lightning as L
 import pytest
 import torch
 
 from evo_toolkit.flow import ERAFT
-from evo_toolkit.lit import OdometryModule, PoseModule, load_flow_weights
-from evo_toolkit.odometry import TartanEVO
+from evo_toolkit.lit import PoseModule, load_flow_weights
 from evo_toolkit.pose import FlowPoseHead, TartanVOPoseNet
 from evo_toolkit.utils.errors import CheckpointError
 
@@ -96,18 +93,3 @@ class TestPoseModule:
             load_flow_weights(ERAFT(preset="small"), tmp_path / "bad.ckpt")
         with pytest.raises(FileNotFoundError):
             PoseModule(_head(), pose_checkpoint=str(tmp_path / "missing.ckpt"))
-
-
-class TestOdometryModule:
-    def test_test_writes_metrics_and_trajectories(self, tmp_path):
-        model = TartanEVO(ERAFT(preset="small"), _head(), flow_iters=1)
-        module = OdometryModule(model, output_dir=str(tmp_path / "out"))
-        out = _trainer(tmp_path).test(module, loader(3, batch_size=2), verbose=False)[0]
-        for key in ("test/ate_sim3_m", "test/ate_se3_m", "test/mpe_pct", "test/rpe_trans_m"):
-            assert key in out and out[key] >= 0
-        doc = json.loads((tmp_path / "out" / "metrics.json").read_text())
-        assert doc["scale_source"] == "ground_truth" and "rand" in doc["sequences"]
-        assert (tmp_path / "out" / "rand_estimate.tum").is_file()
-        assert (tmp_path / "out" / "rand_trajectory.png").is_file()
-        # per-sequence value equals the logged mean (one sequence)
-        assert doc["sequences"]["rand"]["ate_sim3_m"] == pytest.approx(out["test/ate_sim3_m"], rel=1e-5)

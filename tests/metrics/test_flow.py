@@ -176,3 +176,39 @@ def test_ddp_gloo_two_processes(tmp_path):
     mp.spawn(_ddp_worker, args=(2, port, str(path)), nprocs=2, join=True)
     out = torch.load(path, map_location="cpu", weights_only=True)
     assert out["ddp"] == pytest.approx(out["one"], rel=1e-6)
+
+
+def test_samples_reduction_of_every_class():
+    # reduction="samples": the mean over samples of each sample's own value, empty samples skipped,
+    # whatever the batching
+    from evo_toolkit.metrics import AngularError, FlowOutlierPercentage, MVSECOutlier, NPixelAccuracy
+
+    g = torch.Generator().manual_seed(5)
+    pred, gt = torch.randn(5, 2, 6, 7, generator=g) * 4, torch.randn(5, 2, 6, 7, generator=g) * 4
+    valid = torch.rand(5, 6, 7, generator=g) > 0.3
+    valid[2] = False  # a sample without evaluated pixels
+    makers = (
+        lambda r: EndPointError(reduction=r),
+        lambda r: AngularError(reduction=r),
+        lambda r: MVSECOutlier(reduction=r),
+        lambda r: NPixelAccuracy((1, 3), reduction=r),
+        lambda r: FlowOutlierPercentage((1, 2), reduction=r),
+    )
+    for make in makers:
+        batched = make("samples")
+        batched.update(pred[:3], gt[:3], valid[:3])
+        batched.update(pred[3:], gt[3:], valid[3:])
+        singles = []
+        for b in (0, 1, 3, 4):
+            m = make("pixels")
+            m.update(pred[b : b + 1], gt[b : b + 1], valid[b : b + 1])
+            singles.append(m.compute())
+        got = batched.compute()
+        if isinstance(got, dict):
+            for k in got:
+                want = sum(float(s[k]) for s in singles) / len(singles)
+                assert float(got[k]) == pytest.approx(want, rel=1e-6), k
+        else:
+            assert float(got) == pytest.approx(sum(float(s) for s in singles) / len(singles), rel=1e-6)
+    with pytest.raises(ValueError, match="reduction"):
+        AngularError(reduction="frames")

@@ -76,7 +76,8 @@ def run_odometry_command(
     import torch
 
     from evo_toolkit.data.datasets.tartanair import TartanAirV2
-    from evo_toolkit.lit.odometry_module import baseline_metrics, trajectory_metrics, write_odometry_outputs
+    from evo_toolkit.evaluation import write_odometry_outputs
+    from evo_toolkit.metrics.comparison import baseline_metrics, trajectory_metrics
     from evo_toolkit.odometry import default_checkpoint, load_tartanevo_for, run_odometry
     from evo_toolkit.trajectory import constant_velocity_trajectory, zero_motion_trajectory
     from evo_toolkit.viz import plot_trajectories

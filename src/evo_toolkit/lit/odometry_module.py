@@ -1,205 +1,45 @@
-"""``OdometryModule``: TartanEVO evaluation on sequences (trajectory metrics), per-sequence accumulation.
+"""``OdometryModule``: TartanEVO on the test split of a datamodule, with the trajectory metrics.
 
-Trajectory metrics need whole, time-ordered sequences, so evaluation loaders must not shuffle, and
-trajectory metrics are computed on a single device (with several devices, Lightning's distributed
-sampler interleaves samples across ranks; the module then logs only per-step metrics and warns).
+``evo-toolkit test --config recipes/pose/test_tartanevo.yaml`` runs it (``Trainer.test``, so any
+number of devices: the per-sample motions are gathered by
+:class:`~evo_toolkit.metrics.comparison.OdometrySequenceMetrics`, which rebuilds each sequence in
+the order of the samples' ``index`` before comparing it, so batches may arrive in any order and
+from any device).
 """
 
 from __future__ import annotations
 
-import json
-import os
-import warnings
-from collections import defaultdict
+import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import lightning as L
 import torch
 
-from evo_toolkit.odometry import OdometryResult, TartanEVO, sample_reference_trajectory
-from evo_toolkit.odometry.checkpoints import load_submodule_weights
-from evo_toolkit.trajectory import Trajectory, integrate
+from evo_toolkit.metrics.comparison import OdometrySequenceMetrics
+from evo_toolkit.odometry import FLOW_SOURCES, TartanEVO, default_checkpoint, load_tartanevo
+from evo_toolkit.odometry.checkpoints import PoseHeadChoice, load_tartanevo_weights
 
-__all__ = [
-    "OdometryModule",
-    "SequenceAccumulator",
-    "baseline_metrics",
-    "compare_trajectories",
-    "trajectory_metrics",
-]
-
-
-def trajectory_metrics(
-    result: OdometryResult, mpe_delta: int = 1, alignment: str | None = None
-) -> dict[str, float]:
-    """The thesis' trajectory metrics of one run (needs ground truth); see :func:`compare_trajectories`.
-
-    ``alignment`` is the one applied before the *relative* metrics (RPE, MPE); ``None`` picks it from
-    the run: ``"none"`` when the translation scale came from ground truth (the steps are already
-    metric, and a Sim(3) fit would rescale them), ``"sim3"`` for up-to-scale runs. ATE is always
-    reported after both Sim(3) and SE(3) alignment.
-    """
-    if result.reference is None:
-        raise ValueError(f"trajectory_metrics: sequence {result.sequence!r} has no ground truth")
-    if alignment is None:
-        alignment = "none" if result.scale_source == "ground_truth" else "sim3"
-    return compare_trajectories(result.estimate, result.reference, mpe_delta=mpe_delta, alignment=alignment)
-
-
-def compare_trajectories(
-    estimate: Trajectory, reference: Trajectory, mpe_delta: int = 1, alignment: str = "sim3"
-) -> dict[str, float]:
-    """Trajectory metrics of an estimate against its (associated) reference.
-
-    Keys (protocol in the name): ``ate_sim3_m`` and ``ate_se3_m`` (evo APE translation RMSE after
-    Umeyama Sim(3) / SE(3) alignment on all poses), ``mpe_pct`` (the thesis' MPE, eq. 2.3-2.5,
-    Δ = ``mpe_delta`` frames, consecutive pairs, after ``alignment``: ``"none"`` for metric
-    estimates, ``"sim3"`` for up-to-scale ones), ``normalized_ape_pct`` (HKU/DEVO
-    "MPE %/m": mean APE after Sim(3) / GT path length), ``rpe_trans_m`` / ``rpe_rot_deg`` (evo RPE RMSE,
-    Δ = 1 frame, after ``alignment``), ``path_length_m``.
-
-    A motionless estimate (all positions equal, e.g. the zero-motion baseline) has no unique Umeyama
-    alignment (evo refuses it too); its metrics are then the closed-form optima: the best Sim(3) or
-    SE(3) fit puts every estimated position on the reference centroid, so ATE is the RMS distance of
-    the reference positions from their centroid, and relative errors (RPE, MPE) do not depend on any
-    alignment of an estimate without motion.
-    """
-    from evo_toolkit.metrics.functional import (
-        absolute_trajectory_error,
-        mean_position_error,
-        normalized_ape,
-        relative_pose_error,
-    )
-
-    est, ref = estimate.poses, reference.poses
-    path = float(reference.path_length_m())
-    p = est[:, :3, 3]
-    if float((p - p[0]).abs().max()) < 1e-12:  # motionless estimate: closed form (see docstring)
-        q = ref[:, :3, 3]
-        dist = torch.linalg.vector_norm(q - q.mean(dim=0), dim=1)
-        ate = float(dist.square().mean().sqrt())
-        rpe = relative_pose_error(est, ref, delta=1, unit="frames", alignment="none")
-        return {
-            "ate_sim3_m": ate,
-            "ate_se3_m": ate,
-            "mpe_pct": float(mean_position_error(est, ref, delta=mpe_delta, alignment="none")),
-            "normalized_ape_pct": 100.0 * float(dist.mean()) / path if path > 0 else float("nan"),
-            "rpe_trans_m": float(rpe["trans"]["rmse"]),
-            "rpe_rot_deg": float(rpe["rot"]["rmse"]),
-            "path_length_m": path,
-        }
-    rpe = relative_pose_error(est, ref, delta=1, unit="frames", alignment=alignment)
-    return {
-        "ate_sim3_m": float(absolute_trajectory_error(est, ref, alignment="sim3")),
-        "ate_se3_m": float(absolute_trajectory_error(est, ref, alignment="se3")),
-        "mpe_pct": float(mean_position_error(est, ref, delta=mpe_delta, alignment=alignment)),
-        "normalized_ape_pct": float(normalized_ape(est, ref, alignment="sim3")),
-        "rpe_trans_m": float(rpe["trans"]["rmse"]),
-        "rpe_rot_deg": float(rpe["rot"]["rmse"]),
-        "path_length_m": path,
-    }
-
-
-def baseline_metrics(reference: Trajectory, mpe_delta: int = 1, alignment: str = "none") -> dict[str, dict]:
-    """Metrics of the no-learning baselines (zero motion, constant velocity) on ``reference``.
-
-    Both baselines are metric (they take their step from ground truth), so the relative metrics use
-    no alignment by default, as for TartanEVO with ground-truth scale.
-    """
-    from evo_toolkit.trajectory import constant_velocity_trajectory, zero_motion_trajectory
-
-    return {
-        "zero_motion": compare_trajectories(
-            zero_motion_trajectory(reference), reference, mpe_delta, alignment
-        ),
-        "constant_velocity": compare_trajectories(
-            constant_velocity_trajectory(reference), reference, mpe_delta, alignment
-        ),
-    }
-
-
-class SequenceAccumulator:
-    """Collects per-sample relative motions of an evaluation epoch and turns them into trajectories."""
-
-    def __init__(self) -> None:
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget everything stored."""
-        self._rows: dict[str, list[tuple[int, dict[str, Any], torch.Tensor]]] = defaultdict(list)
-
-    def update(self, batch: dict[str, Any], T_prev_curr_est: torch.Tensor) -> None:
-        """Store one batch: ``T_prev_curr_est`` ``(B, 4, 4)`` and the batch's metadata."""
-        names = batch.get("sequence")
-        if names is None or "index" not in batch:
-            raise KeyError("SequenceAccumulator: batches need 'sequence' and 'index' keys")
-        for b in range(T_prev_curr_est.shape[0]):
-            meta = {
-                "timestamp_us": int(batch["timestamp_us"][b]),
-                "dt_us": int(batch["dt_us"][b]),
-                "sequence": names[b],
-            }
-            if "t0_us" in batch:
-                meta["t0_us"] = int(batch["t0_us"][b])
-            for k in ("T_prev_curr", "T_world_cam"):
-                if k in batch:
-                    meta[k] = batch[k][b].detach().double().cpu()
-            self._rows[names[b]].append(
-                (int(batch["index"][b]), meta, T_prev_curr_est[b].detach().double().cpu())
-            )
-
-    def results(self, scale_source: str) -> list[OdometryResult]:
-        """One :class:`OdometryResult` per sequence, samples sorted by index."""
-        out = []
-        for name in sorted(self._rows):
-            rows = sorted(self._rows[name], key=lambda r: r[0])
-            metas = [m for _, m, _ in rows]
-            motions = torch.stack([T for _, _, T in rows])
-            reference = sample_reference_trajectory(metas)
-            t0 = metas[0].get("t0_us", metas[0]["timestamp_us"] - metas[0]["dt_us"])
-            ts = torch.tensor([t0] + [m["timestamp_us"] for m in metas], dtype=torch.int64)
-            estimate = integrate(
-                motions, reference.poses[0] if reference is not None else None, timestamps_us=ts
-            )
-            out.append(OdometryResult(estimate, reference, motions, scale_source, name))  # type: ignore[arg-type]
-        return out
-
-
-def write_odometry_outputs(
-    results: list[OdometryResult], metrics: dict[str, dict[str, float]], out_dir: Path
-) -> None:
-    """Write TUM trajectories, plots and ``metrics.json`` of an evaluation under ``out_dir``."""
-    from evo_toolkit.trajectory.io import write_tum
-    from evo_toolkit.viz import plot_trajectories
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for r in results:
-        write_tum(out_dir / f"{r.sequence}_estimate.tum", r.estimate)
-        if r.reference is not None:
-            write_tum(out_dir / f"{r.sequence}_reference.tum", r.reference)
-        plot_trajectories(
-            r.estimate.positions.numpy(),
-            r.reference.positions.numpy() if r.reference is not None else None,
-            labels=("TartanEVO" if r.flow_source == "network" else "pose head on GT flow", "ground truth"),
-            path=out_dir / f"{r.sequence}_trajectory.png",
-        )
-    tmp = out_dir / ".metrics.json.tmp"
-    tmp.write_text(json.dumps(metrics, indent=2, sort_keys=True))
-    os.replace(tmp, out_dir / "metrics.json")
+__all__ = ["OdometryModule"]
 
 
 class OdometryModule(L.LightningModule):
     """Evaluation of :class:`~evo_toolkit.odometry.TartanEVO` with ``Trainer.test`` / ``predict``.
 
     Args:
-        model: the TartanEVO network.
-        checkpoint: optional Lightning checkpoint of a :class:`~evo_toolkit.lit.PoseModule` (stage 2)
-            whose ``flow_net.*`` and ``pose_head.*`` weights are loaded strictly into ``model``.
+        model: the TartanEVO network; ``None``: built from ``checkpoint`` (presets recognised from the
+            weights).
+        checkpoint: a TartanEVO file or a stage-2 PoseModule checkpoint, loaded strictly (into
+            ``model`` when given); ``None`` with ``model=None``: the shipped small checkpoint.
+        pose_head: ``"stage2"`` (TartanEVO) or ``"stage1"`` (the head trained on ground-truth flow,
+            in files exported with one).
+        flow_source: ``"network"`` (the flow network's estimate) or ``"ground_truth"`` (the batch's
+            ``flow`` into the pose head), as in :func:`~evo_toolkit.odometry.run_odometry`.
         scale_from_gt: TartanVO's test protocol (translation length from ground truth); see
-            :mod:`evo_toolkit.odometry`.
+            :mod:`evo_toolkit.odometry.run`.
         mpe_delta: Δ (frames) of the thesis' MPE.
-        output_dir: where to write trajectories (TUM), plots and ``metrics.json`` (``None``: nothing written).
+        output_dir: where the global-zero process writes trajectories (TUM), plots and
+            ``metrics.json`` (``None``: nothing written).
 
     Logged: ``test/ate_sim3_m``, ``test/ate_se3_m``, ``test/mpe_pct``, ``test/normalized_ape_pct``,
     ``test/rpe_trans_m``, ``test/rpe_rot_deg`` (means over sequences).
@@ -207,19 +47,26 @@ class OdometryModule(L.LightningModule):
 
     def __init__(
         self,
-        model: TartanEVO,
+        model: TartanEVO | None = None,
         checkpoint: str | None = None,
+        pose_head: PoseHeadChoice = "stage2",
+        flow_source: Literal["network", "ground_truth"] = "network",
         scale_from_gt: bool = True,
         mpe_delta: int = 1,
         output_dir: str | None = None,
     ) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["model"])
+        if flow_source not in FLOW_SOURCES:
+            raise ValueError(f"OdometryModule: flow_source must be in {FLOW_SOURCES}, got {flow_source!r}")
+        if model is None:
+            model, _ = load_tartanevo(checkpoint or default_checkpoint(), pose_head=pose_head)
+        elif checkpoint is not None:
+            load_tartanevo_weights(model, checkpoint, pose_head)
         self.model = model
-        if checkpoint is not None:
-            load_tartanevo_checkpoint(self.model, checkpoint)
-        self.accumulator = SequenceAccumulator()
-        self.results: list[OdometryResult] = []
+        self.trajectory = OdometrySequenceMetrics(
+            mpe_delta, "ground_truth" if scale_from_gt else "network", skip_failed=True
+        )
         self.sequence_metrics: dict[str, dict[str, float]] = {}
 
     def _step(self, batch: dict[str, Any]) -> torch.Tensor:
@@ -228,55 +75,40 @@ class OdometryModule(L.LightningModule):
             if "T_prev_curr" not in batch:
                 raise KeyError("OdometryModule: scale_from_gt=True needs T_prev_curr in the batch")
             scale = torch.linalg.vector_norm(batch["T_prev_curr"][:, :3, 3], dim=1)
-        out = self.model(batch["voxel_t0"], batch["voxel_t1"], batch["intrinsics"], scale=scale)
-        return out.pose.T_prev_curr
+        if self.hparams.flow_source == "ground_truth":
+            flow = batch["flow"].float()
+            return self.model.pose_head(flow, batch["intrinsics"].to(flow.dtype), scale=scale).T_prev_curr
+        k0, k1 = self.model.input_keys
+        return self.model(batch[k0], batch[k1], batch["intrinsics"], scale=scale).pose.T_prev_curr
 
     def on_test_epoch_start(self) -> None:
-        """Reset the per-sequence accumulator."""
-        self.accumulator.reset()
+        """Forget the motions of an earlier test run."""
+        self.trajectory.reset()
 
     def test_step(self, batch: dict[str, Any], batch_idx: int) -> None:
-        """Test one batch."""
-        self.accumulator.update(batch, self._step(batch))
+        """Estimate the batch's motions and store them for the sequence metrics."""
+        self.trajectory.update(self._step(batch), batch)
 
     def on_test_epoch_end(self) -> None:
-        """Log the epoch-level metrics (and write outputs where configured)."""
-        scale_source = "ground_truth" if self.hparams.scale_from_gt else "network"
-        if self.trainer.world_size > 1:
-            warnings.warn(
-                "OdometryModule: trajectory metrics need one device; run evaluation with devices=1",
-                stacklevel=1,
-            )
-            return
-        self.results = self.accumulator.results(scale_source)
-        self.sequence_metrics = {
-            r.sequence: trajectory_metrics(r, self.hparams.mpe_delta)
-            for r in self.results
-            if r.reference is not None
-        }
-        if self.sequence_metrics:
-            keys = next(iter(self.sequence_metrics.values())).keys()
-            means = {
-                k: sum(m[k] for m in self.sequence_metrics.values()) / len(self.sequence_metrics)
-                for k in keys
+        """Log the means over sequences; the global-zero process writes the outputs where configured."""
+        self.sequence_metrics = self.trajectory.compute_per_sequence()
+        means = self.trajectory.compute()
+        if means:
+            self.log_dict({f"test/{k}": float(v) for k, v in means.items()}, sync_dist=True)
+        source = self.hparams.flow_source
+        results = [dataclasses.replace(r, flow_source=source) for r in self.trajectory.results()]
+        if self.hparams.output_dir and self.trainer.is_global_zero:
+            from evo_toolkit.evaluation import write_odometry_outputs
+
+            doc = {
+                "scale_source": self.trajectory.scale_source,
+                "flow_source": self.hparams.flow_source,
+                "pose_head": self.hparams.pose_head,
+                "sequences": self.sequence_metrics,
             }
-            self.log_dict({f"test/{k}": v for k, v in means.items() if k != "path_length_m"})
-        if self.hparams.output_dir:
-            doc = {"scale_source": scale_source, "sequences": self.sequence_metrics}
-            write_odometry_outputs(self.results, doc, Path(self.hparams.output_dir))
+            write_odometry_outputs(results, doc, Path(self.hparams.output_dir))
+        self.trajectory.reset()
 
     def predict_step(self, batch: dict[str, Any], batch_idx: int) -> dict[str, torch.Tensor]:
         """Predictions for one batch."""
         return {"T_prev_curr": self._step(batch), "index": batch["index"]}
-
-
-def load_tartanevo_checkpoint(model: TartanEVO, path: str | os.PathLike) -> TartanEVO:
-    """Load the ``flow_net.*`` and ``pose_head.*`` weights of a stage-2 PoseModule checkpoint, strictly.
-
-    Raises:
-        FileNotFoundError: missing file.
-        CheckpointError: missing prefix or mismatching keys (named in the message).
-    """
-    load_submodule_weights(model.flow_net, path, "flow_net.")
-    load_submodule_weights(model.pose_head, path, "pose_head.")
-    return model

@@ -10,14 +10,13 @@
   output. Initialisation goes through these explicit arguments, never through ``--ckpt_path``,
   which is only for resuming the same stage.
 
-Validation logs the loss, per-step translation-direction and rotation errors and, on one device, the
-trajectory metrics of each validation sequence (:func:`~evo_toolkit.lit.odometry_module.trajectory_metrics`,
-translation scale from ground truth as in TartanVO's test protocol).
+Validation logs the loss, per-step translation-direction and rotation errors and the trajectory
+metrics of the validation sequences (:class:`~evo_toolkit.metrics.comparison.OdometrySequenceMetrics`,
+translation scale from ground truth as in TartanVO's test protocol; on any number of devices).
 """
 
 from __future__ import annotations
 
-import warnings
 from typing import Any, Literal
 
 import lightning as L
@@ -26,11 +25,10 @@ from torch import nn
 
 from evo_toolkit.flow.predict import predict_flow
 from evo_toolkit.lit.callbacks import freeze_module
-from evo_toolkit.lit.odometry_module import SequenceAccumulator, trajectory_metrics
+from evo_toolkit.metrics.comparison import OdometrySequenceMetrics
 from evo_toolkit.odometry.checkpoints import load_flow_weights, load_submodule_weights
 from evo_toolkit.pose import FlowPoseHead, UpToScaleLoss, matrix_to_motion, motion_to_matrix, normalize_motion
 from evo_toolkit.pose.postprocessing import postprocess_pose
-from evo_toolkit.utils.errors import EvoToolkitError
 
 __all__ = ["PoseModule"]
 
@@ -86,7 +84,7 @@ class PoseModule(L.LightningModule):
         if self.flow_net is not None:
             freeze_module(self.flow_net)
         self.loss = loss if loss is not None else UpToScaleLoss()
-        self.accumulator = SequenceAccumulator()
+        self.val_trajectory = OdometrySequenceMetrics(mpe_delta, "ground_truth", skip_failed=True)
 
     # ----------------------------------------------------------------------------------- helpers
     def on_train_epoch_start(self) -> None:
@@ -136,8 +134,8 @@ class PoseModule(L.LightningModule):
         return loss
 
     def on_validation_epoch_start(self) -> None:
-        """Reset the per-sequence accumulator."""
-        self.accumulator.reset()
+        """Forget the motions of the previous validation epoch."""
+        self.val_trajectory.reset()
 
     def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
         """Validate one batch."""
@@ -150,23 +148,16 @@ class PoseModule(L.LightningModule):
         if "sequence" in batch and "index" in batch:
             scale = torch.linalg.vector_norm(gt_motion[:, :3], dim=1)
             motion = postprocess_pose(raw, scale=scale)
-            self.accumulator.update(batch, motion_to_matrix(motion.double()))
+            self.val_trajectory.update(motion_to_matrix(motion.double()), batch)
 
     def on_validation_epoch_end(self) -> None:
         """Log the epoch-level metrics."""
-        if self.trainer.sanity_checking or self.trainer.world_size > 1:
-            return
-        metrics = []
-        for r in self.accumulator.results("ground_truth"):
-            if r.reference is None:
-                continue
-            try:
-                metrics.append(trajectory_metrics(r, self.hparams.mpe_delta))
-            except EvoToolkitError as e:  # e.g. a 2-pose sequence: no unique alignment
-                warnings.warn(f"val trajectory metrics skipped for {r.sequence!r}: {e}", stacklevel=1)
-        if metrics:
+        if not self.trainer.sanity_checking and self.val_trajectory.update_count:
+            means = self.val_trajectory.compute()  # gathered over devices; a 2-pose sequence is skipped
             for k in ("ate_sim3_m", "mpe_pct", "rpe_trans_m", "rpe_rot_deg"):
-                self.log(f"val/{k}", sum(m[k] for m in metrics) / len(metrics))
+                if k in means:
+                    self.log(f"val/{k}", float(means[k]), sync_dist=True)
+        self.val_trajectory.reset()
 
     # ---------------------------------------------------------------------------------- optimiser
     def configure_optimizers(self) -> Any:

@@ -2,8 +2,10 @@
 
 Each class pools over all evaluated pixels of every ``update`` (``sum / count``, reduced with
 ``dist_reduce_fx="sum"``), so splitting the data into batches or across processes gives the same value
-as one pass; never a mean of batch means. The functional twins in
-:mod:`evo_toolkit.metrics.functional.flow` hold the definitions and the pixel-set rules.
+as one pass; never a mean of batch means. With ``reduction="samples"`` (MVSEC / ``event_flow``'s
+convention) every class averages per-sample values instead, skipping samples without evaluated
+pixels; the states are still sums and counts, so batches and processes still do not matter. The
+functional twins in :mod:`evo_toolkit.metrics.functional.flow` hold the definitions and the pixel-set rules.
 """
 
 from __future__ import annotations
@@ -41,12 +43,32 @@ def _check_thresholds(thresholds: Sequence[float], name: str) -> tuple[float, ..
 class _FlowMetric(Metric):
     """Sum and count states; ``update`` checks nothing itself and hands the batch to :meth:`_add`.
 
-    ``compute()`` is ``_scale * total / count`` (NaN before any evaluated pixel).
+    :meth:`_add` gives per-sample sums ``(B,)`` or ``(B, K)`` and evaluated-pixel counts ``(B,)`` to
+    :meth:`_accumulate`, which pools them (``reduction="pixels"``) or averages per-sample values
+    (``"samples"``). ``compute()`` is ``_scale * total / count`` (NaN before any evaluated pixel).
     """
 
     is_differentiable = False
     full_state_update = False
     _scale: float = 1.0
+
+    def __init__(self, reduction: Literal["pixels", "samples"] = "pixels", **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        if reduction not in ("pixels", "samples"):
+            raise ValueError(f"reduction must be 'pixels' or 'samples', got {reduction!r}")
+        self.reduction = reduction
+
+    def _accumulate(self, sums: torch.Tensor, n: torch.Tensor) -> None:
+        """Add per-sample ``sums`` ``(B,)``/``(B, K)`` over ``n`` ``(B,)`` evaluated pixels each."""
+        sums = sums.to(torch.float64)
+        if self.reduction == "pixels":
+            self.total += sums.sum(dim=0)
+            self.count += n.sum()
+        else:
+            keep = n > 0
+            per = sums[keep] / (n[keep].to(torch.float64).reshape(-1, *([1] * (sums.ndim - 1))))
+            self.total += per.sum(dim=0)
+            self.count += keep.sum()
 
     def _sum_count_states(self, size: int | None = None) -> None:
         shape = () if size is None else (size,)
@@ -79,7 +101,8 @@ class EndPointError(_FlowMetric):
 
     Args:
         reduction: ``"pixels"`` pools all evaluated pixels (DSEC); ``"samples"`` averages per-sample
-            means (MVSEC / ``event_flow``), skipping samples without evaluated pixels.
+            means (MVSEC / ``event_flow``), skipping samples without evaluated pixels (every class
+            takes it).
         use_event_mask: if ``True``, ``update`` requires ``event_mask`` (so a protocol that evaluates
             only pixels with events cannot silently run without it).
 
@@ -98,10 +121,7 @@ class EndPointError(_FlowMetric):
     def __init__(
         self, reduction: Literal["pixels", "samples"] = "pixels", use_event_mask: bool = False, **kwargs: Any
     ) -> None:
-        super().__init__(**kwargs)
-        if reduction not in ("pixels", "samples"):
-            raise ValueError(f"reduction must be 'pixels' or 'samples', got {reduction!r}")
-        self.reduction = reduction
+        super().__init__(reduction, **kwargs)
         self.use_event_mask = bool(use_event_mask)
         self.key = "epe" if reduction == "pixels" else "epe_samples"
         self._sum_count_states()
@@ -111,14 +131,7 @@ class EndPointError(_FlowMetric):
             raise ValueError(f"{type(self).__name__}(use_event_mask=True): update() needs event_mask")
         epe = endpoint_error_map(pred, gt)
         mask = flow_pixel_mask(gt, valid, event_mask)
-        if self.reduction == "pixels":
-            self.total += (epe * mask).sum(dtype=torch.float64)
-            self.count += mask.sum()
-        else:
-            n = mask.flatten(1).sum(dim=1)
-            per = (epe * mask).flatten(1).sum(dim=1, dtype=torch.float64) / n.clamp_min(1)
-            self.total += per[n > 0].sum()
-            self.count += (n > 0).sum()
+        self._accumulate((epe * mask).flatten(1).sum(dim=1, dtype=torch.float64), mask.flatten(1).sum(dim=1))
 
 
 class _ThresholdCounts(_FlowMetric):
@@ -137,9 +150,8 @@ class _ThresholdCounts(_FlowMetric):
         epe = endpoint_error_map(pred, gt)
         mask = flow_pixel_mask(gt, valid, event_mask)
         th = torch.tensor(self.thresholds, dtype=epe.dtype, device=epe.device)[:, None, None, None]
-        hits = ((epe[None] > th) if self._above else (epe[None] < th)) & mask[None]
-        self.total += hits.flatten(1).sum(dim=1).to(torch.float64)
-        self.count += mask.sum()
+        hits = ((epe[None] > th) if self._above else (epe[None] < th)) & mask[None]  # (K, B, H, W)
+        self._accumulate(hits.flatten(2).sum(dim=2).T, mask.flatten(1).sum(dim=1))
 
     def compute(self) -> dict[str, torch.Tensor]:
         """``{key: fraction}`` (or percent, see the class)."""
@@ -217,8 +229,8 @@ class MVSECOutlier(_FlowMetric):
         else:
             mask = flow_pixel_mask(gt, valid, event_mask)
         mag = _norm_dim1(gt.to(epe.dtype))
-        self.total += ((epe > 3.0) & (epe > 0.05 * mag) & mask).sum().to(torch.float64)
-        self.count += mask.sum()
+        out = (epe > 3.0) & (epe > 0.05 * mag) & mask
+        self._accumulate(out.flatten(1).sum(dim=1), mask.flatten(1).sum(dim=1))
 
 
 class AngularError(_FlowMetric):
@@ -238,5 +250,4 @@ class AngularError(_FlowMetric):
     def _add(self, pred: torch.Tensor, gt: torch.Tensor, valid: _Mask, event_mask: _Mask) -> None:
         ae = angular_error_map(pred, gt)
         mask = flow_pixel_mask(gt, valid, event_mask)
-        self.total += (ae * mask).sum(dtype=torch.float64)
-        self.count += mask.sum()
+        self._accumulate((ae * mask).flatten(1).sum(dim=1, dtype=torch.float64), mask.flatten(1).sum(dim=1))

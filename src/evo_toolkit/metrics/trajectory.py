@@ -114,12 +114,32 @@ class _TrajectoryMetric(Metric):
     def _value(self, estimate: Trajectory, reference: Trajectory) -> dict[str, float]:
         raise NotImplementedError
 
-    def compute_per_sequence(self) -> dict[int | str, dict[str, float]]:
-        """``{sequence: {key: value}}`` (names for sequences given as strings in this process)."""
+    def _sync_dist(self, dist_sync_fn: Any = None, process_group: Any = None) -> None:
+        """Torchmetrics' state sync, plus the sequence names every process has seen."""
+        from evo_toolkit.metrics.comparison import gather_names
+
+        kwargs = {"dist_sync_fn": dist_sync_fn} if dist_sync_fn is not None else {}
+        super()._sync_dist(process_group=process_group, **kwargs)
+        self._names = gather_names(self._names, process_group)
+
+    def merge_state(self, incoming_state: dict[str, Any] | Metric) -> None:
+        """Merge (torchmetrics') another instance's states, plus the sequence names it has seen."""
+        super().merge_state(incoming_state)
+        if isinstance(incoming_state, _TrajectoryMetric):
+            self._names.update(incoming_state._names)
+
+    def _per_sequence(self) -> dict[int | str, dict[str, float]]:
         return {self._names.get(s, s): self._value(e, r) for s, (e, r) in self._pairs().items()}
 
+    def compute_per_sequence(self) -> dict[int | str, dict[str, float]]:
+        """``{sequence: {key: value}}``, states and sequence names gathered over processes first."""
+        if self._is_synced:
+            return self._per_sequence()
+        with self.sync_context(dist_sync_fn=self.dist_sync_fn, should_sync=self._to_sync):
+            return self._per_sequence()
+
     def _mean(self) -> dict[str, torch.Tensor]:
-        per = list(self.compute_per_sequence().values())
+        per = list(self._per_sequence().values())
         return {k: torch.tensor(sum(p[k] for p in per) / len(per), dtype=torch.float64) for k in per[0]}
 
 

@@ -71,6 +71,7 @@ __all__ = [
     "load_submodule_weights",
     "load_tartanevo",
     "load_tartanevo_for",
+    "load_tartanevo_weights",
     "pose_head_from_state_dict",
     "read_checkpoint",
     "read_module_pickle_state_dict",
@@ -88,8 +89,9 @@ DEFAULT_CHECKPOINT_NAME = "tartanevo_small.pt"
 LEGACY_FLOW_PREFIX = "backbone."
 #: Which pose head :func:`load_tartanevo` puts into the model.
 PoseHeadChoice = Literal["stage2", "stage1"]
-#: The ``pose_head`` values of :func:`load_tartanevo_for` (``"auto"``: chosen for the flow source).
-POSE_HEAD_CHOICES = ("auto", "stage2", "stage1")
+#: The ``pose_head`` values of :func:`load_tartanevo_for` (``"auto"``: chosen for the flow source;
+#: ``"geometric"``: :class:`~evo_toolkit.pose.geometric.GeometricPoseHead`, no learned pose weights).
+POSE_HEAD_CHOICES = ("auto", "stage2", "stage1", "geometric")
 CheckpointKind = Literal["tartanevo", "frame-tartanvo", "lightning", "official"]
 
 _MAX_LISTED = 12
@@ -817,16 +819,51 @@ def load_tartanevo(
     return _build_tartanevo(read_checkpoint(p), p, flow_iters, pose_head)
 
 
+def load_tartanevo_weights(
+    model: TartanEVO, path: str | os.PathLike[str], pose_head: PoseHeadChoice = "stage2"
+) -> TartanEVO:
+    """Load a TartanEVO file's or a stage-2 Lightning checkpoint's weights strictly into ``model``.
+
+    Unlike :func:`load_tartanevo`, the network is given (its presets must match the file).
+
+    Raises:
+        FileNotFoundError: missing file.
+        CheckpointError: no TartanEVO weights in the file (named), or weights that do not match.
+    """
+    p = Path(path)
+    blob = read_checkpoint(p)
+    kind = checkpoint_kind(blob)
+    if kind == "tartanevo":
+        if pose_head not in _pose_heads_in(blob):
+            raise CheckpointError(f"{p}: holds no stage-1 pose head")
+        head_key = "pose_head" if pose_head == "stage2" else "stage1_pose_head"
+        flow_sd, pose_sd = _unpack(blob["flow_net"]), _unpack(blob[head_key])
+    elif kind == "lightning":
+        if pose_head != "stage2":
+            raise CheckpointError(f"{p}: a stage-2 Lightning checkpoint holds no stage-1 pose head")
+        sd = blob["state_dict"]
+        prefix = "model." if any(k.startswith("model.flow_net.") for k in sd) else ""
+        flow_sd = submodule_state_dict(sd, f"{prefix}flow_net.", str(p))
+        pose_sd = submodule_state_dict(sd, f"{prefix}pose_head.", str(p))
+    else:
+        raise CheckpointError(f"{p}: not an {CHECKPOINT_FORMAT} file nor a stage-2 Lightning checkpoint")
+    load_state_dict_strict(model.flow_net, flow_sd, f"{p} [flow_net]")
+    load_state_dict_strict(model.pose_head, pose_sd, f"{p} [{pose_head} pose_head]")
+    return model
+
+
 def load_tartanevo_for(
     path: str | os.PathLike[str],
     flow_source: Literal["network", "ground_truth"] = "network",
-    pose_head: Literal["auto", "stage2", "stage1"] = "auto",
+    pose_head: Literal["auto", "stage2", "stage1", "geometric"] = "auto",
     flow_iters: int | None = None,
-) -> tuple[TartanEVO, dict[str, Any], PoseHeadChoice]:
+) -> tuple[TartanEVO, dict[str, Any], str]:
     """:func:`load_tartanevo` with the pose head that suits ``flow_source``.
 
     ``pose_head="auto"`` takes the stage-1 head (trained on ground-truth flow) for
-    ``flow_source="ground_truth"`` when the file has one, and the stage-2 head otherwise.
+    ``flow_source="ground_truth"`` when the file has one, and the stage-2 head otherwise;
+    ``"geometric"`` keeps the file's flow network and replaces the learned head by
+    :class:`~evo_toolkit.pose.geometric.GeometricPoseHead` (two-view geometry on the flow).
 
     Returns:
         ``(model, metadata, head)`` with ``head`` the pose head put into the model.
@@ -844,6 +881,12 @@ def load_tartanevo_for(
         raise ValueError(f"pose_head must be one of {POSE_HEAD_CHOICES}, got {pose_head!r}")
     p = Path(path)
     blob = read_checkpoint(p)
+    if pose_head == "geometric":
+        from evo_toolkit.pose.geometric import GeometricPoseHead
+
+        model, meta = _build_tartanevo(blob, p, flow_iters, "stage2")
+        model.pose_head = GeometricPoseHead()
+        return model, meta, "geometric"
     head: PoseHeadChoice
     if pose_head == "auto":
         head = "stage1" if flow_source == "ground_truth" and "stage1" in _pose_heads_in(blob) else "stage2"
