@@ -1,39 +1,41 @@
-"""Voxel-grid throughput: evo_toolkit vs a straightforward E-RAFT-semantics reference, same run.
+"""Event representations: ours against straightforward torch probes and today's torch path, one run.
 
-Builds DSEC-style voxel grids (trilinear, normalised, ``--bins`` x ``--height`` x ``--width``) from
-random sorted events with rectified (float) coordinates, and reports events/s for
+Cases (DSEC-size grids, 15 x 480 x 640, random sorted events in a 100 ms window):
 
-* ``ours``: :func:`evo_toolkit.representations.events_to_voxel_grid`;
-* ``eraft_ref``: E-RAFT's published semantics (``utils/dsec_utils.py VoxelGrid.convert``): eight
-  masked corner passes, each accumulated with ``put_(index[mask], weights[mask], accumulate=True)``
-  (E-RAFT calls ``put_``, which is ``index_put_`` on the flattened grid), written here from the spec.
-  It is already vectorised over events, so the ratio measures the layout and op count, not
-  "python vs torch";
-* ``python_loop``: a per-event python loop, timed on a subsample of ``--loop-events`` events and
-  **extrapolated** to the full count (clearly labelled).
+* ``voxel int``: integer pixels, normalised. References: a **two-pass ``index_add_`` probe** (one
+  ``index_add_`` per temporal corner, no normalisation: the least a torch user would write; goal
+  >= 4x), our **torch path** (the reference implementation of the kernel, also the CUDA path) and
+  **E-RAFT's construction** (8 masked ``put_`` passes + normalisation, written from its semantics).
+* ``voxel rect``: rectified (float) pixels, trilinear, normalised. References: an **eight-pass
+  ``index_add_`` probe** (goal >= 8x), the torch path and E-RAFT's construction.
+* thread scaling of ours (1 and 2 threads, or ``--threads``), mvsec mode, a batched CSR call
+  (``--windows`` windows), histograms and time surfaces against the torch path.
 
-Usage::
+On CPU "ours" is the numba kernel; on CUDA it is the torch path (then the torch-path rows read ~1x).
+Every case checks that ours equals the torch path (``max|diff|``, 0 = bit for bit).
 
-    python benchmarks/bench_representations.py --events 1000000 10000000 --repeats 3 --device cpu
-    python benchmarks/bench_representations.py --json results.json
+    python benchmarks/bench_representations.py [--events 1000000] [--repeats 5] [--device cpu]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import os
-import platform
-import statistics
-import tempfile
-import time
-from collections.abc import Callable
+import sys
 
 import torch
 
-from evo_toolkit.events import Events
-from evo_toolkit.representations import events_to_voxel_grid
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from _common import interleaved_best, machine, print_rows, row, write_json  # noqa: E402
+
+from evo_toolkit.events import Events  # noqa: E402
+from evo_toolkit.representations import (  # noqa: E402
+    events_to_histogram,
+    events_to_time_surface,
+    events_to_voxel_grid,
+    events_to_voxel_grid_batch,
+)
 
 
 def random_events(
@@ -49,8 +51,51 @@ def random_events(
     else:
         x = torch.randint(0, width, (n,), generator=gen, dtype=torch.int16)
         y = torch.randint(0, height, (n,), generator=gen, dtype=torch.int16)
-    ev = Events.from_torch(x, y, t, p, height, width)
-    return ev.to(device)
+    return Events.from_torch(x, y, t, p, height, width).to(device)
+
+
+def _t_norm(ev: Events, num_bins: int) -> torch.Tensor:
+    span = max(int(ev.t[-1] - ev.t[0]), 1)
+    return (ev.t - ev.t[0]).to(torch.float32) / span * (num_bins - 1)
+
+
+def probe_two_pass(ev: Events, num_bins: int) -> torch.Tensor:
+    """Integer pixels: one ``index_add_`` per temporal corner, no normalisation."""
+    c, h, w = num_bins, ev.height, ev.width
+    grid = torch.zeros(c * h * w, dtype=torch.float32, device=ev.device)
+    tn = _t_norm(ev, c)
+    t0 = tn.long()
+    pix = ev.y.long() * w + ev.x.long()
+    val = ev.p.to(torch.float32)
+    for k in (0, 1):
+        tb = t0 + k
+        wt = torch.where(tb < c, val * (1 - (tb - tn).abs()), torch.zeros((), device=ev.device))
+        grid.index_add_(0, tb.clamp(max=c - 1) * (h * w) + pix, wt)
+    return grid.view(c, h, w)
+
+
+def probe_eight_pass(ev: Events, num_bins: int) -> torch.Tensor:
+    """Rectified pixels: one ``index_add_`` per trilinear corner, no normalisation."""
+    c, h, w = num_bins, ev.height, ev.width
+    grid = torch.zeros(c * h * w, dtype=torch.float32, device=ev.device)
+    tn = _t_norm(ev, c)
+    x, y = ev.x, ev.y
+    x0, y0, t0 = x.trunc(), y.trunc(), tn.trunc()
+    val = ev.p.to(torch.float32)
+    zero = torch.zeros((), device=ev.device)
+    for dx in (0, 1):
+        xl = x0 + dx
+        wx = 1 - (xl - x).abs()
+        for dy in (0, 1):
+            yl = y0 + dy
+            wxy = val * wx * (1 - (yl - y).abs())
+            for dt in (0, 1):
+                tl = t0 + dt
+                ok = (xl >= 0) & (xl < w) & (yl >= 0) & (yl < h) & (tl < c)
+                wt = torch.where(ok, wxy * (1 - (tl - tn).abs()), zero)
+                idx = tl.clamp(max=c - 1) * (h * w) + yl.clamp(0, h - 1) * w + xl.clamp(0, w - 1)
+                grid.index_add_(0, idx.long(), wt)
+    return grid.view(c, h, w)
 
 
 def eraft_reference(ev: Events, num_bins: int) -> torch.Tensor:
@@ -78,121 +123,175 @@ def eraft_reference(ev: Events, num_bins: int) -> torch.Tensor:
     return grid
 
 
-def python_loop(ev: Events, num_bins: int) -> list[float]:
-    """Per-event python loop (un-normalised splat only; the normalisation is not timed here)."""
-    c, h, w = num_bins, ev.height, ev.width
-    grid = [0.0] * (c * h * w)
-    xs, ys, ts, ps = ev.x.tolist(), ev.y.tolist(), ev.t.tolist(), ev.p.tolist()
-    t_first, span = ts[0], (ts[-1] - ts[0]) or 1
-    for xe, ye, te, pe in zip(xs, ys, ts, ps):
-        tn = (c - 1) * (te - t_first) / span
-        x0, y0, t0 = math.trunc(xe), math.trunc(ye), math.trunc(tn)
-        for xl in (x0, x0 + 1):
-            wx = pe * (1 - abs(xl - xe))
-            for yl in (y0, y0 + 1):
-                wxy = wx * (1 - abs(yl - ye))
-                for tl in (t0, t0 + 1):
-                    if 0 <= xl < w and 0 <= yl < h and 0 <= tl < c:
-                        grid[tl * h * w + yl * w + xl] += wxy * (1 - abs(tl - tn))
-    return grid
+def _diff(a: torch.Tensor, b: torch.Tensor) -> float:
+    return float((a.float() - b.float()).abs().max()) if a.numel() else 0.0
 
 
-def timeit(fn: Callable[[], object], repeats: int, device: torch.device) -> tuple[float, float]:
-    """Median wall time and median process CPU time (s) over ``repeats`` runs after one warm-up run.
+def _torch_path(fn, *args, **kwargs):  # noqa: ANN001, ANN202
+    """``fn`` with the numba kernels switched off (``EVO_TOOLKIT_NUMBA=0``): today's torch path."""
+    old = os.environ.get("EVO_TOOLKIT_NUMBA")
+    os.environ["EVO_TOOLKIT_NUMBA"] = "0"
+    try:
+        return fn(*args, **kwargs)
+    finally:
+        if old is None:
+            del os.environ["EVO_TOOLKIT_NUMBA"]
+        else:
+            os.environ["EVO_TOOLKIT_NUMBA"] = old
 
-    The CPU time (all threads of this process) is less sensitive to other jobs sharing the machine.
-    """
-    def sync() -> None:
-        if device.type == "cuda":
-            torch.cuda.synchronize(device)
 
-    fn()
-    sync()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        c0, t0 = time.process_time(), time.perf_counter()
-        fn()
-        sync()
-        wall.append(time.perf_counter() - t0)
-        cpu.append(time.process_time() - c0)
-    return statistics.median(wall), statistics.median(cpu)
+def _voxel_case(ev: Events, c: int, rect: bool, mev: str, repeats: int, device: torch.device) -> list[dict]:
+    def ours() -> torch.Tensor:
+        return events_to_voxel_grid(ev, num_bins=c)
+
+    def today() -> torch.Tensor:
+        return _torch_path(events_to_voxel_grid, ev, num_bins=c)
+
+    probe = probe_eight_pass if rect else probe_two_pass
+    best = interleaved_best(
+        {
+            "ours": ours,
+            "probe": lambda: probe(ev, c),
+            "torch": today,
+            "eraft": lambda: eraft_reference(ev, c),
+        },
+        repeats,
+        device,
+    )
+    same = _diff(ours(), today())
+    case = f"voxel {'rect trilinear' if rect else 'int'} {mev} {c}x{ev.height}x{ev.width} norm"
+    note = f"ours {ev.t.numel() / best['ours'] / 1e6:.1f} Mev/s; max|diff| vs torch path {same:.1e}"
+    probe_name = "eight-pass index_add_" if rect else "two-pass index_add_"
+    return [
+        row(
+            "representations",
+            case,
+            "ours",
+            probe_name,
+            best["ours"],
+            best["probe"],
+            goal=8.0 if rect else 4.0,
+            note=note + " (probe: no normalisation)",
+            mev_per_s=ev.t.numel() / best["ours"] / 1e6,
+        ),
+        row("representations", case, "ours", "torch path (today)", best["ours"], best["torch"], note=note),
+        row(
+            "representations",
+            case,
+            "ours",
+            "E-RAFT 8x put_",
+            best["ours"],
+            best["eraft"],
+            note=f"max|diff| vs E-RAFT {_diff(ours(), eraft_reference(ev, c)):.1e}",
+        ),
+    ]
+
+
+def _pair(name: str, case: str, fn, repeats: int, device: torch.device, *args, **kwargs) -> dict:  # noqa: ANN001
+    """Row of ``fn(*args)`` (ours) against the same call on the torch path, with the max difference."""
+    best = interleaved_best(
+        {"ours": lambda: fn(*args, **kwargs), "torch": lambda: _torch_path(fn, *args, **kwargs)},
+        repeats,
+        device,
+    )
+    d = _diff(fn(*args, **kwargs), _torch_path(fn, *args, **kwargs))
+    return row(
+        name, case, "ours", "torch path (today)", best["ours"], best["torch"], note=f"max|diff| {d:.1e}"
+    )
+
+
+def run(device: torch.device, events: int, repeats: int, windows: int, threads: list[int]) -> list[dict]:
+    """All cases; returns result rows (see ``_common.row``)."""
+    rows: list[dict] = []
+    c, h, w = 15, 480, 640
+    base_threads = torch.get_num_threads()
+    mev = f"{events / 1e6:g}M ev"
+    for rect in (False, True):
+        kind = "rect" if rect else "int"
+        ev = random_events(events, h, w, seed=events + rect, device=device, rectified=rect)
+        rows += _voxel_case(ev, c, rect, mev, repeats, device)
+        if device.type == "cpu":
+            times = {}
+            for nt in threads:
+                torch.set_num_threads(nt)
+                times[nt] = interleaved_best(
+                    {"ours": lambda e=ev: events_to_voxel_grid(e, c)}, repeats, device
+                )["ours"]
+            torch.set_num_threads(base_threads)
+            t1 = times[threads[0]]
+            for nt in threads[1:]:
+                rows.append(
+                    row(
+                        "representations",
+                        f"voxel {kind} {mev} threads {threads[0]} -> {nt}",
+                        f"ours {nt} threads",
+                        f"ours {threads[0]} thread(s)",
+                        times[nt],
+                        t1,
+                        note=f"{events / times[nt] / 1e6:.1f} vs {events / t1 / 1e6:.1f} Mev/s",
+                    )
+                )
+        if not rect:
+            rows.append(
+                _pair(
+                    "representations",
+                    f"voxel int mvsec {mev}",
+                    events_to_voxel_grid,
+                    repeats,
+                    device,
+                    ev,
+                    c,
+                    mode="mvsec",
+                )
+            )
+            off = torch.linspace(0, events, windows + 1).round().to(torch.int64).to(device)
+            rows.append(
+                _pair(
+                    "representations",
+                    f"voxel int CSR batch {windows} windows, {mev} in all",
+                    events_to_voxel_grid_batch,
+                    repeats,
+                    device,
+                    ev,
+                    off,
+                    c,
+                )
+            )
+        rows.append(
+            _pair(
+                "representations", f"histogram {kind} {mev} 480x640", events_to_histogram, repeats, device, ev
+            )
+        )
+        rows.append(
+            _pair(
+                "representations",
+                f"time surface {kind} {mev} 480x640",
+                events_to_time_surface,
+                repeats,
+                device,
+                ev,
+            )
+        )
+        del ev
+    return rows
 
 
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--events", type=int, nargs="+", default=[1_000_000, 10_000_000])
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--bins", type=int, default=15)
-    ap.add_argument("--height", type=int, default=480)
-    ap.add_argument("--width", type=int, default=640)
-    ap.add_argument("--coords", choices=["rectified", "integer"], default="rectified")
-    ap.add_argument("--loop-events", type=int, default=20_000, help="subsample size of the python loop")
-    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's choice)")
+    ap.add_argument("--events", type=int, default=1_000_000)
+    ap.add_argument("--repeats", type=int, default=5, help="interleaved best-of repeats")
+    ap.add_argument("--device", default="cpu", help="cpu | cuda")
+    ap.add_argument("--windows", type=int, default=10, help="windows of the batched CSR case")
+    ap.add_argument("--threads", default="1,2", help="comma-separated thread counts for the scaling rows")
     ap.add_argument("--json", default=None, help="write the results to this JSON file")
     args = ap.parse_args(argv)
-    if args.threads:
-        torch.set_num_threads(args.threads)
     device = torch.device(args.device)
-    rows = []
-    for n in args.events:
-        rectified = args.coords == "rectified"
-        ev = random_events(n, args.height, args.width, seed=n, device=device, rectified=rectified)
-        ours_out = events_to_voxel_grid(ev, num_bins=args.bins)
-        ref_out = eraft_reference(ev, args.bins)
-        max_diff = float((ours_out - ref_out).abs().max())
-        del ours_out, ref_out
-        t_ours, c_ours = timeit(lambda ev=ev: events_to_voxel_grid(ev, num_bins=args.bins),
-                                args.repeats, device)
-        t_ref, c_ref = timeit(lambda ev=ev: eraft_reference(ev, args.bins), args.repeats, device)
-        sub = ev[: min(n, args.loop_events)].to("cpu")
-        t0 = time.perf_counter()
-        python_loop(sub, args.bins)
-        t_loop_sub = time.perf_counter() - t0
-        loop_eps = len(sub) / t_loop_sub
-        rows.append({
-            "events": n, "ours_s": t_ours, "eraft_ref_s": t_ref,
-            "ours_events_per_s": n / t_ours, "eraft_ref_events_per_s": n / t_ref,
-            "speedup_vs_eraft_ref": t_ref / t_ours,
-            "ours_cpu_s": c_ours, "eraft_ref_cpu_s": c_ref, "cpu_time_ratio_vs_eraft_ref": c_ref / c_ours,
-            "python_loop_events_per_s_on_subsample": loop_eps, "python_loop_subsample": len(sub),
-            "python_loop_s_extrapolated": n / loop_eps,
-            "speedup_vs_python_loop_extrapolated": (n / loop_eps) / t_ours,
-            "max_abs_diff_vs_eraft_ref": max_diff,
-        })
-        del ev
-    result = {
-        "benchmark": "voxel grid (E-RAFT DSEC construction, normalised)",
-        "grid": [args.bins, args.height, args.width], "coords": args.coords, "device": str(device),
-        "torch": torch.__version__, "threads": torch.get_num_threads(),
-        "cpu": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
-        "gpu": torch.cuda.get_device_name(device) if device.type == "cuda" else None,
-        "repeats": args.repeats, "rows": rows,
-    }
-    head = (f"{'events':>10} | {'ours ev/s':>11} | {'E-RAFT ref ev/s':>15} | {'ratio':>6} | "
-            f"{'cpu-time ratio':>14} | {'py loop ev/s*':>13} | {'ratio*':>7} | {'max|diff|':>9}")
-    print(f"voxel grid {args.bins}x{args.height}x{args.width}, {args.coords} coords, device={device}, "
-          f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats}")
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        print(f"{r['events']:>10} | {r['ours_events_per_s']:>11.3g} | {r['eraft_ref_events_per_s']:>15.3g} | "
-              f"{r['speedup_vs_eraft_ref']:>5.2f}x | {r['cpu_time_ratio_vs_eraft_ref']:>13.2f}x | "
-              f"{r['python_loop_events_per_s_on_subsample']:>13.3g} | "
-              f"{r['speedup_vs_python_loop_extrapolated']:>6.0f}x | {r['max_abs_diff_vs_eraft_ref']:>9.2e}")
-    print(f"* python loop timed on the first {args.loop_events} events only and extrapolated linearly to the "
-          "full count (splat only, no normalisation)")
-    print("max|diff|: ours vs the reference after normalisation; a cell whose contributions cancel to "
-          "exactly 0 in one summation order and not in the other shows up as |mean/std|")
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"load average (1 min) at the end: {load:.2f} on {os.cpu_count()} cores")
-    result["load_average_1min"] = load
+    info = machine(device)
+    rows = run(device, args.events, args.repeats, args.windows, [int(v) for v in args.threads.split(",")])
+    print_rows(rows)
+    result = {"machine": info, "rows": rows}
     if args.json:
-        d = os.path.dirname(os.path.abspath(args.json))
-        fd, tmp = tempfile.mkstemp(dir=d, suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            json.dump(result, f, indent=2)
-        os.replace(tmp, args.json)
+        write_json(args.json, result)
     return result
 
 

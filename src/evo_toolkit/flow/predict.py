@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+import weakref
 from typing import Any
 
 import torch
@@ -11,7 +13,103 @@ from evo_toolkit.flow.eraft import ERAFT
 from evo_toolkit.flow.evflownet import EVFlowNet
 from evo_toolkit.flow.frames import FrameRAFT
 
-__all__ = ["predict_flow"]
+__all__ = ["FrozenFlow", "frozen_flow", "predict_flow"]
+
+
+class _RaftCall(nn.Module):
+    """``(old, new[, flow_init]) -> (flow_low, *predictions)`` with a fixed ``iters`` (traceable)."""
+
+    def __init__(self, model: ERAFT, iters: int | None) -> None:
+        super().__init__()
+        self.model = model
+        self.iters = iters
+
+    def forward(self, a: torch.Tensor, b: torch.Tensor, flow_init: torch.Tensor | None = None) -> tuple:
+        flow_low, preds = self.model(a, b, iters=self.iters, flow_init=flow_init)
+        return (flow_low, *preds)
+
+
+class _NetCall(nn.Module):
+    """``x -> (*predictions)`` of EV-FlowNet (traceable)."""
+
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor) -> tuple:
+        return tuple(self.model(x))
+
+
+class FrozenFlow:
+    """A flow backbone traced for one input signature, frozen and optimised for inference.
+
+    ``torch.jit.trace`` + ``torch.jit.freeze`` + ``torch.jit.optimize_for_inference``: the weights
+    become constants, batch norms are folded into the convolutions and, on CPU, the convolutions use
+    oneDNN with pre-packed weights (no weight re-layout per call). Same outputs as the module to
+    float rounding (``benchmarks/bench_flow.py`` reports the difference, ~1e-5 px), no autograd.
+    The trace fixes the input shapes, dtypes, device and ``iters``; :func:`frozen_flow` keeps one per
+    signature and rebuilds it when the weights change.
+
+    Args:
+        backbone: an :class:`~evo_toolkit.flow.ERAFT` / ``FrameRAFT`` or
+            :class:`~evo_toolkit.flow.EVFlowNet` in eval mode, without mixed precision.
+        inputs: example inputs (``(old, new)`` or ``(old, new, flow_init)`` for RAFT, ``(x,)`` for
+            EV-FlowNet); only their shapes, dtypes and device matter.
+        iters: RAFT refinement iterations (``None``: the model's default).
+
+    Raises:
+        ValueError: the backbone is in training mode or uses mixed precision.
+    """
+
+    def __init__(
+        self, backbone: nn.Module, inputs: tuple[torch.Tensor, ...], iters: int | None = None
+    ) -> None:
+        if backbone.training:
+            raise ValueError("FrozenFlow: the backbone is in training mode; call .eval() first")
+        if getattr(backbone, "mixed_precision", False):
+            raise ValueError("FrozenFlow: mixed precision is not supported (trace the float32 model)")
+        self.raft = isinstance(backbone, ERAFT)
+        wrapper: nn.Module = _RaftCall(backbone, iters) if self.raft else _NetCall(backbone)
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # TracerWarnings: the shapes are fixed on purpose
+            traced = torch.jit.trace(wrapper.eval(), inputs, check_trace=False)
+            frozen = torch.jit.freeze(traced)
+            self.module = (
+                torch.jit.optimize_for_inference(frozen) if inputs[0].device.type == "cpu" else frozen
+            )
+
+    def __call__(self, *inputs: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """Run the frozen graph (under ``torch.inference_mode``) on inputs of the traced signature."""
+        with torch.inference_mode():
+            return self.module(*inputs)
+
+
+_FROZEN: weakref.WeakKeyDictionary[nn.Module, dict[tuple, FrozenFlow]] = weakref.WeakKeyDictionary()
+
+
+def _signature(backbone: nn.Module, inputs: tuple[torch.Tensor, ...], iters: int | None) -> tuple:
+    weights = tuple(t._version for t in [*backbone.parameters(), *backbone.buffers()])
+    shapes = tuple((tuple(t.shape), t.dtype, str(t.device)) for t in inputs)
+    return shapes, iters, weights
+
+
+def frozen_flow(
+    backbone: nn.Module, inputs: tuple[torch.Tensor, ...], iters: int | None = None
+) -> FrozenFlow:
+    """The :class:`FrozenFlow` of ``backbone`` for this input signature (built on first use, then cached).
+
+    A change of the weights (an optimiser step, ``load_state_dict``) is noticed through the tensors'
+    version counters and rebuilds the graph; a few signatures are kept per backbone.
+    """
+    cache = _FROZEN.setdefault(backbone, {})
+    key = _signature(backbone, inputs, iters)
+    if key not in cache:
+        for old in [k for k in cache if k[2] != key[2]]:
+            del cache[old]  # stale weights
+        while len(cache) >= 4:
+            del cache[next(iter(cache))]
+        cache[key] = FrozenFlow(backbone, inputs, iters)
+    return cache[key]
 
 
 def predict_flow(
@@ -19,6 +117,7 @@ def predict_flow(
     batch: dict[str, Any],
     iters: int | None = None,
     flow_init: torch.Tensor | None = None,
+    frozen: bool = False,
 ) -> tuple[list[torch.Tensor], torch.Tensor | None]:
     """Run a flow backbone on a batch of samples.
 
@@ -31,6 +130,9 @@ def predict_flow(
         batch: collated sample dict.
         iters: refinement iterations (E-RAFT / FrameRAFT only; ``None`` = the model's default).
         flow_init: optional 1/8-resolution warm start (E-RAFT / FrameRAFT only).
+        frozen: inference through :func:`frozen_flow` (eval mode, no autograd; the first call per
+            input size traces the model, later calls are ~1.5-2x faster on CPU). Falls back to the
+            module for mixed-precision models.
 
     Returns:
         ``(predictions, flow_low)``: full-resolution flows ``(B, 2, H, W)`` (last = final estimate; for
@@ -40,26 +142,43 @@ def predict_flow(
     Raises:
         KeyError: the batch lacks the keys the backbone reads (named).
         TypeError: an unsupported backbone.
+        ValueError: ``frozen=True`` with a backbone in training mode.
     """
+    fast = frozen and not getattr(backbone, "mixed_precision", False)
     if isinstance(backbone, FrameRAFT):  # before ERAFT: FrameRAFT is an ERAFT subclass
         missing = [k for k in ("image_t0", "image_t1") if k not in batch]
         if missing:
-            raise KeyError(f"predict_flow: FrameRAFT needs frames {missing} in the batch "
-                           "(build the dataset with include_images=True)")
-        kwargs_f: dict[str, Any] = {"flow_init": flow_init}
-        if iters is not None:
-            kwargs_f["iters"] = iters
-        flow_low, preds = backbone(batch["image_t0"], batch["image_t1"], **kwargs_f)
-        return list(preds), flow_low
+            raise KeyError(
+                f"predict_flow: FrameRAFT needs frames {missing} in the batch "
+                "(build the dataset with include_images=True)"
+            )
+        return _raft(backbone, batch["image_t0"], batch["image_t1"], iters, flow_init, fast)
     if isinstance(backbone, ERAFT):
-        kwargs: dict[str, Any] = {"flow_init": flow_init}
-        if iters is not None:
-            kwargs["iters"] = iters
-        flow_low, preds = backbone(batch["voxel_t0"], batch["voxel_t1"], **kwargs)
-        return list(preds), flow_low
+        return _raft(backbone, batch["voxel_t0"], batch["voxel_t1"], iters, flow_init, fast)
     if isinstance(backbone, EVFlowNet):
         x = batch["histogram"] if "histogram" in batch else batch["voxel_t1"]
+        if fast:
+            return list(frozen_flow(backbone, (x,))(x)), None
         return list(backbone(x)), None
     raise TypeError(
         f"predict_flow: unsupported backbone {type(backbone).__name__} (ERAFT, FrameRAFT or EVFlowNet)"
     )
+
+
+def _raft(
+    backbone: ERAFT,
+    a: torch.Tensor,
+    b: torch.Tensor,
+    iters: int | None,
+    flow_init: torch.Tensor | None,
+    fast: bool,
+) -> tuple[list[torch.Tensor], torch.Tensor]:
+    if fast:
+        inputs = (a, b) if flow_init is None else (a, b, flow_init)
+        flow_low, *preds = frozen_flow(backbone, inputs, iters)(*inputs)
+        return list(preds), flow_low
+    kwargs: dict[str, Any] = {"flow_init": flow_init}
+    if iters is not None:
+        kwargs["iters"] = iters
+    flow_low, preds = backbone(a, b, **kwargs)
+    return list(preds), flow_low
