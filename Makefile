@@ -52,13 +52,8 @@ lint: $(STAMP)  ## ruff check
 format: $(STAMP)  ## ruff format + autofix
 	$(VENV)/bin/ruff format src tests benchmarks && $(VENV)/bin/ruff check --fix src tests benchmarks
 
-bench: $(STAMP)  ## run the throughput benchmarks (ours vs a straightforward reference)
-	$(PY) benchmarks/bench_representations.py
-	$(PY) benchmarks/bench_simulation.py
-	$(PY) benchmarks/bench_render.py
-	$(PY) benchmarks/bench_flow.py
-	$(PY) benchmarks/bench_metrics.py
-	$(PY) benchmarks/bench_camera_readers.py
+bench: $(STAMP)  ## every benchmark (ours vs its reference, interleaved): one table in outputs/bench/bench.{md,json}; DEVICE=cuda for the GPU
+	$(PY) benchmarks/run_all.py --device $(or $(DEVICE),cpu) --out outputs/bench $(ARGS)
 
 demo: $(STAMP)  ## the main job on built-in synthetic data, results under outputs/demo/
 	$(CLI) demo --output outputs/demo $(ARGS)

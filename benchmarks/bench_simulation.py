@@ -16,6 +16,9 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import tempfile
 import time
 
 import numpy as np
@@ -81,7 +84,9 @@ def main() -> None:
         default=1,
         help="torch CPU threads (default 1, like the reference; 0: leave torch's default)",
     )
+    ap.add_argument("--json", default=None, help="also write the result rows to this JSON file")
     args = ap.parse_args()
+    rows = []
     if args.threads > 0:
         torch.set_num_threads(args.threads)
     device = torch.device(args.device)
@@ -130,6 +135,17 @@ def main() -> None:
         print(
             f"{size:>9} ratio ours/ref (frames/s): {fps_ours / fps_ref:,.0f}x; crop events identical: {same}"
         )
+        rows.append({
+            "benchmark": "simulation", "case": f"ESIM {size}, {n} frames", "ours": f"vectorised ({device})",
+            "reference": "per-pixel Python (crop, scaled)", "ours_s": 1.0 / fps_ours, "ref_s": 1.0 / fps_ref,
+            "ratio": fps_ours / fps_ref, "goal": None, "met": None,
+            "note": f"s per frame; crop events identical: {same}",
+        })
+    if args.json:
+        fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(args.json)), suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            json.dump({"rows": rows}, f, indent=2)
+        os.replace(tmp, args.json)
 
 
 if __name__ == "__main__":
