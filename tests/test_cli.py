@@ -225,6 +225,12 @@ class TestOdometry:
                      "--output", str(out_dir), "--flow-iters", "2", "--scale", "network"]))
         assert json.loads((out_dir / "metrics.json").read_text())["scale_source"] == "network"
 
+    def test_num_bins_come_from_the_checkpoint(self, sim128, tartanevo_ckpt, tmp_path):
+        args = ["odometry", "--data", str(sim128 / "val"), "--checkpoint", str(tartanevo_ckpt),
+                "--output", str(tmp_path / "o"), "--num-bins", "5"]
+        err = _clear_failure(run_cli(args), "tartanevo_test.pt", "15-bin")
+        assert "not 5" in err and "--num-bins" in err
+
     def test_missing_data_folder(self, tartanevo_ckpt, tmp_path):
         _clear_failure(run_cli(["odometry", "--data", str(tmp_path / "no_such_data"), "--checkpoint",
                                 str(tartanevo_ckpt), "--output", str(tmp_path / "o")]), "no_such_data")
@@ -255,7 +261,8 @@ class TestOdometry:
         for source in ("network", "ground_truth"):
             out_dir = tmp_path / source
             out = _ok(run_cli(["odometry", "--data", str(sim128 / "val"), "--checkpoint", str(ckpt),
-                               "--output", str(out_dir), "--flow-iters", "2", "--flow-source", source]))
+                               "--output", str(out_dir), "--flow-iters", "2", "--flow-source", source,
+                               "--pose-head", "auto"]))
             runs[source] = _check_odometry_outputs(out_dir, seq)
             assert runs[source]["flow_source"] == source
         assert runs["network"]["pose_head"] == "stage2" and runs["ground_truth"]["pose_head"] == "stage1"
@@ -267,7 +274,7 @@ class TestOdometry:
     def test_stage1_head_missing(self, sim128, tartanevo_ckpt, tmp_path):
         out_dir = tmp_path / "gt"
         _ok(run_cli(["odometry", "--data", str(sim128 / "val"), "--checkpoint", str(tartanevo_ckpt),
-                     "--output", str(out_dir), "--flow-source", "ground_truth"]))
+                     "--output", str(out_dir), "--flow-source", "ground_truth", "--pose-head", "auto"]))
         # auto: the file's only head
         assert json.loads((out_dir / "metrics.json").read_text())["pose_head"] == "stage2"
         args = ["odometry", "--data", str(sim128 / "val"), "--checkpoint", str(tartanevo_ckpt),
@@ -381,6 +388,15 @@ def test_demo_summary_means_and_ratios():
                                for b in ("zero_motion", "constant_velocity")}
     with pytest.raises(ValueError, match="gt_flow_metrics"):
         demo_summary(metrics, {"a": _row(0.05, 20.0)})
+    # other methods: their own means; TartanEVO variants get their own ratios
+    learned = {"a": _row(0.2, 80.0), "b": _row(0.4, 100.0)}
+    s = demo_summary(metrics, others={"TartanEVO_learned": learned, "gt_flow_geometric": learned})
+    assert s["TartanEVO_learned"]["ate_sim3_m"] == pytest.approx(0.3)
+    assert s["ratio_TartanEVO_learned"]["mpe_pct/zero_motion"] == pytest.approx(0.9)
+    assert s["ratio"]["mpe_pct/zero_motion"] == pytest.approx(0.5)
+    assert "ratio_gt_flow_geometric" not in s
+    with pytest.raises(ValueError, match="TartanEVO_learned"):
+        demo_summary(metrics, others={"TartanEVO_learned": {"a": _row(0.2, 80.0)}})
 
 
 def test_demo_end_to_end_on_two_held_out_sequences(tmp_path):
@@ -396,7 +412,21 @@ def test_demo_end_to_end_on_two_held_out_sequences(tmp_path):
         rows = [m if name == "TartanEVO" else m["baselines"][name] for m in summary["sequences"].values()]
         for c in METRIC_COLUMNS:
             assert summary["summary"][name][c] == pytest.approx(sum(r[c] for r in rows) / 2)
-    assert "mean over 2 held-out sequences" in out and "TartanEVO / baseline" in out
+    assert "mean over 2 held-out sequences" in out
+    assert "TartanEVO (geometric head, the default) / baseline" in out
+    assert "TartanEVO (learned head, the thesis') / baseline" in out
+    assert summary["pose_head"] == {"TartanEVO": "geometric"}
+    assert set(summary["summary"]["ratio"]) == {f"{m}/{b}" for m in ("ate_sim3_m", "mpe_pct")
+                                                 for b in ("zero_motion", "constant_velocity")}
+    assert set(summary["summary"]["ratio_TartanEVO_learned"]) == set(summary["summary"]["ratio"])
+    for method in ("TartanEVO_learned", "gt_flow_geometric"):
+        assert sorted(summary[f"sequences_{method}"]) == sorted(seqs)
+    geo = json.loads((out_dir / "odometry" / "metrics.json").read_text())
+    assert geo["pose_head"] == "geometric" and geo["flow_source"] == "network"
+    learned = json.loads((out_dir / "odometry_learned" / "metrics.json").read_text())
+    assert learned["pose_head"] == "stage2"
+    # the geometric head on ground-truth flow: the pose step alone is (nearly) exact
+    assert summary["summary"]["gt_flow_geometric"]["rpe_rot_deg"] < 0.1
     # the shipped checkpoint carries the stage-1 head: it also runs on the ground-truth flow
     assert sorted(summary["sequences_gt_flow_stage1"]) == sorted(seqs)
     assert summary["summary"]["gt_flow_stage1"]["mpe_pct"] == pytest.approx(

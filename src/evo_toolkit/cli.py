@@ -30,7 +30,7 @@ LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
 #: Copies of :data:`evo_toolkit.odometry.FLOW_SOURCES` / ``POSE_HEAD_CHOICES`` for the parser (this
 #: module imports no model code at start-up; a test keeps them equal).
 FLOW_SOURCES = ("network", "ground_truth")
-POSE_HEAD_CHOICES = ("auto", "stage2", "stage1")
+POSE_HEAD_CHOICES = ("auto", "stage2", "stage1", "geometric")
 SPEEDS = ("slow", "fast", "aggressive")
 LIGHTINGS = ("bright", "dim", "low_light", "flicker", "hdr")
 
@@ -171,7 +171,7 @@ def _add_odometry(sub: argparse._SubParsersAction) -> None:
         help="translation length from ground truth (TartanVO's protocol) or the network's own",
     )
     p.add_argument("--device", default="cpu")
-    p.add_argument("--num-bins", type=int, default=15)
+    p.add_argument("--num-bins", type=int, default=None, help="default: the checkpoint's (checked)")
     p.add_argument("--camera", default="lcam_front")
     p.add_argument(
         "--frame-rate-hz", type=float, default=None, help="for TartanAir-v2 folders without timestamps"
@@ -187,9 +187,10 @@ def _add_odometry(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--pose-head",
         choices=POSE_HEAD_CHOICES,
-        default="auto",
-        help="auto: the stage-1 head (trained on ground-truth flow) for --flow-source ground_truth when "
-        "the checkpoint has one, else the stage-2 head",
+        default="geometric",
+        help="geometric (default): two-view geometry on the flow, no learned pose weights; auto: the "
+        "learned stage-1 head (trained on ground-truth flow) for --flow-source ground_truth when the "
+        "checkpoint has one, else the learned stage-2 head (the thesis' TartanEVO)",
     )
     g = p.add_argument_group("camera recordings (--data FILE; no ground truth: scale from the network)")
     g.add_argument("--intrinsics", type=float, nargs=4, default=None, metavar=("FX", "FY", "CX", "CY"))
@@ -227,6 +228,13 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
         "--overwrite",
         action="store_true",
         help="re-simulate a demo sequence written earlier with other settings (instead of an error)",
+    )
+    p.add_argument(
+        "--pose-head",
+        choices=("geometric", "stage2"),
+        default="geometric",
+        help="pose head of the default configuration (geometric: two-view solver on the flow; "
+        "stage2: the thesis' learned head, which always runs beside it)",
     )
     _job(p, "demo", "run_demo")
 

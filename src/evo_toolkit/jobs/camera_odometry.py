@@ -56,10 +56,10 @@ def run_camera_odometry(
     t_start_us: int | None = None,
     t_end_us: int | None = None,
     device: str = "cpu",
-    num_bins: int = 15,
+    num_bins: int | None = None,
     flow_iters: int | None = None,
     progress: bool = True,
-    pose_head: str = "auto",
+    pose_head: str = "geometric",
 ) -> dict[str, Any]:
     """TartanEVO over one event recording: a TUM trajectory and a plot (translation scale: the network's).
 
@@ -75,7 +75,7 @@ def run_camera_odometry(
         t_start_us: first µs used (the recording's clock).
         t_end_us: last µs used.
         device: torch device.
-        num_bins: voxel-grid bins (the checkpoint's).
+        num_bins: voxel-grid bins (default: the checkpoint's; another value is an error).
         flow_iters: E-RAFT iterations (default: the checkpoint's).
         progress: progress bars.
         pose_head: ``"auto"`` (the checkpoint's stage-2 head), ``"stage2"``, ``"stage1"`` or
@@ -88,8 +88,12 @@ def run_camera_odometry(
 
     from evo_toolkit.data.datasets.event_file import EventFileSequence
     from evo_toolkit.evaluation import write_odometry_outputs
-    from evo_toolkit.odometry import default_checkpoint, load_tartanevo_for, run_odometry
+    from evo_toolkit.odometry import default_checkpoint, load_tartanevo_for, resolve_num_bins, run_odometry
 
+    ckpt = checkpoint or default_checkpoint()
+    model, _, pose_head = load_tartanevo_for(ckpt, "network", pose_head, flow_iters=flow_iters)  # type: ignore[arg-type]
+    model.to(torch.device(device))
+    num_bins = resolve_num_bins(model, num_bins, str(ckpt))
     out = Path(output)
     src = Path(data)
     h5 = _cached_h5(src, out, height, width, progress)
@@ -98,9 +102,6 @@ def run_camera_odometry(
         h5, intrinsics, frame_rate_hz=frame_rate_hz, num_bins=num_bins, t_start_us=t_start_us,
         t_end_us=t_end_us, name=name,
     )  # fmt: skip
-    ckpt = checkpoint or default_checkpoint()
-    model, _, pose_head = load_tartanevo_for(ckpt, "network", pose_head, flow_iters=flow_iters)  # type: ignore[arg-type]
-    model.to(torch.device(device))
     samples = (dataset[i] for i in range(len(dataset)))
     result = run_odometry(model, samples, scale_from_gt=False, progress=progress, total=len(dataset))
     meta = {
@@ -159,7 +160,7 @@ def run_odometry_any(data: str, **kwargs: Any) -> Any:
         t_start_us=extras["t_start"],
         t_end_us=extras["t_end"],
         device=kwargs.get("device", "cpu"),
-        num_bins=kwargs.get("num_bins", 15),
+        num_bins=kwargs.get("num_bins"),
         flow_iters=kwargs.get("flow_iters"),
         progress=kwargs.get("progress", True),
         pose_head=kwargs.get("pose_head", "auto"),

@@ -8,56 +8,74 @@ from pathlib import Path
 
 from evo_toolkit.jobs.odometry import METRIC_COLUMNS, print_method_rows, run_odometry_command
 
-__all__ = ["DEMO_COMPARED", "DEMO_SPEEDS", "demo_summary", "run_demo"]
+__all__ = ["DEMO_COMPARED", "DEMO_GOAL_RATIO", "DEMO_POSE_HEAD", "DEMO_SPEEDS", "demo_summary", "run_demo"]
 
 DEMO_SPEEDS = ("slow", "fast")
 DEMO_COMPARED = ("ate_sim3_m", "mpe_pct")
+#: the goal of each TartanEVO / baseline ratio of :data:`DEMO_COMPARED`
+DEMO_GOAL_RATIO = 0.8
+#: the pose head of the demo's default configuration (see :func:`run_demo`)
+DEMO_POSE_HEAD = "geometric"
 
 
 def demo_summary(
-    metrics: dict[str, dict], gt_flow_metrics: dict[str, dict] | None = None
+    metrics: dict[str, dict],
+    gt_flow_metrics: dict[str, dict] | None = None,
+    others: dict[str, dict[str, dict]] | None = None,
 ) -> dict[str, dict[str, float]]:
-    """Mean of each method's metrics over the demo sequences, and TartanEVO's ratio to each baseline.
+    """Mean of each method's metrics over the demo sequences, and the ratios to each baseline.
 
     Args:
-        metrics: what :func:`run_odometry_command` returns (sequence -> TartanEVO metrics with a
-            ``"baselines"`` entry: method -> metrics).
+        metrics: what :func:`run_odometry_command` returns for the default configuration (sequence ->
+            metrics with a ``"baselines"`` entry: method -> metrics), reported as ``"TartanEVO"``.
         gt_flow_metrics: optionally the same for ``flow_source="ground_truth"`` with the stage-1
             head (same sequences), reported as method ``"gt_flow_stage1"``.
+        others: further methods on the same sequences, name -> (sequence -> metrics), e.g.
+            ``"TartanEVO_learned"`` (the thesis' two-stage learned head) or ``"gt_flow_geometric"``.
 
     Returns:
-        ``{"TartanEVO": {...}, "zero_motion": {...}, "constant_velocity": {...}}`` (means over the
-        sequences, :data:`METRIC_COLUMNS`; ``"gt_flow_stage1"`` too when given) plus ``"ratio"``:
+        One entry per method (means over the sequences, :data:`METRIC_COLUMNS`), plus ``"ratio"``:
         ``"<metric>/<baseline>"`` -> mean of TartanEVO / mean of the baseline (below 1: TartanEVO is
-        better), for ATE Sim(3) and MPE.
+        better) for ATE Sim(3) and MPE, and ``"ratio_<method>"`` the same for each method of
+        ``others`` that runs on the flow network (names starting with ``"TartanEVO"``).
 
     Raises:
-        ValueError: if ``metrics`` is empty or ``gt_flow_metrics`` covers other sequences.
+        ValueError: if ``metrics`` is empty or another method covers other sequences.
     """
     if not metrics:
         raise ValueError("demo_summary: no sequence with ground truth")
-    if gt_flow_metrics is not None and set(gt_flow_metrics) != set(metrics):
-        raise ValueError(
-            f"demo_summary: gt_flow_metrics covers {sorted(gt_flow_metrics)}, expected {sorted(metrics)}"
-        )
+    extra: dict[str, dict[str, dict]] = {}
+    if gt_flow_metrics is not None:
+        extra["gt_flow_stage1"] = gt_flow_metrics
+    extra.update(others or {})
+    for name, rows in extra.items():
+        if set(rows) != set(metrics):
+            key = "gt_flow_metrics" if name == "gt_flow_stage1" and gt_flow_metrics is not None else name
+            raise ValueError(f"demo_summary: {key} covers {sorted(rows)}, expected {sorted(metrics)}")
     per_method: dict[str, list[dict[str, float]]] = {}
+    baselines: list[str] = []
     for seq, m in metrics.items():
         per_method.setdefault("TartanEVO", []).append(m)
-        if gt_flow_metrics is not None:
-            per_method.setdefault("gt_flow_stage1", []).append(gt_flow_metrics[seq])
+        for name, rows in extra.items():
+            per_method.setdefault(name, []).append(rows[seq])
         for name, b in m["baselines"].items():
             per_method.setdefault(name, []).append(b)
+            if name not in baselines:
+                baselines.append(name)
     out: dict[str, dict[str, float]] = {
         name: {c: sum(r[c] for r in rows) / len(rows) for c in METRIC_COLUMNS}
         for name, rows in per_method.items()
     }
-    out["ratio"] = {
-        f"{c}/{name}": out["TartanEVO"][c] / out[name][c]
-        for name in per_method
-        if name not in ("TartanEVO", "gt_flow_stage1")
-        for c in DEMO_COMPARED
-        if out[name][c] > 0
-    }
+
+    def ratios(method: str) -> dict[str, float]:
+        return {
+            f"{c}/{b}": out[method][c] / out[b][c] for b in baselines for c in DEMO_COMPARED if out[b][c] > 0
+        }
+
+    out["ratio"] = ratios("TartanEVO")
+    for name in extra:
+        if name.startswith("TartanEVO"):
+            out[f"ratio_{name}"] = ratios(name)
     return out
 
 
@@ -72,6 +90,7 @@ def run_demo(
     speeds: Sequence[str] = DEMO_SPEEDS,
     lighting: str = "bright",
     overwrite: bool = False,
+    pose_head: str = DEMO_POSE_HEAD,
 ) -> dict[str, dict]:
     """The main job on built-in data: simulate held-out sequences, statistics, TartanEVO odometry, metrics.
 
@@ -79,21 +98,27 @@ def run_demo(
     ``seed`` (default 7000001), which is held out: the built-in training splits use seeds below
     300000 (train k, val 100003 + k, test 200006 + k), so scenes and trajectories are new.
     TartanEVO runs with the translation scale from ground truth (TartanVO's protocol) beside the two
-    no-learning baselines (zero motion; constant velocity from the first ground-truth step). When
-    the checkpoint carries a stage-1 pose head, that head also runs on the ground-truth flow
-    (method ``gt_flow_stage1``): the pose head alone, without the flow network's error.
+    no-learning baselines (zero motion; constant velocity from the first ground-truth step). The
+    default configuration is the checkpoint's flow network with the ``pose_head`` head (default
+    :data:`DEMO_POSE_HEAD`, the geometric solver); the thesis' TartanEVO (the learned two-stage
+    TartanVO head, method ``TartanEVO_learned``) runs beside it, and both heads also run on the
+    ground-truth flow (``gt_flow_geometric``; ``gt_flow_stage1`` when the checkpoint carries a
+    stage-1 head): the pose step alone, without the flow network's error. The four ratios of the
+    default (ATE Sim(3) and MPE against each baseline) are printed with the goal
+    :data:`DEMO_GOAL_RATIO`.
 
     Writes under ``output``: ``data/<sequence>/`` (frames, depth, flow, poses, events.h5),
     ``stats/`` (stats.json + plots), ``previews/`` (voxel grids, frames and ground-truth flow of a few
-    samples), ``odometry/`` (TUM trajectories, metrics.json, trajectory plots), ``odometry_gt_flow/``
-    (the same for ``gt_flow_stage1``) and ``summary.json`` (:func:`demo_summary`). A rerun reuses
+    samples), ``odometry/`` (TUM trajectories, metrics.json, trajectory plots), ``odometry_learned/``,
+    ``odometry_gt_flow_geometric/``, ``odometry_gt_flow/`` (the same for the other methods) and
+    ``summary.json`` (:func:`demo_summary`). A rerun reuses
     the simulated sequences; a sequence of the same name made with other settings (another
     ``duration_s``, resolution...) raises unless ``overwrite``. Other sequences already under
     ``output/data`` are left out of the odometry and the summary.
 
     Returns:
         ``{"sequences": run_odometry_command's metrics, "summary": demo_summary(...)}``, plus
-        ``"sequences_gt_flow_stage1"`` when the stage-1 head ran.
+        ``"sequences_<method>"`` for each other method.
     """
     from evo_toolkit.odometry import default_checkpoint
     from evo_toolkit.simulation.sequence import SequenceSpec
@@ -149,30 +174,58 @@ def run_demo(
 
     ckpt = checkpoint or default_checkpoint()
     names = [spec.name for spec in specs]
-    print(f"[4/4] TartanEVO odometry with {ckpt}")
+    common = {"progress": progress, "sequences": names}
+    print(f"[4/4] TartanEVO odometry with {ckpt}: flow network + {pose_head} pose head (the default)")
     metrics = run_odometry_command(
-        str(out / "data"), str(ckpt), str(out / "odometry"), progress=progress, sequences=names
+        str(out / "data"), str(ckpt), str(out / "odometry"), pose_head=pose_head, **common
+    )
+    others: dict[str, dict[str, dict]] = {}
+    if pose_head != "stage2":
+        print("      the thesis' TartanEVO: flow network + learned two-stage TartanVO head (stage 2)")
+        others["TartanEVO_learned"] = run_odometry_command(
+            str(out / "data"), str(ckpt), str(out / "odometry_learned"), pose_head="stage2", **common
+        )
+    print("      the geometric pose head on ground-truth flow (the pose step alone, no flow error)")
+    others["gt_flow_geometric"] = run_odometry_command(
+        str(out / "data"),
+        str(ckpt),
+        str(out / "odometry_gt_flow_geometric"),
+        flow_source="ground_truth",
+        pose_head="geometric",
+        **common,
     )
     gt_flow_metrics = None
     if "stage1" in checkpoint_pose_heads(ckpt):
-        print("      the stage-1 pose head on ground-truth flow (the pose head alone, no flow error)")
+        print("      the learned stage-1 pose head on ground-truth flow")
         gt_flow_metrics = run_odometry_command(
             str(out / "data"),
             str(ckpt),
             str(out / "odometry_gt_flow"),
-            progress=progress,
-            sequences=names,
             flow_source="ground_truth",
             pose_head="stage1",
+            **common,
         )
-    summary = demo_summary(metrics, gt_flow_metrics)
+    summary = demo_summary(metrics, gt_flow_metrics, others)
     print(f"mean over {len(metrics)} held-out sequences (translation scale from ground truth):")
-    print_method_rows({"mean": {k: v for k, v in summary.items() if k != "ratio"}})
-    print(
-        "TartanEVO / baseline (below 1: TartanEVO better): "
-        + ", ".join(f"{k} {v:.2f}" for k, v in summary["ratio"].items())
-    )
-    result = {"sequences": metrics, "summary": summary}
+    print_method_rows({"mean": {k: v for k, v in summary.items() if not k.startswith("ratio")}})
+    for key, label in (
+        ("ratio", f"TartanEVO ({pose_head} head, the default)"),
+        ("ratio_TartanEVO_learned", "TartanEVO (learned head, the thesis')"),
+    ):
+        if key in summary:
+            ok = all(v <= DEMO_GOAL_RATIO for v in summary[key].values())
+            print(
+                f"{label} / baseline (goal <= {DEMO_GOAL_RATIO}; below 1: better): "
+                + ", ".join(f"{k} {v:.2f}" for k, v in summary[key].items())
+                + ("  [goal met]" if ok else "  [goal not met]")
+            )
+    result: dict[str, dict] = {
+        "sequences": metrics,
+        "summary": summary,
+        "pose_head": {"TartanEVO": pose_head},
+    }
+    for name, rows in others.items():
+        result[f"sequences_{name}"] = rows
     if gt_flow_metrics is not None:
         result["sequences_gt_flow_stage1"] = gt_flow_metrics
     from evo_toolkit.formats._io import write_text_atomic

@@ -52,21 +52,26 @@ def run_odometry_command(
     output: str,
     scale: str = "gt",
     device: str = "cpu",
-    num_bins: int = 15,
+    num_bins: int | None = None,
     camera: str = "lcam_front",
     frame_rate_hz: float | None = None,
     flow_iters: int | None = None,
     progress: bool = True,
     sequences: Sequence[str] | None = None,
     flow_source: str = "network",
-    pose_head: str = "auto",
+    pose_head: str = "geometric",
 ) -> dict[str, dict[str, float]]:
     """Run TartanEVO over every sequence under ``data``; write TUM trajectories, metrics and plots.
 
     ``sequences`` restricts the run to those sequence names (all must exist under ``data``).
+    ``num_bins`` defaults to the checkpoint's (its flow network's input channels); another value is
+    an error.
     ``flow_source="ground_truth"`` feeds the sequences' ground-truth flow to the pose head (the
-    thesis' stage-1 setting); ``pose_head`` ``"auto"`` then takes the checkpoint's stage-1 head when
-    it has one (else its stage-2 head), and for network flow always the stage-2 head. metrics.json
+    thesis' stage-1 setting). ``pose_head``: ``"geometric"`` (default) solves each pair's pose from the
+    flow by two-view geometry (:class:`~evo_toolkit.pose.geometric.GeometricPoseHead`; with
+    ground-truth flow only its valid pixels count); ``"auto"`` takes a learned head: the checkpoint's
+    stage-1 head for ground-truth flow when it has one (else its stage-2 head), and for network flow
+    the stage-2 head (the thesis' TartanEVO). metrics.json
     and the printed table say which flow and which head were used.
 
     Returns:
@@ -78,13 +83,14 @@ def run_odometry_command(
     from evo_toolkit.data.datasets.tartanair import TartanAirV2
     from evo_toolkit.evaluation import write_odometry_outputs
     from evo_toolkit.metrics.comparison import baseline_metrics, trajectory_metrics
-    from evo_toolkit.odometry import default_checkpoint, load_tartanevo_for, run_odometry
+    from evo_toolkit.odometry import default_checkpoint, load_tartanevo_for, resolve_num_bins, run_odometry
     from evo_toolkit.trajectory import constant_velocity_trajectory, zero_motion_trajectory
     from evo_toolkit.viz import plot_trajectories
 
     ckpt = checkpoint or default_checkpoint()
     model, _, pose_head = load_tartanevo_for(ckpt, flow_source, pose_head, flow_iters=flow_iters)  # type: ignore[arg-type]
     model.to(torch.device(device))
+    num_bins = resolve_num_bins(model, num_bins, str(ckpt))
     method = "TartanEVO" if flow_source == "network" else f"gt_flow_{pose_head}"
     dataset = TartanAirV2(
         data,

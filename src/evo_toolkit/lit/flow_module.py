@@ -50,6 +50,11 @@ class FlowModule(L.LightningModule):
             (0 disables).
         max_logged_images: images per logging call.
         backbone: the old name of ``flow_net`` (accepted with a ``DeprecationWarning``).
+        init_weights: start from the flow weights of this file (any kind
+            :func:`~evo_toolkit.odometry.checkpoints.load_flow_weights` reads: a TartanEVO file, a
+            FlowModule/PoseModule checkpoint, an official E-RAFT file; strict), or ``"shipped"`` for
+            the bundled TartanEVO checkpoint's flow network; ``None`` starts from scratch. A fine-tuning
+            initialisation, not a resume (``--ckpt_path`` resumes a run).
 
     Batch keys: ``voxel_t0``, ``voxel_t1`` (or ``histogram``), ``flow``, ``flow_valid``.
     Logged: ``train/loss``, ``train/epe``, ``val/epe``, ``val/1pe_acc`` ... (``{stage}/epe``,
@@ -70,6 +75,7 @@ class FlowModule(L.LightningModule):
         image_log_every_n_epochs: int = 1,
         max_logged_images: int = 4,
         backbone: nn.Module | None = None,
+        init_weights: str | None = None,
     ) -> None:
         super().__init__()
         self.save_hyperparameters(ignore=["flow_net", "backbone", "loss"])
@@ -85,6 +91,10 @@ class FlowModule(L.LightningModule):
         if flow_net is None:
             raise ValueError("FlowModule: flow_net is required (model.init_args.flow_net in recipes)")
         self.flow_net = flow_net
+        if init_weights is not None:
+            from evo_toolkit.odometry.checkpoints import default_checkpoint, load_flow_weights
+
+            load_flow_weights(flow_net, default_checkpoint() if init_weights == "shipped" else init_weights)
         if loss is None:
             loss = MultiScaleFlowLoss() if isinstance(flow_net, EVFlowNet) else SequenceLoss(gamma=0.8)
         self.loss = loss

@@ -885,7 +885,8 @@ def load_tartanevo_for(
         from evo_toolkit.pose.geometric import GeometricPoseHead
 
         model, meta = _build_tartanevo(blob, p, flow_iters, "stage2")
-        model.pose_head = GeometricPoseHead()
+        # the learned head stays for the translation length when no ground-truth scale is given
+        model.pose_head = GeometricPoseHead(magnitude_head=model.pose_head)
         return model, meta, "geometric"
     head: PoseHeadChoice
     if pose_head == "auto":

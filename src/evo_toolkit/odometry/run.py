@@ -165,7 +165,12 @@ def run_odometry(
                 pose = model(batch[keys[0]], batch[keys[1]], batch["intrinsics"], scale=scale).pose
             else:
                 flow = batch["flow"].float()
-                pose = model.pose_head(flow, batch["intrinsics"].to(flow.dtype), scale=scale)
+                extra = {}
+                if getattr(model.pose_head, "accepts_weights", False) and "flow_valid" in sample:
+                    # the geometric head excludes the pixels whose ground-truth flow is not valid
+                    valid = torch.as_tensor(sample["flow_valid"]).to(device=device, dtype=flow.dtype)
+                    extra["weights"] = valid.unsqueeze(0)
+                pose = model.pose_head(flow, batch["intrinsics"].to(flow.dtype), scale=scale, **extra)
             motions.append(pose.T_prev_curr[0].double().cpu())
             kept.append({k: v for k, v in sample.items() if k not in keys and k not in _DROPPED_KEYS})
     finally:

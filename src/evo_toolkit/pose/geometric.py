@@ -375,6 +375,9 @@ class GeometricPoseHead(nn.Module):
     Args:
         max_points, irls_iterations, refine_iterations, min_sigma_px, min_parallax_px,
             ransac_hypotheses, ransac_threshold_px: see :func:`relative_pose_from_flow`.
+        magnitude_head: optional learned head (e.g. the checkpoint's TartanVO head) whose translation
+            length is used when no ``scale`` is given (geometry alone gives the direction, not the
+            length: without it, translations have unit length).
 
     Shape:
         - flow: ``(B, 2, H, W)`` pixels; intrinsics: ``(B, 4)``; weights: ``(B, H, W)`` (optional).
@@ -399,8 +402,10 @@ class GeometricPoseHead(nn.Module):
         min_parallax_px: float = 0.05,
         ransac_hypotheses: int = 256,
         ransac_threshold_px: float = 1.0,
+        magnitude_head: nn.Module | None = None,
     ) -> None:
         super().__init__()
+        self.magnitude_head = magnitude_head
         self.options = {
             "max_points": int(max_points),
             "irls_iterations": int(irls_iterations),
@@ -411,6 +416,9 @@ class GeometricPoseHead(nn.Module):
             "ransac_threshold_px": float(ransac_threshold_px),
         }
         self.last_info: GeometricSolveInfo | None = None
+
+    #: the odometry runner passes per-pixel weights (e.g. the ground-truth validity mask)
+    accepts_weights = True
 
     def forward(
         self,
@@ -424,7 +432,8 @@ class GeometricPoseHead(nn.Module):
         Args:
             flow: ``(B, 2, H, W)`` forward flow, pixels.
             intrinsics: ``(B, 4)`` ``[fx, fy, cx, cy]``.
-            scale: translation length(s) in metres (float or ``(B,)``), or ``None`` for unit length.
+            scale: translation length(s) in metres (float or ``(B,)``), or ``None``: the
+                ``magnitude_head``'s length, or unit length without one.
             weights: ``(B, H, W)`` optional per-pixel weights.
 
         Returns:
@@ -432,6 +441,9 @@ class GeometricPoseHead(nn.Module):
         """
         T, info = relative_pose_from_flow(flow, intrinsics, weights, **self.options)
         self.last_info = info
+        if scale is None and self.magnitude_head is not None:
+            learned = self.magnitude_head(flow, intrinsics).T_prev_curr
+            scale = torch.linalg.vector_norm(learned[:, :3, 3].to(T.dtype), dim=-1)
         if scale is not None:
             s = torch.as_tensor(scale, dtype=T.dtype, device=T.device).reshape(-1, 1)
             T = T.clone()
