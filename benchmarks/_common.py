@@ -26,21 +26,37 @@ def sync(device: torch.device) -> None:
 
 
 def interleaved_best(
-    fns: dict[str, Callable[[], object]], repeats: int, device: torch.device, warmup: int = 1
+    fns: dict[str, Callable[[], object]],
+    repeats: int,
+    device: torch.device,
+    warmup: int = 1,
+    inner: dict[str, int] | None = None,
+    cpu: dict[str, float] | None = None,
 ) -> dict[str, float]:
-    """Best wall time (s) of each callable, the callables run in turn ``repeats`` times after ``warmup``."""
+    """Best wall time (s) of each callable, the callables run in turn ``repeats`` times after ``warmup``.
+
+    ``inner[name]`` times that callable this many times per round (for a fast callable beside a slow
+    reference: more samples of the fast one at no extra cost of the slow one). ``cpu``, if given,
+    receives the best process CPU time (s, all threads) of each callable: on a loaded machine the
+    wall time of a single-threaded run grows with the other jobs, its CPU time much less.
+    """
+    if cpu is None:
+        cpu = {}
     for _ in range(warmup):
         for fn in fns.values():
             fn()
             sync(device)
     best = {name: float("inf") for name in fns}
+    cpu.update({name: float("inf") for name in fns})
     for _ in range(repeats):
         for name, fn in fns.items():
-            sync(device)
-            t0 = time.perf_counter()
-            fn()
-            sync(device)
-            best[name] = min(best[name], time.perf_counter() - t0)
+            for _ in range((inner or {}).get(name, 1)):
+                sync(device)
+                c0, t0 = time.process_time(), time.perf_counter()
+                fn()
+                sync(device)
+                best[name] = min(best[name], time.perf_counter() - t0)
+                cpu[name] = min(cpu[name], time.process_time() - c0)
     return best
 
 
@@ -92,6 +108,7 @@ def row(
 ) -> dict[str, Any]:
     """One result: ``ratio = ref_s / ours_s``; ``goal`` is the ratio aimed at (``met`` says if reached)."""
     ratio = ref_s / ours_s if ours_s > 0 else float("inf")
+    cpu_o, cpu_r = extra.pop("cpu_ours_s", None), extra.pop("cpu_ref_s", None)
     out = {
         "benchmark": benchmark,
         "case": case,
@@ -103,6 +120,9 @@ def row(
         "goal": goal,
         "met": None if goal is None else bool(ratio >= goal),
         "note": note,
+        "cpu_ours_s": cpu_o,
+        "cpu_ref_s": cpu_r,
+        "cpu_ratio": cpu_r / cpu_o if cpu_o and cpu_r else None,
     }
     out.update(extra)
     return out
@@ -114,9 +134,14 @@ def print_rows(rows: list[dict[str, Any]]) -> None:
         goal = "" if r["goal"] is None else f" (goal >= {r['goal']:g}x: {'met' if r['met'] else 'NOT met'})"
         print(
             f"{r['benchmark']:<16} {r['case']:<44} ours {r['ours_s'] * 1e3:9.2f} ms  {r['reference']:<24} "
-            f"{r['ref_s'] * 1e3:10.2f} ms  ratio {r['ratio']:7.2f}x{goal}  {r['note']}",
+            f"{r['ref_s'] * 1e3:10.2f} ms  ratio {r['ratio']:7.2f}x "
+            f"(CPU time {_fmt(r.get('cpu_ratio'))}){goal}  {r['note']}",
             flush=True,
         )
+
+
+def _fmt(ratio: float | None) -> str:
+    return "-" if ratio is None else f"{ratio:.2f}x"
 
 
 def write_json(path: str, payload: dict[str, Any]) -> None:

@@ -52,7 +52,8 @@ def _case(
     def ours() -> torch.Tensor:
         return frozen(*inputs)[-1]
 
-    best = interleaved_best({"ours": ours, "reference": reference}, repeats, device)
+    cpu: dict[str, float] = {}
+    best = interleaved_best({"ours": ours, "reference": reference}, repeats, device, cpu=cpu)
     diff = float((ours().float() - reference().float()).abs().max())
     return row(
         "flow",
@@ -64,6 +65,8 @@ def _case(
         goal=1.5,
         note=f"max|diff| {diff:.1e} px; one-time trace {build_s:.1f} s",
         max_abs_diff_px=diff,
+        cpu_ours_s=cpu["ours"],
+        cpu_ref_s=cpu["reference"],
         build_s=build_s,
     )
 

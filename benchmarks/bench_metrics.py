@@ -148,7 +148,10 @@ def trajectory_rows(n: int, n_quadratic: int, repeats: int) -> list[dict]:
     ]
     rows = []
     for name, ours, ref, goal in cases:
-        best = interleaved_best({"ours": ours, "evo": ref}, repeats, torch.device("cpu"))
+        cpu: dict[str, float] = {}
+        best = interleaved_best(
+            {"ours": ours, "evo": ref}, repeats, torch.device("cpu"), inner={"ours": 5}, cpu=cpu
+        )
         diff = abs(ours() - ref())
         rows.append(
             row(
@@ -161,6 +164,8 @@ def trajectory_rows(n: int, n_quadratic: int, repeats: int) -> list[dict]:
                 goal=goal if goal is not None else 50.0,
                 note=f"|diff| {diff:.1e}",
                 abs_diff=diff,
+                cpu_ours_s=cpu["ours"],
+                cpu_ref_s=cpu["evo"],
             )
         )
     # evo's all-pairs search by path length is quadratic: a smaller trajectory
@@ -172,7 +177,9 @@ def trajectory_rows(n: int, n_quadratic: int, repeats: int) -> list[dict]:
         return relative_pose_error(Pst, Qst, 5.0, "meters", True)["trans"]["rmse"]
 
     best = interleaved_best(
-        {"ours": ours_s, "evo": lambda: evo_s.rpe(5.0, "meters", True)}, repeats, torch.device("cpu")
+        {"ours": ours_s, "evo": lambda: evo_s.rpe(5.0, "meters", True)},
+        repeats,
+        torch.device("cpu", inner={"ours": 5}),
     )
     diff = abs(ours_s() - evo_s.rpe(5.0, "meters", True))
     rows.append(
@@ -186,6 +193,8 @@ def trajectory_rows(n: int, n_quadratic: int, repeats: int) -> list[dict]:
             goal=50.0,
             note=f"|diff| {diff:.1e} (evo's pair search is O(N^2))",
             abs_diff=diff,
+            cpu_ours_s=cpu["ours"],
+            cpu_ref_s=cpu["evo"],
         )
     )
     return rows
@@ -211,7 +220,8 @@ def epe_row(batch: int, device: torch.device, repeats: int) -> dict:
     def ours() -> float:
         return float(end_point_error(pd, gd, vd))
 
-    best = interleaved_best({"ours": ours, "numpy": numpy_loop}, repeats, device)
+    cpu: dict[str, float] = {}
+    best = interleaved_best({"ours": ours, "numpy": numpy_loop}, repeats, device, cpu=cpu)
     return row(
         "metrics",
         f"EPE {batch}x2x480x640",
@@ -220,6 +230,8 @@ def epe_row(batch: int, device: torch.device, repeats: int) -> dict:
         best["ours"],
         best["numpy"],
         note=f"|diff| {abs(ours() - numpy_loop()):.1e}",
+        cpu_ours_s=cpu["ours"],
+        cpu_ref_s=cpu["numpy"],
     )
 
 
@@ -227,7 +239,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--poses", type=int, default=100_000)
     ap.add_argument("--poses-quadratic", type=int, default=10_000, help="poses of the RPE m all-pairs case")
-    ap.add_argument("--repeats", type=int, default=2, help="interleaved best-of repeats")
+    ap.add_argument("--repeats", type=int, default=3, help="interleaved best-of repeats")
     ap.add_argument("--batch", type=int, default=4, help="EPE batch")
     ap.add_argument("--device", default="cpu", help="cpu | cuda (the trajectory metrics run on CPU, as evo)")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: leave as is)")

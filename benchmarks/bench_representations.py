@@ -148,6 +148,7 @@ def _voxel_case(ev: Events, c: int, rect: bool, mev: str, repeats: int, device: 
         return _torch_path(events_to_voxel_grid, ev, num_bins=c)
 
     probe = probe_eight_pass if rect else probe_two_pass
+    cpu: dict[str, float] = {}
     best = interleaved_best(
         {
             "ours": ours,
@@ -157,11 +158,13 @@ def _voxel_case(ev: Events, c: int, rect: bool, mev: str, repeats: int, device: 
         },
         repeats,
         device,
+        cpu=cpu,
     )
     same = _diff(ours(), today())
     case = f"voxel {'rect trilinear' if rect else 'int'} {mev} {c}x{ev.height}x{ev.width} norm"
     note = f"ours {ev.t.numel() / best['ours'] / 1e6:.1f} Mev/s; max|diff| vs torch path {same:.1e}"
     probe_name = "eight-pass index_add_" if rect else "two-pass index_add_"
+    mev_s = ev.t.numel() / best["ours"] / 1e6
     return [
         row(
             "representations",
@@ -172,9 +175,21 @@ def _voxel_case(ev: Events, c: int, rect: bool, mev: str, repeats: int, device: 
             best["probe"],
             goal=8.0 if rect else 4.0,
             note=note + " (probe: no normalisation)",
-            mev_per_s=ev.t.numel() / best["ours"] / 1e6,
+            mev_per_s=mev_s,
+            cpu_ours_s=cpu["ours"],
+            cpu_ref_s=cpu["probe"],
         ),
-        row("representations", case, "ours", "torch path (today)", best["ours"], best["torch"], note=note),
+        row(
+            "representations",
+            case,
+            "ours",
+            "torch path (today)",
+            best["ours"],
+            best["torch"],
+            note=note,
+            cpu_ours_s=cpu["ours"],
+            cpu_ref_s=cpu["torch"],
+        ),
         row(
             "representations",
             case,
@@ -183,20 +198,32 @@ def _voxel_case(ev: Events, c: int, rect: bool, mev: str, repeats: int, device: 
             best["ours"],
             best["eraft"],
             note=f"max|diff| vs E-RAFT {_diff(ours(), eraft_reference(ev, c)):.1e}",
+            cpu_ours_s=cpu["ours"],
+            cpu_ref_s=cpu["eraft"],
         ),
     ]
 
 
 def _pair(name: str, case: str, fn, repeats: int, device: torch.device, *args, **kwargs) -> dict:  # noqa: ANN001
     """Row of ``fn(*args)`` (ours) against the same call on the torch path, with the max difference."""
+    cpu: dict[str, float] = {}
     best = interleaved_best(
         {"ours": lambda: fn(*args, **kwargs), "torch": lambda: _torch_path(fn, *args, **kwargs)},
         repeats,
         device,
+        cpu=cpu,
     )
     d = _diff(fn(*args, **kwargs), _torch_path(fn, *args, **kwargs))
     return row(
-        name, case, "ours", "torch path (today)", best["ours"], best["torch"], note=f"max|diff| {d:.1e}"
+        name,
+        case,
+        "ours",
+        "torch path (today)",
+        best["ours"],
+        best["torch"],
+        note=f"max|diff| {d:.1e}",
+        cpu_ours_s=cpu["ours"],
+        cpu_ref_s=cpu["torch"],
     )
 
 

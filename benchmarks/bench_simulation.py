@@ -135,12 +135,20 @@ def main() -> None:
         print(
             f"{size:>9} ratio ours/ref (frames/s): {fps_ours / fps_ref:,.0f}x; crop events identical: {same}"
         )
-        rows.append({
-            "benchmark": "simulation", "case": f"ESIM {size}, {n} frames", "ours": f"vectorised ({device})",
-            "reference": "per-pixel Python (crop, scaled)", "ours_s": 1.0 / fps_ours, "ref_s": 1.0 / fps_ref,
-            "ratio": fps_ours / fps_ref, "goal": None, "met": None,
-            "note": f"s per frame; crop events identical: {same}",
-        })
+        rows.append(
+            {
+                "benchmark": "simulation",
+                "case": f"ESIM {size}, {n} frames",
+                "ours": f"vectorised ({device})",
+                "reference": "per-pixel Python (crop, scaled)",
+                "ours_s": 1.0 / fps_ours,
+                "ref_s": 1.0 / fps_ref,
+                "ratio": fps_ours / fps_ref,
+                "goal": None,
+                "met": None,
+                "note": f"s per frame; crop events identical: {same}",
+            }
+        )
     if args.json:
         fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(args.json)), suffix=".tmp")
         with os.fdopen(fd, "w") as f:

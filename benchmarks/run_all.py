@@ -26,11 +26,12 @@ from _common import machine, write_json  # noqa: E402
 #: benchmark -> extra arguments of its short default run
 BENCHMARKS: dict[str, list[str]] = {
     "representations": ["--events", "1000000", "--repeats", "3"],
-    "metrics": ["--poses", "100000", "--repeats", "2"],
+    "metrics": ["--poses", "100000", "--repeats", "3"],
     "flow": ["--repeats", "2"],
     "simulation": ["--sizes", "240x320", "--frames", "40"],
     "render": ["--sizes", "120x160", "--frames", "20", "--seeds", "3"],
     "camera_readers": ["--events", "2000000"],
+    "sampling": ["--speeds", "slow", "fast", "--duration-s", "1.0"],
 }
 #: benchmarks without a ``--device`` option (CPU-only file readers)
 CPU_ONLY = ("camera_readers",)
@@ -96,6 +97,10 @@ def run_one(name: str, device: str, raw_dir: str) -> tuple[list[dict], float, st
     return (adapters[name](payload) if name in adapters else payload["rows"]), wall, ""
 
 
+def _cpu(r: dict) -> str:
+    return "" if r.get("cpu_ratio") is None else f"{r['cpu_ratio']:.2f}x"
+
+
 def markdown(info: dict, rows: list[dict], walls: dict[str, float], errors: dict[str, str]) -> str:
     """The Markdown table of one run."""
     head = [
@@ -105,17 +110,20 @@ def markdown(info: dict, rows: list[dict], walls: dict[str, float], errors: dict
         f"numba {info['numba']}, Python {info['python']}; "
         f"load average {info['load_average_1min_at_start']:.1f} at the start.",
         "",
-        "Ratio = reference time / our time (> 1: ours faster), best of interleaved repeats in one process.",
+        "Ratio = reference time / our time (> 1: ours faster), best wall time of interleaved repeats in one "
+        "process; CPU-time ratio: the same with process CPU time (all threads), less sensitive to other jobs "
+        "on a shared machine. Goals are judged on the wall-time ratio.",
         "",
-        "| benchmark | case | ours | reference | ours [ms] | reference [ms] | ratio | goal | notes |",
-        "|---|---|---|---|---:|---:|---:|---|---|",
+        "| benchmark | case | ours | reference | ours [ms] | reference [ms] | ratio | CPU-time ratio | goal "
+        "| notes |",
+        "|---|---|---|---|---:|---:|---:|---:|---|---|",
     ]
     lines = []
     for r in rows:
         goal = "" if r.get("goal") is None else f">= {r['goal']:g}x " + ("met" if r["met"] else "**not met**")
         lines.append(
             f"| {r['benchmark']} | {r['case']} | {r['ours']} | {r['reference']} | {r['ours_s'] * 1e3:.2f} | "
-            f"{r['ref_s'] * 1e3:.2f} | {r['ratio']:.2f}x | {goal} | {r.get('note', '')} |"
+            f"{r['ref_s'] * 1e3:.2f} | {r['ratio']:.2f}x | {_cpu(r)} | {goal} | {r.get('note', '')} |"
         )
     tail = ["", "Wall time per benchmark: " + ", ".join(f"{k} {v:.0f} s" for k, v in walls.items()) + "."]
     for k, v in errors.items():

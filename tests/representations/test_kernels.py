@@ -70,7 +70,7 @@ def test_voxel_multi_chunk_and_unsorted(rectified, rng, monkeypatch):
         assert torch.equal(ours, ref)
 
 
-def test_voxel_threads_do_not_change_the_result(rng, threads):
+def test_voxel_threads_do_not_change_the_result(rng, threads, monkeypatch):
     # >= 2 * 65536 events so that two threads are used
     ev = random_events(140_000, 24, 32, rng, rectified=False)
     evr = random_events(140_000, 24, 32, rng, rectified=True)
@@ -86,6 +86,14 @@ def test_voxel_threads_do_not_change_the_result(rng, threads):
         ]
         out[nt] += [events_to_histogram_batch(e, off) for e in (ev, evr)]
         out[nt] += [events_to_time_surface_batch(e, off, tau_us=3000.0) for e in (ev, evr)]
+        # the histogram / time-surface kernels go parallel from 4M events per thread: call them directly
+        fb = flatten_windows(ev, off)
+        monkeypatch.setattr(_kernels, "_threads", lambda n, per_thread=0, nt=nt: nt)
+        out[nt] += [
+            _kernels.pixel_scatter(fb.x, fb.y, fb.t, fb.p, fb.offsets, 24, 32, latest=lat)
+            for lat in (False, True)
+        ]
+        monkeypatch.undo()
     for a, b in zip(out[1], out[2]):
         assert torch.equal(a, b)
     torch.set_num_threads(1)

@@ -69,13 +69,18 @@ def _impl() -> ModuleType | None:
     return _STATE["impl"]
 
 
-def _threads(n_events: int) -> int:
+def _threads(n_events: int, per_thread: int = 1 << 16) -> int:
+    """Threads for ``n_events``: torch's count, at most one per ``per_thread`` events.
+
+    Below ~64k events per thread a voxel grid's parallel region costs more than it saves; the
+    histogram / time-surface scatter is so cheap (~1-2 ns per event) that its private buffers and
+    reduction only pay from a few million events per thread.
+    """
     t = num_threads()
     impl = _impl()
     assert impl is not None
     t = min(t, impl.max_threads())
-    # below ~64k events per thread the parallel region costs more than it saves
-    return max(1, min(t, n_events // 65536))
+    return max(1, min(t, n_events // per_thread))
 
 
 def _np(x: torch.Tensor) -> np.ndarray:
@@ -222,7 +227,7 @@ def pixel_scatter(
     impl = _impl()
     assert impl is not None
     n = int(t.numel())
-    nt = _threads(n)
+    nt = _threads(n, per_thread=1 << 22)
     xs, ys, ps, off = _coords(x), _coords(y), _np(p), _np(offsets)
     h, w = int(height), int(width)
     if nt > 1:
