@@ -123,7 +123,7 @@ def test_flow_dsec_train_split(dsec_train, tmp_path):
     assert recipe["methods"][0]["checkpoint"] == str(ckpt) and recipe["output_dir"] == str(out_dir)
 
     # the same predictions, scored here: DSEC pools all valid GT pixels of a sequence
-    ds = DSECFlow(dsec_train, split="train", num_bins=15, delta_t_us=100_000)
+    ds = DSECFlow(dsec_train, split="train", num_bins=15, window_us=100_000)
     per_seq: dict[str, list[dict]] = {}
     for i in range(len(ds)):
         r = _predict(net, ds[i])
@@ -180,7 +180,7 @@ def test_flow_dsec_submission(dsec_test, tmp_path):
     raw = cv2.imread(str(sub / files[0]), cv2.IMREAD_UNCHANGED)[..., ::-1]
     assert raw.dtype == np.uint16 and raw.shape == (480, 640, 3)
     flow = (raw[..., :2].astype(np.float64) - 2**15).transpose(2, 0, 1) / 128.0
-    ds = DSECFlow(dsec_test, split="test", num_bins=15, delta_t_us=100_000)
+    ds = DSECFlow(dsec_test, split="test", num_bins=15, window_us=100_000)
     (sample,) = [ds[i] for i in range(len(ds))]
     assert int(sample["file_index"]) == 2
     pred = _predict(net, sample)["pred"][0].numpy()
@@ -197,20 +197,38 @@ def mvsec_root(tmp_path_factory) -> Path:
     return root
 
 
+def _mvsec_protocol(num_images: int) -> str:
+    """mvsec_dt1 over the frames a few-frame test recording has (registered under a new name).
+
+    The registered protocol restricts the sequences to the Valid_Time_Index frames (314-2199), which
+    a test recording does not have; a recipe cannot override the protocol's frame range, so the test
+    names a protocol whose range is the recording's.
+    """
+    import dataclasses
+
+    from evo_toolkit.data.protocols import get_protocol, register_protocol
+
+    name = f"mvsec_dt1_frames{num_images}"
+    ranges = (("indoor_flying1", 0, num_images - 1),)
+    register_protocol(dataclasses.replace(get_protocol("mvsec_dt1"), name=name, frame_ranges=ranges), True)
+    return name
+
+
 def test_flow_mvsec_dt1(mvsec_root, tmp_path):
     ckpt, net = _eraft_file(tmp_path / "mvsec_20.tar", seed=2)
     out_dir = tmp_path / "eval"
     method = "E-RAFT (official MVSEC checkpoint)"
     _ok(run_cli(["evaluate", str(EVAL / "flow_mvsec.yaml"),
                  "--set", f"dataset.init_args.root={mvsec_root}", "--set", "sequences=[indoor_flying1]",
-                 "--set", "dataset.init_args.frame_range=all",
+                 "--set", f"protocol={_mvsec_protocol(4)}",
                  "--set", f"methods.0.checkpoint={ckpt}", "--set", f"methods.0.iters={ITERS}",
                  "--output-dir", str(out_dir)]))
     doc, _, _ = _read_tables(out_dir, method)
-    assert doc["protocol"]["name"] == "mvsec_dt1" and doc["protocol"]["crop"] == [256, 256]
+    assert doc["protocol"]["name"] == "mvsec_dt1_frames4" and doc["protocol"]["crop"] == [256, 256]
     table = doc["results"][method]
     _check_table_files(out_dir, method, table)
-    ds = MVSECFlow(mvsec_root, "indoor_flying1", dt=1, num_bins=15, frame_range="all", voxel_mode="mvsec")
+    ds = MVSECFlow(mvsec_root, "indoor_flying1", dt_frames=1, num_bins=15, frame_range="all",
+                   voxel_mode="mvsec")
     assert len(ds) >= 2
     # EV-FlowNet's rule: pixels with GT (non-zero) and an event; AEE per sample, then the mean
     epes, outs = [], []
@@ -239,7 +257,7 @@ def test_flow_recipe_crop_larger_than_data(tmp_path_factory, tmp_path):
     ckpt, _ = _eraft_file(tmp_path / "m.tar")
     code, _, err = run_cli(["evaluate", str(EVAL / "flow_mvsec.yaml"),
                             "--set", f"dataset.init_args.root={root}", "--set", "sequences=[indoor_flying1]",
-                            "--set", "dataset.init_args.frame_range=all",
+                            "--set", f"protocol={_mvsec_protocol(3)}",
                             "--set", f"methods.0.checkpoint={ckpt}", "--set", f"methods.0.iters={ITERS}",
                             "--output-dir", str(tmp_path / "eval")])
     assert code == 2 and "crop" in err and "Traceback" not in err
@@ -306,13 +324,16 @@ def test_odometry_tartanair_with_ground_truth_flow(tmp_path_factory, tmp_path):
     ckpt = make_tartanevo_checkpoint(tmp_path / "two_heads.pt", seed=4, stage1=True)
     out_dir = tmp_path / "eval"
     _ok(run_cli(["evaluate", str(EVAL / "vo_tartanair.yaml"), "--set", f"dataset.init_args.root={root}",
-                 "--set", f"methods.0.checkpoint={ckpt}", "--set", f"methods.1.checkpoint={ckpt}",
+                 *[a for i in range(4) for a in ("--set", f"methods.{i}.checkpoint={ckpt}")],
                  "--output-dir", str(out_dir)]))
     doc = json.loads((out_dir / "results.json").read_text())
-    evo, gt = "TartanEVO (shipped eraft-small)", "stage-1 pose head on GT flow"
-    assert set(doc["results"]) == {evo, gt}
+    geo = "TartanEVO (shipped eraft-small, geometric pose head)"
+    evo = "TartanEVO (shipped eraft-small, learned TartanVO head)"
+    gt_geo, gt = "geometric pose head on GT flow", "stage-1 pose head on GT flow"
+    assert set(doc["results"]) == {geo, evo, gt_geo, gt}
     (seq,) = [p.name for p in root.iterdir() if p.is_dir()]
-    for method, source, head in ((evo, "network", "stage2"), (gt, "ground_truth", "stage1")):
+    for method, source, head in ((geo, "network", "geometric"), (evo, "network", "stage2"),
+                                 (gt_geo, "ground_truth", "geometric"), (gt, "ground_truth", "stage1")):
         meta = json.loads((out_dir / method.replace(" ", "_") / "metrics.json").read_text())
         assert (meta["flow_source"], meta["pose_head"]) == (source, head)
     # the ground-truth-flow row is the stage-1 head's trajectory on the dataset's flow
@@ -322,6 +343,8 @@ def test_odometry_tartanair_with_ground_truth_flow(tmp_path_factory, tmp_path):
     ate = absolute_trajectory_error(res.estimate.poses, res.reference.poses, alignment="sim3")
     assert doc["results"][gt][seq]["ate_sim3_m"] == pytest.approx(float(ate), rel=1e-6)
     assert doc["results"][gt][seq]["rpe_rot_deg"] != pytest.approx(doc["results"][evo][seq]["rpe_rot_deg"])
+    # the geometric head on exact ground-truth flow: (nearly) exact steps
+    assert doc["results"][gt_geo][seq]["rpe_rot_deg"] < 0.05
 
 
 # ========================================================================================= recipes
@@ -353,3 +376,47 @@ def test_evaluate_errors(tmp_path):
                             "--set", f"dataset.init_args.root={tmp_path / 'no_dsec'}",
                             "--output-dir", str(tmp_path / "o")])
     assert code == 2 and "no_dsec" in err and "Traceback" not in err
+
+
+# ====================================================================================== protocols
+def test_the_protocol_sets_the_dataset_window():
+    from evo_toolkit.evaluation.recipes import protocol_dataset_args
+
+    r = load_recipe(EVAL / "flow_mvsec.yaml", ["protocol=mvsec_dt4"])  # no dt to set beside it
+    assert protocol_dataset_args(r, "indoor_flying2") == {"dt_frames": 4, "frame_range": (314, 2199)}
+    assert protocol_dataset_args(load_recipe(EVAL / "flow_dsec.yaml"), None) == {"window_us": 100_000}
+    assert protocol_dataset_args(load_recipe(EVAL / "vo_vector.yaml"), "corner_slow1") == {"dt_frames": 2}
+    assert protocol_dataset_args(load_recipe(EVAL / "vo_tartanair.yaml"), None) == {}  # 1 frame: implied
+    # a recipe that disagrees with its protocol, or uses an old name, is refused with the key named
+    with pytest.raises(ValueError, match=r"dt_frames=1 disagrees with protocol mvsec_dt4, which sets dt_fr"):
+        load_recipe(EVAL / "flow_mvsec.yaml", ["protocol=mvsec_dt4", "dataset.init_args.dt_frames=1"])
+    with pytest.raises(ValueError, match=r"dataset.init_args.dt is now 'dt_frames'"):
+        load_recipe(EVAL / "flow_mvsec.yaml", ["dataset.init_args.dt=4"])
+    with pytest.raises(ValueError, match=r"delta_t_us is now 'window_us'"):
+        load_recipe(EVAL / "flow_dsec.yaml", ["dataset.init_args.delta_t_us=50000"])
+    with pytest.raises(ValueError, match="frame_range"):
+        load_recipe(EVAL / "flow_mvsec.yaml", ["dataset.init_args.frame_range=all"])
+    with pytest.raises(ValueError, match=r"backbone is now 'flow_net'"):
+        load_recipe(EVAL / "flow_dsec.yaml", ["methods.0.backbone={class_path: x}"])
+    # equal values are not a disagreement
+    load_recipe(EVAL / "flow_mvsec.yaml", ["dataset.init_args.dt_frames=1"])
+
+
+def test_num_bins_checked_against_the_flow_network():
+    from types import SimpleNamespace
+
+    from evo_toolkit.evaluation import check_num_bins
+    from evo_toolkit.flow import EVFlowNet
+
+    net = ERAFT(in_channels=15, preset="small")
+    check_num_bins([SimpleNamespace(num_bins=15)], net, "m")
+    with pytest.raises(ValueError, match=r"5-bin voxel grids but the flow network takes 15.*num_bins=15"):
+        check_num_bins([SimpleNamespace(num_bins=5)], net, "method 'x'")
+    check_num_bins([SimpleNamespace(num_bins=5)], EVFlowNet(), "m")  # histograms: not checked
+
+
+def test_old_dataset_argument_names_still_work(dsec_train, mvsec_root):
+    with pytest.warns(DeprecationWarning, match="'delta_t_us' is now 'window_us'"):
+        assert DSECFlow(dsec_train, split="train", delta_t_us=50_000).window_us == 50_000
+    with pytest.warns(DeprecationWarning, match="'dt' is now 'dt_frames'"):
+        MVSECFlow(mvsec_root, "indoor_flying1", dt=1, num_bins=2, frame_range="all")

@@ -6,8 +6,13 @@ sequences: [indoor_flying1, indoor_flying2, indoor_flying3, indoor_flying4]
 sequence_arg: sequence
 dataset:
   class_path: evo_toolkit.data.datasets.mvsec.MVSECOdometry
-  init_args: {root: data/mvsec, dt_frames: 1, num_bins: 15}
+  init_args: {root: data/mvsec}   # window (dt_frames): set by the protocol; num_bins: the network's
 methods:
-  - name: TartanEVO (shipped eraft-small)
+  - name: TartanEVO (shipped eraft-small, geometric pose head)
     kind: odometry
     checkpoint: null
+    pose_head: geometric
+  - name: TartanEVO (shipped eraft-small, learned TartanVO head)
+    kind: odometry
+    checkpoint: null
+    pose_head: stage2

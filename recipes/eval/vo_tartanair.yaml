@@ -5,11 +5,21 @@ output_dir: runs/eval/vo_tartanair
 device: cpu
 dataset:
   class_path: evo_toolkit.data.datasets.tartanair.TartanAirV2
-  init_args: {root: data/tartanair_v2_event/test, num_bins: 15, require_flow: false}
+  init_args: {root: data/tartanair_v2_event/test, require_flow: false}
 methods:
-  - name: TartanEVO (shipped eraft-small)
+  - name: TartanEVO (shipped eraft-small, geometric pose head)
     kind: odometry
     checkpoint: null
+    pose_head: geometric
+  - name: TartanEVO (shipped eraft-small, learned TartanVO head)
+    kind: odometry
+    checkpoint: null
+    pose_head: stage2
+  - name: geometric pose head on GT flow
+    kind: odometry
+    checkpoint: null
+    flow_source: ground_truth
+    pose_head: geometric
   - name: stage-1 pose head on GT flow
     kind: odometry
     checkpoint: null

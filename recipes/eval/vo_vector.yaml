@@ -7,8 +7,13 @@ sequences: [corner_slow1, robot_normal1, desk_normal1, sofa_normal1, mountain_no
 sequence_arg: sequence
 dataset:
   class_path: evo_toolkit.data.datasets.vector.VECtorOdometry
-  init_args: {root: data/vector, dt_frames: 2, num_bins: 15, undistort: true}
+  init_args: {root: data/vector, undistort: true}   # window (dt_frames 2): set by the protocol
 methods:
-  - name: TartanEVO (shipped eraft-small)
+  - name: TartanEVO (shipped eraft-small, geometric pose head)
     kind: odometry
     checkpoint: null
+    pose_head: geometric
+  - name: TartanEVO (shipped eraft-small, learned TartanVO head)
+    kind: odometry
+    checkpoint: null
+    pose_head: stage2
