@@ -425,6 +425,14 @@ def test_demo_end_to_end_on_two_held_out_sequences(tmp_path):
     assert geo["pose_head"] == "geometric" and geo["flow_source"] == "network"
     learned = json.loads((out_dir / "odometry_learned" / "metrics.json").read_text())
     assert learned["pose_head"] == "stage2"
+    # the flow network's held-out error per sequence (pooled over the valid pixels)
+    assert sorted(summary["flow_error"]) == sorted(seqs)
+    assert all(fe["aee_px"] > 0 and fe["mean_flow_px"] > 0 for fe in summary["flow_error"].values())
+    assert "flow network on demo_room_slow_bright: AEE" in out
+    # the flow network's held-out error per sequence (pooled over the valid pixels)
+    assert sorted(summary["flow_error"]) == sorted(seqs)
+    assert all(fe["aee_px"] > 0 and fe["mean_flow_px"] > 0 for fe in summary["flow_error"].values())
+    assert "flow network on demo_room_slow_bright: AEE" in out
     # the geometric head on ground-truth flow: the pose step alone is (nearly) exact
     assert summary["summary"]["gt_flow_geometric"]["rpe_rot_deg"] < 0.1
     # the shipped checkpoint carries the stage-1 head: it also runs on the ground-truth flow

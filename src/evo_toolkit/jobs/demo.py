@@ -8,7 +8,15 @@ from pathlib import Path
 
 from evo_toolkit.jobs.odometry import METRIC_COLUMNS, print_method_rows, run_odometry_command
 
-__all__ = ["DEMO_COMPARED", "DEMO_GOAL_RATIO", "DEMO_POSE_HEAD", "DEMO_SPEEDS", "demo_summary", "run_demo"]
+__all__ = [
+    "DEMO_COMPARED",
+    "DEMO_GOAL_RATIO",
+    "DEMO_POSE_HEAD",
+    "DEMO_SPEEDS",
+    "demo_summary",
+    "held_out_flow_error",
+    "run_demo",
+]
 
 DEMO_SPEEDS = ("slow", "fast")
 DEMO_COMPARED = ("ate_sim3_m", "mpe_pct")
@@ -76,6 +84,46 @@ def demo_summary(
     for name in extra:
         if name.startswith("TartanEVO"):
             out[f"ratio_{name}"] = ratios(name)
+    return out
+
+
+def held_out_flow_error(data: Path, sequences: Sequence[str], checkpoint: str | Path) -> dict[str, dict]:
+    """The checkpoint's flow network on the demo sequences: AEE (px) and mean GT flow (px) per sequence.
+
+    Pools all valid pixels of every sample of a sequence (:class:`~evo_toolkit.metrics.EndPointError`,
+    DSEC's pixel reduction) at the checkpoint's iteration count.
+
+    Returns:
+        sequence -> ``{"aee_px": ..., "mean_flow_px": ..., "samples": n}``.
+    """
+    import torch
+
+    from evo_toolkit.data.datasets.tartanair import TartanAirV2
+    from evo_toolkit.flow.predict import predict_flow
+    from evo_toolkit.metrics.flow import EndPointError
+    from evo_toolkit.odometry import load_tartanevo
+
+    model, _ = load_tartanevo(checkpoint)
+    model.eval()
+    out: dict[str, dict] = {}
+    with torch.no_grad():
+        for name in sequences:
+            ds = TartanAirV2(data / name)
+            aee, zero = EndPointError(), EndPointError()
+            for i in range(len(ds)):
+                s = ds[i]
+                gt = torch.as_tensor(s["flow"])[None]
+                valid = torch.as_tensor(s["flow_valid"])[None]
+                preds, _ = predict_flow(
+                    model.flow_net, {k: s[k][None] for k in ("voxel_t0", "voxel_t1")}, iters=model.flow_iters
+                )
+                aee.update(preds[-1], gt, valid)
+                zero.update(torch.zeros_like(gt), gt, valid)
+            out[name] = {
+                "aee_px": float(aee.compute()),
+                "mean_flow_px": float(zero.compute()),
+                "samples": len(ds),
+            }
     return out
 
 
@@ -205,6 +253,11 @@ def run_demo(
             pose_head="stage1",
             **common,
         )
+    flow_error = held_out_flow_error(out / "data", names, ckpt)
+    for name, fe in flow_error.items():
+        print(
+            f"      flow network on {name}: AEE {fe['aee_px']:.2f} px (mean flow {fe['mean_flow_px']:.2f} px)"
+        )
     summary = demo_summary(metrics, gt_flow_metrics, others)
     print(f"mean over {len(metrics)} held-out sequences (translation scale from ground truth):")
     print_method_rows({"mean": {k: v for k, v in summary.items() if not k.startswith("ratio")}})
@@ -223,6 +276,7 @@ def run_demo(
         "sequences": metrics,
         "summary": summary,
         "pose_head": {"TartanEVO": pose_head},
+        "flow_error": flow_error,
     }
     for name, rows in others.items():
         result[f"sequences_{name}"] = rows
