@@ -207,7 +207,7 @@ class TestEvaluationFramesKind:
                     m["kind"] = kind
                 return real_r
 
-            monkeypatch.setattr(evaluation, "load_recipe", lenient)
+            monkeypatch.setattr(evaluation.run, "load_recipe", lenient)
         results = evaluation.run_evaluation(path, progress=False)
         table = results["RAFT frames"]
         assert set(table) == {"tiny", "mean"}
@@ -223,7 +223,7 @@ class TestEvaluationFramesKind:
                   "dataset": {"class_path": "evo_toolkit.data.datasets.tartanair.TartanAirV2",
                               "init_args": {"root": str(sim_root), "num_bins": 3, "include_images": True}},
                   "methods": [{"name": "frames", "kind": "frames", "checkpoint": None}]}
-        monkeypatch.setattr(evaluation, "load_recipe", lambda p, overrides=(): recipe)
+        monkeypatch.setattr(evaluation.run, "load_recipe", lambda p, overrides=(): recipe)
         with pytest.raises(ValueError, match="needs a checkpoint"):
             evaluation.run_evaluation("unused.yaml", progress=False)
 

@@ -8,7 +8,7 @@ device: cpu
 submission: false
 dataset:
   class_path: evo_toolkit.data.datasets.dsec.DSECFlow
-  init_args: {root: data/dsec, split: train, num_bins: 15, delta_t_us: 100000}
+  init_args: {root: data/dsec, split: train}   # window_us (100 ms): set by the protocol
 methods:
   - name: E-RAFT (official DSEC checkpoint)
     kind: flow

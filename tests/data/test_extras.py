@@ -182,7 +182,7 @@ class TestMVSECExtras:
     @pytest.mark.parametrize("dt", [1, 4])
     def test_feature_flow_dataset(self, mvsec, dt):
         root, w = mvsec
-        ds = MVSECFlow(root, "indoor_flying1", dt=dt, num_bins=2, frame_range=(2, 15),
+        ds = MVSECFlow(root, "indoor_flying1", dt_frames=dt, num_bins=2, frame_range=(2, 15),
                        include_histogram=True, include_images=True)
         for j in (0, len(ds) - 1):
             s = ds[j]
@@ -209,9 +209,10 @@ class TestMVSECExtras:
         shutil.copytree(Path(w.paths["data"]).parent, copy)
         with h5py.File(copy / "indoor_flying1_data.hdf5", "a") as f:
             del f["davis/left/image_raw"]
-        MVSECFlow(tmp_path, "indoor_flying1", dt=1, num_bins=2, frame_range=(2, 10))
+        MVSECFlow(tmp_path, "indoor_flying1", dt_frames=1, num_bins=2, frame_range=(2, 10))
         with pytest.raises(DataFormatError, match="image_raw"):
-            MVSECFlow(tmp_path, "indoor_flying1", dt=1, num_bins=2, frame_range=(2, 10), include_images=True)
+            MVSECFlow(tmp_path, "indoor_flying1", dt_frames=1, num_bins=2, frame_range=(2, 10),
+                      include_images=True)
 
 
 class TestVECtorExtras:

@@ -35,20 +35,21 @@ def _expected_flow(w, t0, t1):
 class TestMVSECFlow:
     def test_cardinality(self, seq):
         root, w = seq
-        ds = MVSECFlow(root, "indoor_flying1", dt=1, num_bins=5, frame_range=(2, 25))
+        ds = MVSECFlow(root, "indoor_flying1", dt_frames=1, num_bins=5, frame_range=(2, 25))
         assert len(ds) == 23
         s = ds[0]
         assert s["voxel_t0"].shape == (5, 26, 34) and s["voxel_t1"].dtype == torch.float32
         assert s["flow"].shape == (2, 26, 34) and s["flow_valid"].shape == (26, 34)
         assert s["T_prev_curr"].shape == (4, 4) and s["T_prev_curr"].dtype == torch.float64
         assert s["intrinsics"].shape == (4,) and s["index"] == 2
-        assert len(MVSECFlow(root, "indoor_flying1", dt=4, num_bins=2, frame_range=(2, 25))) == 20
-        assert len(MVSECFlow(root, "indoor_flying1", dt=4, num_bins=2, frame_range=(2, 25), stride=4)) == 5
+        assert len(MVSECFlow(root, "indoor_flying1", dt_frames=4, num_bins=2, frame_range=(2, 25))) == 20
+        ds4 = MVSECFlow(root, "indoor_flying1", dt_frames=4, num_bins=2, frame_range=(2, 25), stride=4)
+        assert len(ds4) == 5
 
     @pytest.mark.parametrize("dt", [1, 4])
     def test_feature_flow_and_windows(self, seq, dt):
         root, w = seq
-        ds = MVSECFlow(root, "indoor_flying1", dt=dt, num_bins=3, frame_range=(1, 28))
+        ds = MVSECFlow(root, "indoor_flying1", dt_frames=dt, num_bins=3, frame_range=(1, 28))
         ev = w["events"]
         for j in (0, 7, len(ds) - 1):
             s = ds[j]
@@ -75,10 +76,11 @@ class TestMVSECFlow:
     def test_feature_voxel_mode(self, seq):
         root, w = seq
         from evo_toolkit.representations import events_to_voxel_grid
-        ds = MVSECFlow(root, "indoor_flying1", dt=1, num_bins=4, frame_range=(2, 10), normalize=False)
+        ds = MVSECFlow(root, "indoor_flying1", dt_frames=1, num_bins=4, frame_range=(2, 10), normalize=False)
         _, curr = ds.window_events(3)
         torch.testing.assert_close(ds[3]["voxel_t1"], events_to_voxel_grid(curr, 4, False, mode="mvsec"))
-        ds2 = MVSECFlow(root, "indoor_flying1", dt=1, num_bins=4, frame_range=(2, 10), voxel_mode="dsec")
+        ds2 = MVSECFlow(root, "indoor_flying1", dt_frames=1, num_bins=4, frame_range=(2, 10),
+                        voxel_mode="dsec")
         torch.testing.assert_close(ds2[3]["voxel_t1"], events_to_voxel_grid(curr, 4, True, mode="dsec"))
 
     def test_feature_intrinsics_without_calibration(self, tmp_path):
@@ -94,9 +96,9 @@ class TestMVSECFlow:
     def test_exception(self, seq, tmp_path):
         root, _ = seq
         with pytest.raises(DataFormatError, match="needs 2200 images, the file has 30"):
-            MVSECFlow(root, "indoor_flying1", dt=1)  # the evaluation window of the real sequence
+            MVSECFlow(root, "indoor_flying1", dt_frames=1)  # the evaluation window of the real sequence
         with pytest.raises(ValueError, match="dt"):
-            MVSECFlow(root, "indoor_flying1", dt=2, frame_range="all")  # type: ignore[arg-type]
+            MVSECFlow(root, "indoor_flying1", dt_frames=2, frame_range="all")  # type: ignore[arg-type]
         with pytest.raises(ValueError, match="no evaluation frame range"):
             MVSECFlow(_copy_as(root, tmp_path, "indoor_flying9"), "indoor_flying9")
         with pytest.raises(FileNotFoundError, match="indoor_flying7_data.hdf5"):
@@ -107,7 +109,7 @@ class TestMVSECFlow:
 
     def test_pickle(self, seq):
         root, _ = seq
-        ds = MVSECFlow(root, "indoor_flying1", dt=1, num_bins=2, frame_range=(2, 8))
+        ds = MVSECFlow(root, "indoor_flying1", dt_frames=1, num_bins=2, frame_range=(2, 8))
         a = ds[1]
         b = pickle.loads(pickle.dumps(ds))[1]
         torch.testing.assert_close(a["flow"], b["flow"])

@@ -172,6 +172,30 @@ class EvalProtocol:
             raise ValueError(f"protocol {self.name}: dt is {self.dt} frames; pass frame_period_us")
         return int(round(self.dt * frame_period_us))
 
+    def dataset_args(self, sequence: str | None = None) -> dict[str, Any]:
+        """The dataset arguments this protocol sets (an evaluation recipe does not repeat them).
+
+        The event window has one name in every dataset: ``dt_frames`` (a number of the dataset's
+        reference frames) or ``window_us`` (µs); ``frame_range`` ``(first, last)`` (inclusive) when the
+        protocol restricts ``sequence`` to a frame range.
+
+        Example:
+            >>> get_protocol("mvsec_dt4").dataset_args("indoor_flying1")
+            {'dt_frames': 4, 'frame_range': (314, 2199)}
+            >>> get_protocol("dsec_flow").dataset_args()
+            {'window_us': 100000}
+        """
+        if self.window_us is not None:
+            out: dict[str, Any] = {"window_us": self.window_us}
+        elif self.dt_unit == "frames":
+            out = {"dt_frames": self.dt}
+        else:
+            out = {"window_us": self.dt}
+        frames = self.frame_range(sequence) if sequence is not None else None
+        if frames is not None:
+            out["frame_range"] = frames
+        return out
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON description (for results files)."""
         d = asdict(self)
@@ -285,7 +309,7 @@ for _p in (
         notes="DEVO's MVSEC VO split (indoor_flying1-4), GT davis/left/pose. " + _VO_NOTE,
     ),
     EvalProtocol(
-        name="vector_vo", dataset="vector", task="odometry", dt=1, dt_unit="frames", window_us=None,
+        name="vector_vo", dataset="vector", task="odometry", dt=2, dt_unit="frames", window_us=None,
         split=(), mask="all", alignment="sim3", scale_from_gt=True, metrics=_VO_METRICS,
         notes=(
             "VECtor as DEVO evaluates it: GT poses_evs_left.txt, association max_diff 0.01 s; DEVO's "

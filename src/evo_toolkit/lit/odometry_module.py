@@ -79,6 +79,12 @@ class OdometryModule(L.LightningModule):
             flow = batch["flow"].float()
             return self.model.pose_head(flow, batch["intrinsics"].to(flow.dtype), scale=scale).T_prev_curr
         k0, k1 = self.model.input_keys
+        bins = self.model.num_bins
+        if k0 == "voxel_t0" and bins is not None and batch[k0].shape[1] != bins:
+            raise ValueError(
+                f"OdometryModule: the data gives {batch[k0].shape[1]}-bin voxel grids but the flow network "
+                f"takes {bins} (set data.init_args.num_bins={bins})"
+            )
         return self.model(batch[k0], batch[k1], batch["intrinsics"], scale=scale).pose.T_prev_curr
 
     def on_test_epoch_start(self) -> None:

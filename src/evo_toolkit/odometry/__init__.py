@@ -31,7 +31,7 @@ from evo_toolkit.odometry.checkpoints import (
     save_frame_tartanvo,
     save_tartanevo,
 )
-from evo_toolkit.odometry.model import FrameTartanVO, OdometryOutput, TartanEVO
+from evo_toolkit.odometry.model import FrameTartanVO, OdometryOutput, TartanEVO, resolve_num_bins
 from evo_toolkit.odometry.run import (
     FLOW_SOURCES,
     OdometryResult,
@@ -61,6 +61,7 @@ __all__ = [
     "load_tartanevo",
     "load_tartanevo_for",
     "read_checkpoint",
+    "resolve_num_bins",
     "run_frame_odometry",
     "run_odometry",
     "sample_reference_trajectory",

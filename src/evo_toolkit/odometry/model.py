@@ -16,7 +16,7 @@ from torch import nn
 from evo_toolkit.pose import FlowPoseHead, PoseHeadOutput
 from evo_toolkit.utils.checks import check_shape
 
-__all__ = ["FrameTartanVO", "OdometryOutput", "TartanEVO"]
+__all__ = ["FrameTartanVO", "OdometryOutput", "TartanEVO", "resolve_num_bins"]
 
 
 @dataclass(frozen=True)
@@ -65,6 +65,12 @@ class TartanEVO(nn.Module):
         self.flow_net = flow_net
         self.pose_head = pose_head if pose_head is not None else FlowPoseHead()
         self.flow_iters = flow_iters
+
+    @property
+    def num_bins(self) -> int | None:
+        """Voxel-grid bins the flow network takes (its ``in_channels``; ``None`` if it does not say)."""
+        bins = getattr(self.flow_net, "in_channels", None)
+        return int(bins) if bins is not None else None
 
     def forward(
         self,
@@ -144,3 +150,27 @@ class FrameTartanVO(TartanEVO):
     ) -> OdometryOutput:
         """Run the network on a batch of frame pairs."""
         return self._step(image_t0, image_t1, intrinsics, scale, flow_init)
+
+
+def resolve_num_bins(model: TartanEVO, num_bins: int | None, where: str) -> int:
+    """The voxel-grid bins to build the data with: the model's, checked against a requested value.
+
+    Args:
+        model: the loaded network.
+        num_bins: what the user asked for (``None``: take the model's).
+        where: the model's source, for the message (e.g. the checkpoint path).
+
+    Raises:
+        ValueError: if ``num_bins`` differs from the flow network's input channels.
+    """
+    own = model.num_bins
+    if own is None:
+        if num_bins is None:
+            raise ValueError(f"{where}: the flow network does not state its bins; pass num_bins")
+        return int(num_bins)
+    if num_bins is not None and int(num_bins) != own:
+        raise ValueError(
+            f"{where}: its flow network takes {own}-bin voxel grids, not {num_bins} "
+            f"(leave --num-bins out to use the checkpoint's {own})"
+        )
+    return own

@@ -17,6 +17,7 @@ image indices, not row numbers) and their count must equal the row count.
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -124,7 +125,7 @@ class DSECFlow(Dataset):
     Sample ``(sequence, row)`` of the forward-flow timestamp file with ``t0 = from_timestamp_us``,
     ``t1 = to_timestamp_us``:
 
-    * ``voxel_t0``: events of ``[t0 - delta_t_us, t0)`` (E-RAFT's ``event_volume_old``);
+    * ``voxel_t0``: events of ``[t0 - window_us, t0)`` (E-RAFT's ``event_volume_old``);
     * ``voxel_t1``: events of ``[t0, t1)`` (``event_volume_new``; context comes from this grid).
       E-RAFT uses ``[t0, t0 + 100 ms)``; DSEC's rows span ~100 ms, so the two agree up to the row's
       exact length, and ours matches the GT window exactly.
@@ -152,7 +153,8 @@ class DSECFlow(Dataset):
         split: ``"train"`` (GT flow) or ``"test"`` (benchmark rows with ``file_index``).
         sequences: names to use (default: every sequence folder with an event file).
         num_bins: voxel bins (E-RAFT: 15).
-        delta_t_us: length of the previous window (E-RAFT: 100 ms).
+        window_us: length of the previous event window, µs (E-RAFT: 100 ms; the flow window is the
+            ground truth's). ``delta_t_us`` is its old name (still accepted, with a warning).
         rectify: map events through ``rectify_map.h5`` (the GT flow lives in camRect0; with
             ``False`` the raw events do not align with it).
         normalize: voxel normalisation (E-RAFT: non-zero mean/std).
@@ -171,13 +173,17 @@ class DSECFlow(Dataset):
         split: Literal["train", "test"] = "train",
         sequences: Sequence[str] | None = None,
         num_bins: int = 15,
-        delta_t_us: int = 100_000,
+        window_us: int = 100_000,
         rectify: bool = True,
         normalize: bool = True,
         transform: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
         include_histogram: bool = False,
         include_images: bool = False,
+        delta_t_us: int | None = None,
     ) -> None:
+        if delta_t_us is not None:
+            warnings.warn("DSECFlow: 'delta_t_us' is now 'window_us'", DeprecationWarning, stacklevel=2)
+            window_us = delta_t_us
         reject_images(
             include_images,
             "DSECFlow",
@@ -189,13 +195,13 @@ class DSECFlow(Dataset):
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
         if num_bins < 1:
             raise ValueError(f"num_bins must be >= 1, got {num_bins}")
-        if delta_t_us <= 0:
-            raise ValueError(f"delta_t_us must be > 0, got {delta_t_us}")
+        if window_us <= 0:
+            raise ValueError(f"window_us must be > 0, got {window_us}")
         self.root = Path(root)
         if not self.root.is_dir():
             raise FileNotFoundError(f"DSEC root not found: {self.root}")
         base = self.root / split if (self.root / split).is_dir() else self.root
-        self.split, self.num_bins, self.delta_t_us = split, int(num_bins), int(delta_t_us)
+        self.split, self.num_bins, self.window_us = split, int(num_bins), int(window_us)
         self.rectify, self.normalize, self.transform = rectify, normalize, transform
         self.include_histogram = bool(include_histogram)
         if sequences is None:
@@ -285,7 +291,7 @@ class DSECFlow(Dataset):
         return self._intrinsics[name]
 
     def window_events(self, index: int) -> tuple[Events, Events]:
-        """The two event windows of item ``index``: ``[t0 - delta_t_us, t0)`` and ``[t0, t1)`` (absolute µs).
+        """The two event windows of item ``index``: ``[t0 - window_us, t0)`` and ``[t0, t1)`` (absolute µs).
 
         Coordinates are rectified (float32) when ``rectify=True``, raw integers otherwise.
         """
@@ -293,7 +299,7 @@ class DSECFlow(Dataset):
         ts = self.timestamps[name]
         t0, t1 = int(ts.from_us[row]), int(ts.to_us[row])
         reader = self.readers[name]
-        prev = reader.window(t0 - self.delta_t_us, t0)
+        prev = reader.window(t0 - self.window_us, t0)
         curr = reader.window(t0, t1)
         if self.rectify:
             where = str(self.files[name].rectify_map)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -277,7 +278,8 @@ class MVSECFlow(_MVSECWindows):
     Args:
         root: MVSEC root (see the module docstring for the folders searched).
         sequence: e.g. ``"indoor_flying1"``.
-        dt: 1 or 4 frames.
+        dt_frames: the window, 1 or 4 grayscale frames (``dt`` is its old name: still accepted, with
+            a warning).
         num_bins: voxel bins (E-RAFT: 15 at 20 Hz, 5 at 45 Hz).
         frame_range: ``"eval"``, ``"all"`` or ``(start, stop)`` image indices (inclusive).
         stride: step between window starts, in frames (1: every frame; the stride EV-FlowNet used
@@ -297,7 +299,7 @@ class MVSECFlow(_MVSECWindows):
         self,
         root: str | os.PathLike,
         sequence: str,
-        dt: Literal[1, 4] = 1,
+        dt_frames: Literal[1, 4] = 1,
         num_bins: int = 15,
         frame_range: FrameRange = "eval",
         stride: int = 1,
@@ -306,10 +308,14 @@ class MVSECFlow(_MVSECWindows):
         transform: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
         include_histogram: bool = False,
         include_images: bool = False,
+        dt: Literal[1, 4] | None = None,
     ) -> None:
-        if dt not in (1, 4):
-            raise ValueError(f"dt must be 1 or 4 frames, got {dt}")
-        super().__init__(root, sequence, dt, num_bins, frame_range, stride, normalize, voxel_mode,
+        if dt is not None:
+            warnings.warn("MVSECFlow: 'dt' is now 'dt_frames'", DeprecationWarning, stacklevel=2)
+            dt_frames = dt
+        if dt_frames not in (1, 4):
+            raise ValueError(f"dt_frames must be 1 or 4 frames, got {dt_frames}")
+        super().__init__(root, sequence, dt_frames, num_bins, frame_range, stride, normalize, voxel_mode,
                          with_flow=True, with_poses="if_available", pose_source="pose", transform=transform,
                          include_histogram=include_histogram, include_images=include_images)
 
