@@ -73,6 +73,19 @@ def _in_repo(monkeypatch):
     monkeypatch.setattr(sys, "argv", ["evo-toolkit"])  # EvoCLI(args=...) below: no pytest argv mixed in
 
 
+def test_recipes_use_the_data_presets():
+    """The recipes whose data is a preset name the preset file instead of a copy of its block."""
+    for recipe, preset in (
+        ("flow/pretrain_eraft_small.yaml", "sim_small.yaml"),
+        ("flow/pretrain_eraft.yaml", "tartanair_v2.yaml"),
+        ("pose/test_tartanevo.yaml", "sim_small.yaml"),
+    ):
+        assert yaml.safe_load((RECIPES / recipe).read_text())["data"] == f"../data/{preset}", recipe
+    readme = (REPO / "README.md").read_text()
+    for p in DATA_PRESETS:  # used by a recipe or named in the README
+        assert any(p.name in r.read_text() for r in LIGHTNING_RECIPES) or p.name in readme, p
+
+
 def test_recipe_inventory():
     """The recipe folders hold what the Makefile and the docs promise (a lost file fails here)."""
     assert {p.name for p in LIGHTNING_RECIPES} >= {
@@ -96,7 +109,10 @@ class TestLightningRecipe:
         printed = yaml.safe_load(out)
         declared = yaml.safe_load(recipe.read_text())
         assert printed["model"]["class_path"] == declared["model"]["class_path"]
-        assert printed["data"]["class_path"] == declared["data"]["class_path"]
+        data = declared["data"]
+        if isinstance(data, str):  # a data preset, named by its path relative to the recipe
+            data = yaml.safe_load((recipe.parent / data).read_text())
+        assert printed["data"]["class_path"] == data["class_path"]
         # recipe values survive the round trip through jsonargparse (no silent coercion or drop)
         for key, value in declared["model"]["init_args"].items():
             if not isinstance(value, dict):
@@ -185,13 +201,15 @@ def test_logger_presets_compose(logger):
 
 @pytest.mark.parametrize("preset", DATA_PRESETS, ids=_ids(DATA_PRESETS))
 def test_data_presets_compose(preset):
+    # a data preset is the value of the data argument: `--data PRESET` on the command line, or
+    # `data: ../data/PRESET` inside a recipe (as pretrain_eraft_small.yaml does)
     code, out, err = run_cli(
-        ["fit", "--config", _rel(RECIPES / "flow" / "pretrain_eraft_small.yaml"), "--config", _rel(preset),
+        ["fit", "--config", _rel(RECIPES / "flow" / "pretrain_eraft_small.yaml"), "--data", _rel(preset),
          "--print_config"]
     )
     assert code == 0, err
     printed = yaml.safe_load(out)["data"]
-    wanted = yaml.safe_load(preset.read_text())["data"]
+    wanted = yaml.safe_load(preset.read_text())
     assert printed["class_path"] == wanted["class_path"]
     for key, value in wanted["init_args"].items():
         assert printed["init_args"][key] == value, key

@@ -35,12 +35,4 @@ model:
     lr: 2.0e-4
     weight_decay: 1.0e-5
     scheduler: onecycle
-data:
-  class_path: evo_toolkit.data.FolderDataModule
-  init_args:
-    train_root: data/tartanair_v2_event/train
-    val_root: data/tartanair_v2_event/val
-    num_bins: 15
-    batch_size: 6
-    num_workers: 8
-    crop_size: [288, 384]
+data: ../data/tartanair_v2.yaml   # the preset, composed by LightningCLI (a path for the data argument)

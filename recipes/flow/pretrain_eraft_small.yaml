@@ -33,16 +33,4 @@ model:
     lr: 4.0e-4
     weight_decay: 1.0e-5
     scheduler: onecycle
-data:
-  class_path: evo_toolkit.data.SimulatedDataModule
-  init_args:
-    root: outputs/data/sim_cpu_events
-    train_sequences: 60
-    val_sequences: 2
-    test_sequences: 1
-    duration_s: 2.0
-    height: 120
-    width: 160
-    num_bins: 15
-    batch_size: 2
-    num_workers: 0
+data: ../data/sim_small.yaml   # the preset, composed by LightningCLI (a path for the data argument)

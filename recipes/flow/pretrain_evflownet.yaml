@@ -44,7 +44,6 @@ data:
     duration_s: 2.0
     height: 128
     width: 160
-    num_bins: 15
     include_histogram: true
     batch_size: 2
     num_workers: 0

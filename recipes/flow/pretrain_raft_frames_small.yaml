@@ -46,7 +46,6 @@ data:
     duration_s: 2.0
     height: 120
     width: 160
-    num_bins: 15
     include_images: true
     batch_size: 2
     num_workers: 0

@@ -54,6 +54,5 @@ data:
     duration_s: 2.0
     height: 120
     width: 160
-    num_bins: 15
     batch_size: 8
     num_workers: 0

@@ -19,18 +19,4 @@ model:
     scale_from_gt: true   # TartanVO's test protocol: translation length from ground truth
     mpe_delta: 1
     output_dir: outputs/test_tartanevo
-data:
-  class_path: evo_toolkit.data.SimulatedDataModule
-  init_args:
-    root: outputs/data/sim_cpu_events
-    train_sequences: 60
-    val_sequences: 2
-    test_sequences: 1
-    duration_s: 2.0
-    height: 120
-    width: 160
-    gt_rate_hz: 10.0
-    render_rate_hz: 1000.0
-    num_bins: 15
-    batch_size: 2
-    num_workers: 0
+data: ../data/sim_small.yaml   # the preset, composed by LightningCLI (a path for the data argument)
