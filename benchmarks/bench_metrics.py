@@ -176,10 +176,13 @@ def trajectory_rows(n: int, n_quadratic: int, repeats: int) -> list[dict]:
     def ours_s() -> float:
         return relative_pose_error(Pst, Qst, 5.0, "meters", True)["trans"]["rmse"]
 
+    cpu = {}
     best = interleaved_best(
         {"ours": ours_s, "evo": lambda: evo_s.rpe(5.0, "meters", True)},
         repeats,
-        torch.device("cpu", inner={"ours": 5}),
+        torch.device("cpu"),
+        inner={"ours": 5},
+        cpu=cpu,
     )
     diff = abs(ours_s() - evo_s.rpe(5.0, "meters", True))
     rows.append(
