@@ -9,9 +9,10 @@ skips finished sequences, so a second run reuses the data.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import lightning as L
 from torch.utils.data import DataLoader, Dataset
@@ -19,6 +20,7 @@ from torch.utils.data import DataLoader, Dataset
 from evo_toolkit.data.augment import Compose, RandomCrop, RandomHorizontalFlip, RandomVerticalFlip
 from evo_toolkit.data.collate import collate_samples
 from evo_toolkit.data.datasets.tartanair import TartanAirV2
+from evo_toolkit.data.resumable import ResumableDataLoader
 
 __all__ = ["FolderDataModule", "SimulatedDataModule"]
 
@@ -74,6 +76,21 @@ class _FlowDataModuleBase(L.LightningDataModule):
     def _loader(self, split: str, shuffle: bool) -> DataLoader:
         if split not in self.datasets:
             raise RuntimeError(f"{type(self).__name__}: no {split!r} data (set its root, then call setup)")
+        if shuffle:  # the training loader: seeded per-epoch order, resumable mid-epoch (data/resumable.py)
+            loader = ResumableDataLoader(
+                self.datasets[split],
+                batch_size=self.batch_size,
+                seed=int(os.environ.get("PL_GLOBAL_SEED", 0)),  # seed_everything's value (0 when unset)
+                num_workers=self.num_workers,
+                collate_fn=collate_samples,
+                persistent_workers=self.num_workers > 0,
+                drop_last=len(self.datasets[split]) > self.batch_size,
+            )
+            if getattr(self, "_resume_state", None) is not None:
+                loader.load_state_dict(self._resume_state)
+                self._resume_state = None
+            self._train_loader = loader
+            return loader
         return DataLoader(
             self.datasets[split],
             batch_size=self.batch_size,
@@ -86,6 +103,22 @@ class _FlowDataModuleBase(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         return self._loader("train", shuffle=True)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Where the training loader stands, and the global RNG states (exact resumption: data/resumable)."""
+        loader = getattr(self, "_train_loader", None)
+        if loader is None:
+            return {}
+        return {"train_loader": loader.state_dict()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """Keep the saved loader state until the training loader exists (it may already: then apply it)."""
+        state = state_dict.get("train_loader")
+        loader = getattr(self, "_train_loader", None)
+        if state is not None and loader is not None:
+            loader.load_state_dict(state)
+        else:
+            self._resume_state = state
 
     def val_dataloader(self) -> DataLoader:
         return self._loader("val", shuffle=False)
