@@ -207,7 +207,7 @@ class TestOdometry:
         data = sim128 / "val"
         (seq,) = [p.name for p in data.iterdir() if p.is_dir()]
         _ok(run_cli(["odometry", "--data", str(data), "--checkpoint", str(tartanevo_ckpt),
-                     "--output", str(tmp_path / "cmd")]))
+                     "--output", str(tmp_path / "cmd"), "--pose-head", "auto"]))  # the recipe's learned head
         _ok(run_cli(["test", "--config", str(REPO / "recipes" / "pose" / "test_tartanevo.yaml"),
                      "--model.init_args.checkpoint", str(tartanevo_ckpt),
                      "--model.init_args.output_dir", str(tmp_path / "lit"),

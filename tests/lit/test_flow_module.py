@@ -84,3 +84,20 @@ class TestFlowModule:
         for a, b in zip(module.state_dict().values(), reloaded.state_dict().values()):
             torch.testing.assert_close(a, b)
         assert reloaded.hparams.lr == 3e-4
+
+
+def test_init_weights_from_the_shipped_checkpoint(tmp_path):
+    import torch
+
+    from evo_toolkit.flow import ERAFT
+    from evo_toolkit.lit import FlowModule
+    from evo_toolkit.odometry import default_checkpoint, load_tartanevo
+    from evo_toolkit.utils.errors import CheckpointError
+
+    shipped, _ = load_tartanevo(default_checkpoint())
+    module = FlowModule(flow_net=ERAFT(in_channels=15, preset="small"), init_weights="shipped")
+    for k, v in shipped.flow_net.state_dict().items():
+        assert torch.equal(module.flow_net.state_dict()[k], v), k
+    torch.save({"state_dict": {"pose_head.x": torch.zeros(1)}}, tmp_path / "no_flow.ckpt")
+    with pytest.raises(CheckpointError, match="no_flow.ckpt"):
+        FlowModule(flow_net=ERAFT(in_channels=15, preset="small"), init_weights=str(tmp_path / "no_flow.ckpt"))
