@@ -275,37 +275,6 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     _job(p, "export", "export_command")
 
 
-def _cmd_traj_metrics(ns: argparse.Namespace) -> int:
-    from evo_toolkit.jobs.traj_metrics import format_report, run_traj_metrics
-
-    report = run_traj_metrics(
-        ns.ref,
-        ns.est,
-        ref_format=ns.ref_format,
-        est_format=ns.est_format,
-        ref_times=ns.ref_times,
-        est_times=ns.est_times,
-        align=ns.align,
-        correct_scale=ns.correct_scale,
-        delta=ns.delta,
-        delta_unit=ns.delta_unit,
-        all_pairs=ns.all_pairs,
-        pairs_from_reference=ns.pairs_from_reference,
-        max_diff_s=ns.max_diff,
-        t_offset_s=ns.t_offset,
-        strict=ns.strict,
-        plot=ns.plot,
-        json_path=ns.json,
-    )
-    for w in report["warnings"]:
-        print(f"evo-toolkit traj-metrics: warning: {w}", file=sys.stderr)
-    print("\n".join(line for line in format_report(report).splitlines() if not line.startswith("warning: ")))
-    for key in ("plot", "json"):
-        if key in report:
-            print(f"wrote {report[key]}")
-    return 0
-
-
 def _add_traj_metrics(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "traj-metrics",
@@ -336,31 +305,7 @@ def _add_traj_metrics(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--strict", action="store_true", help="fail on repeated or decreasing timestamps")
     p.add_argument("--plot", default=None, help="write a figure of trajectories and errors (PNG)")
     p.add_argument("--json", default=None, help="write the numbers as JSON")
-    p.set_defaults(func=_cmd_traj_metrics)
-
-
-def _cmd_convert(ns: argparse.Namespace) -> int:
-    from evo_toolkit.jobs.convert import convert_events
-
-    options = {k: v for k, v in (("topic", ns.topic), ("encoding", ns.encoding)) if v is not None}
-    if ns.time_unit is not None:
-        options["time_unit"] = ns.time_unit
-    r = convert_events(
-        ns.input,
-        ns.output,
-        height=ns.height,
-        width=ns.width,
-        t_start_us=ns.t_start,
-        t_end_us=ns.t_end,
-        compression=None if ns.no_compression else "blosc-zstd",
-        overwrite=ns.overwrite,
-        **options,
-    )
-    print(
-        f"{r['output']}: {r['num_events']:,} events from a {r['format']} file, "
-        f"{r['height']}x{r['width']} (height x width), t_offset {r['t_offset_us']} µs"
-    )
-    return 0
+    _job(p, "traj_metrics", "traj_metrics_command")
 
 
 def _add_convert(sub: argparse._SubParsersAction) -> None:
@@ -379,9 +324,16 @@ def _add_convert(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--time-unit", choices=["auto", "s", "ms", "us", "ns"], default=None, help="text/CSV: unit of t"
     )
-    p.add_argument("--no-compression", action="store_true", help="write events.h5 without Blosc")
+    p.add_argument(
+        "--no-compression",
+        dest="compression",
+        action="store_const",
+        const=None,
+        default="blosc-zstd",
+        help="write events.h5 without Blosc",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing output file")
-    p.set_defaults(func=_cmd_convert)
+    _job(p, "convert", "convert_command")
 
 
 TOOL_PARSERS: list[Callable[[argparse._SubParsersAction], None]] = [

@@ -17,7 +17,7 @@ import re
 from pathlib import Path
 from typing import Any, Literal
 
-__all__ = ["convert_events", "remove_stale_temporaries"]
+__all__ = ["convert_command", "convert_events", "remove_stale_temporaries"]
 
 
 def _temporaries(out: Path) -> list[Path]:
@@ -146,3 +146,37 @@ def convert_events(
         "t_start_us": first,
         "t_end_us": last,
     }
+
+
+def convert_command(
+    input: str,  # noqa: A002 - the command's positional argument
+    output: str,
+    height: int | None = None,
+    width: int | None = None,
+    t_start: int | None = None,
+    t_end: int | None = None,
+    topic: str | None = None,
+    encoding: str | None = None,
+    time_unit: str | None = None,
+    compression: Literal["blosc-zstd"] | None = "blosc-zstd",
+    overwrite: bool = False,
+) -> dict[str, Any]:
+    """``evo-toolkit convert``: :func:`convert_events` with the command's options, one line printed."""
+    given = {"topic": topic, "encoding": encoding, "time_unit": time_unit}
+    options = {k: v for k, v in given.items() if v is not None}
+    r = convert_events(
+        input,
+        output,
+        height=height,
+        width=width,
+        t_start_us=t_start,
+        t_end_us=t_end,
+        compression=compression,
+        overwrite=overwrite,
+        **options,
+    )
+    print(
+        f"{r['output']}: {r['num_events']:,} events from a {r['format']} file, "
+        f"{r['height']}x{r['width']} (height x width), t_offset {r['t_offset_us']} µs"
+    )
+    return r

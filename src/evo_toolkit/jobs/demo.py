@@ -282,7 +282,7 @@ def run_demo(
         result[f"sequences_{name}"] = rows
     if gt_flow_metrics is not None:
         result["sequences_gt_flow_stage1"] = gt_flow_metrics
-    from evo_toolkit.formats._io import write_text_atomic
+    from evo_toolkit.utils.io import write_text_atomic
 
     write_text_atomic(out / "summary.json", json.dumps(result, indent=2))
     print(f"demo outputs: {out}")

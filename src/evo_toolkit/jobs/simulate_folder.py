@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 __all__ = ["simulate_tartanair_folder"]
@@ -30,6 +29,7 @@ def simulate_tartanair_folder(
     from evo_toolkit.events.h5 import EventWriter
     from evo_toolkit.simulation.esim import sample_contrast_thresholds
     from evo_toolkit.simulation.folder import FolderFrames, iter_folder_events
+    from evo_toolkit.utils.io import write_json_atomic
 
     cp, cn = sample_contrast_thresholds(seed, low=contrast_range[0], high=contrast_range[1])
     frames = FolderFrames(folder, camera=camera, fps_in=fps_in)
@@ -61,9 +61,7 @@ def simulate_tartanair_folder(
         "upsample": upsample,
         "num_events": count,
     }
-    tmp = out.with_name(".simulator.json.tmp")
-    tmp.write_text(json.dumps(settings, indent=2))
-    tmp.replace(out.with_name("simulator.json"))
+    write_json_atomic(out.with_name("simulator.json"), settings)
     print(
         f"{out}: {count:,} events (Cp={cp:.3f}, Cn={cn:.3f}, {upsample} upsampling to {sample_rate_hz:g} Hz)"
     )

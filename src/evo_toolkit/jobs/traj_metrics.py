@@ -54,6 +54,7 @@ from evo_toolkit.utils.errors import DataFormatError
 __all__ = [
     "alignment_mode",
     "format_report",
+    "traj_metrics_command",
     "plot_report",
     "run_traj_metrics",
     "trajectory_metrics_report",
@@ -454,3 +455,57 @@ def plot_report(report: dict[str, Any], path: PathLike) -> Path:
         ax.set_ylabel(f"RPE {'translation' if unit == 'm' else 'rotation'} [{unit}]")
         ax.set_title(f"relative pose error, delta {r['delta']:g} {r['delta_unit']}")
     return save_figure_atomic(fig, path, dpi=110)
+
+
+def traj_metrics_command(
+    ref: str,
+    est: str,
+    ref_format: str = "auto",
+    est_format: str = "auto",
+    ref_times: str | None = None,
+    est_times: str | None = None,
+    align: str = "se3",
+    correct_scale: bool = False,
+    delta: float = 1,
+    delta_unit: str = "frames",
+    all_pairs: bool = False,
+    pairs_from_reference: bool = False,
+    max_diff: float = 0.01,
+    t_offset: float = 0.0,
+    strict: bool = False,
+    plot: str | None = None,
+    json: str | None = None,
+) -> int:
+    """``evo-toolkit traj-metrics``: :func:`run_traj_metrics`, warnings to stderr, the report printed.
+
+    The arguments are the command's options (``max_diff`` / ``t_offset`` in seconds, ``json``: the
+    JSON file to write); returns the exit status 0.
+    """
+    import sys
+
+    report = run_traj_metrics(
+        ref,
+        est,
+        ref_format=ref_format,
+        est_format=est_format,
+        ref_times=ref_times,
+        est_times=est_times,
+        align=align,
+        correct_scale=correct_scale,
+        delta=delta,
+        delta_unit=delta_unit,
+        all_pairs=all_pairs,
+        pairs_from_reference=pairs_from_reference,
+        max_diff_s=max_diff,
+        t_offset_s=t_offset,
+        strict=strict,
+        plot=plot,
+        json_path=json,
+    )
+    for w in report["warnings"]:
+        print(f"evo-toolkit traj-metrics: warning: {w}", file=sys.stderr)
+    print("\n".join(line for line in format_report(report).splitlines() if not line.startswith("warning: ")))
+    for key in ("plot", "json"):
+        if key in report:
+            print(f"wrote {report[key]}")
+    return 0

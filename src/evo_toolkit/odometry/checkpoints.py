@@ -30,7 +30,6 @@ import collections
 import copyreg
 import os
 import pickle
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
@@ -132,18 +131,10 @@ def read_checkpoint(path: str | os.PathLike[str], map_location: str | torch.devi
 
 
 def save_checkpoint(obj: Any, path: str | os.PathLike[str]) -> Path:
-    """``torch.save(obj)`` to a temporary file next to ``path``, renamed over it on success (atomic)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
-    os.close(fd)
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
+    """``torch.save(obj)`` atomically (:func:`evo_toolkit.utils.io.torch_save_atomic`), parents created."""
+    from evo_toolkit.utils.io import torch_save_atomic
+
+    return torch_save_atomic(obj, path)
 
 
 def checkpoint_kind(blob: Any) -> CheckpointKind:
