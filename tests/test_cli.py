@@ -99,6 +99,15 @@ class TestSimulate:
         assert len(list((seq / "flow_lcam_front").glob("*.png"))) == 3
         assert len((seq / "pose_lcam_front.txt").read_text().split("\n")) >= 4
 
+    def test_adaptive_sampling(self, tmp_path):
+        args = ["simulate", "--output", str(tmp_path), *SIM_ARGS, "--speeds", "slow", "--sampling", "adaptive"]
+        _ok(run_cli(args))
+        (seq,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+        meta = json.loads((seq / "meta.json").read_text())
+        assert meta["settings"]["sampling"] == "adaptive" and meta["simulator"]["sampling"] == "adaptive"
+        assert 4 <= meta["num_rendered_frames"] < 31  # fewer than the 200 Hz grid of 0.15 s, GT frames kept
+        assert meta["num_events"] > 0
+
     def test_rerun_reuses(self, simulated):
         root, _ = simulated
         seq = root / "seq_000_fast_bright"
