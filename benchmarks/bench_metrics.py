@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import gc
 import os
 import sys
 
@@ -64,6 +65,9 @@ class _Evo:
         self.ref = PoseTrajectory3D(poses_se3=list(Q), timestamps=ts)
         self.est = PoseTrajectory3D(poses_se3=list(P), timestamps=ts)
         self.pool = [copy.deepcopy(self.est) for _ in range(copies)]
+        # millions of small arrays: keep the garbage collector from scanning them inside timed calls
+        gc.collect()
+        gc.freeze()
 
     def _fresh(self):  # noqa: ANN202
         return self.pool.pop() if self.pool else copy.deepcopy(self.est)

@@ -5,6 +5,8 @@ short default settings; the table lists every ratio (reference time / our time, 
 the goal where there is one, and the machine: CPU model, threads, torch / numpy / numba versions.
 
     python benchmarks/run_all.py [--device cpu|cuda] [--out outputs/bench] [--only representations,metrics]
+
+With ``--only`` the named benchmarks replace their rows in the existing table; the others are kept.
 """
 
 from __future__ import annotations
@@ -94,7 +96,10 @@ def run_one(name: str, device: str, raw_dir: str) -> tuple[list[dict], float, st
     with open(path) as f:
         payload = json.load(f)
     adapters = {"render": _render_rows, "camera_readers": _reader_rows}
-    return (adapters[name](payload) if name in adapters else payload["rows"]), wall, ""
+    rows = adapters[name](payload) if name in adapters else payload["rows"]
+    for r in rows:
+        r["source"] = name
+    return rows, wall, ""
 
 
 def _cpu(r: dict) -> str:
@@ -147,6 +152,15 @@ def main(argv: list[str] | None = None) -> int:
     rows: list[dict] = []
     walls: dict[str, float] = {}
     errors: dict[str, str] = {}
+    previous = os.path.join(args.out, "bench.json")
+    if args.only is not None and os.path.exists(previous):
+        # a partial run replaces its own rows in the last table and keeps the others
+        with open(previous) as f:
+            old = json.load(f)
+        rows = [
+            r for r in old.get("rows", []) if r.get("source", r["benchmark"].replace(" ", "_")) not in names
+        ]
+        walls = {k: v for k, v in old.get("wall_s", {}).items() if k not in names}
     for name in names:
         print(f"== {name}", flush=True)
         r, wall, err = run_one(name, args.device, raw)

@@ -120,3 +120,11 @@ def test_fast_se3_check_rejects_like_check_se3(pair, flag, monkeypatch):
     with pytest.raises(ValueError, match=r"reference\[5\]: pose contains NaN"):
         absolute_trajectory_error(P, nan)
     traj_mod._check_se3_fast(P, "estimate")  # valid poses pass
+
+
+def test_path_ids_kernel_equals_the_loop(pair, monkeypatch):
+    P, _ = pair
+    pairs = [traj_mod.rpe_pairs(P, d, "meters") for d in (0.35, 2.0, 7.5)]
+    monkeypatch.setenv("EVO_TOOLKIT_NUMBA", "0")
+    for d, got in zip((0.35, 2.0, 7.5), pairs):
+        assert torch.equal(got, traj_mod.rpe_pairs(P, d, "meters"))

@@ -97,7 +97,21 @@ def _build() -> dict[str, Any]:
                 rot[k] = np.arctan2(0.5 * np.sqrt(v0 * v0 + v1 * v1 + v2 * v2), 0.5 * (tr - 1.0))
         return trans, rot, ref
 
-    return {"se3_error": se3_error, "pair_errors": pair_errors}
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def path_ids(steps, delta):  # noqa: ANN001, ANN202
+        ids = np.empty(steps.shape[0] + 1, dtype=np.int64)
+        ids[0] = 0
+        m = 1
+        acc = 0.0
+        for k in range(steps.shape[0]):
+            acc += steps[k]
+            if acc >= delta:
+                ids[m] = k + 1
+                m += 1
+                acc = 0.0
+        return ids[:m].copy()
+
+    return {"se3_error": se3_error, "pair_errors": pair_errors, "path_ids": path_ids}
 
 
 def se3_error(P: torch.Tensor) -> torch.Tensor:
@@ -114,3 +128,8 @@ def pair_errors(
         P.contiguous().numpy(), Q.contiguous().numpy(), idx[:, 0].copy(), idx[:, 1].copy(), rotation
     )
     return torch.from_numpy(trans), torch.from_numpy(rot) if rotation else None, torch.from_numpy(ref)
+
+
+def path_ids(steps: np.ndarray, delta: float) -> np.ndarray:
+    """Ids cut along the path: a new id where the length accumulated since the last one reaches ``delta``."""
+    return _STATE["impl"]["path_ids"](np.ascontiguousarray(steps, dtype=np.float64), float(delta))

@@ -263,14 +263,17 @@ def _rpe_pairs(
         return torch.zeros(0, 2, dtype=torch.int64)
     steps = _step_lengths(P[:, :3, 3].cpu().numpy())
     if not all_pairs:
-        ids = [0]
-        acc = 0.0
-        for k, step in enumerate(steps.tolist(), start=1):
-            acc += step
-            if acc >= delta:
-                ids.append(k)
-                acc = 0.0
-        a = np.asarray(ids, dtype=np.int64)
+        if _kernels.available():
+            a = _kernels.path_ids(steps, delta)  # the same sequential accumulation, compiled
+        else:
+            ids = [0]
+            acc = 0.0
+            for k, step in enumerate(steps.tolist(), start=1):
+                acc += step
+                if acc >= delta:
+                    ids.append(k)
+                    acc = 0.0
+            a = np.asarray(ids, dtype=np.int64)
         return torch.from_numpy(np.stack((a[:-1], a[1:]), axis=1))
     s = np.concatenate(([0.0], np.cumsum(steps)))
     tol = delta * float(rel_delta_tol)
