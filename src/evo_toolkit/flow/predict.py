@@ -131,8 +131,10 @@ def predict_flow(
         iters: refinement iterations (E-RAFT / FrameRAFT only; ``None`` = the model's default).
         flow_init: optional 1/8-resolution warm start (E-RAFT / FrameRAFT only).
         frozen: inference through :func:`frozen_flow` (eval mode, no autograd; the first call per
-            input size traces the model, later calls are ~1.5-2x faster on CPU). Falls back to the
-            module for mixed-precision models.
+            input size traces the model). Measured on a shared 2-core CPU: ~1.2x for EV-FlowNet,
+            0.7-1.05x for E-RAFT (its time is in oneDNN convolutions either way), see
+            ``benchmarks/bench_flow.py``; opt-in for that reason. Falls back to the module for
+            mixed-precision models.
 
     Returns:
         ``(predictions, flow_low)``: full-resolution flows ``(B, 2, H, W)`` (last = final estimate; for
