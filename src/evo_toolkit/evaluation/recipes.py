@@ -100,8 +100,8 @@ def load_recipe(path: str | os.PathLike, overrides: Sequence[str] = ()) -> dict[
     except ValueError as e:
         raise ValueError(f"{p}: field 'protocol': {e}") from e
     ds = recipe["dataset"]
-    if not isinstance(ds, dict) or "class_path" not in ds:
-        raise ValueError(f"{p}: field 'dataset' needs class_path (and init_args)")
+    if not isinstance(ds, dict) or not isinstance(ds.get("class_path"), str):
+        raise ValueError(f"{p}: field 'dataset' needs class_path (a 'module.Class' string; and init_args)")
     methods = recipe["methods"]
     if not isinstance(methods, list) or not methods:
         raise ValueError(f"{p}: field 'methods' must be a non-empty list")
@@ -177,7 +177,11 @@ def check_against_protocol(recipe: dict[str, Any], where: str) -> None:
                 f"sets it: drop {old} from the recipe"
             )
     for seq in recipe.get("sequences") or [None]:
-        for key, value in protocol_dataset_args(recipe, seq).items():
+        try:
+            args = protocol_dataset_args(recipe, seq)
+        except ValueError as e:
+            raise ValueError(f"{where}: {e}") from e
+        for key, value in args.items():
             given = init.get(key, value)
             if given != value and not (isinstance(value, tuple) and list(value) == given):
                 raise ValueError(
