@@ -113,14 +113,9 @@ class FlowModule(L.LightningModule):
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         """Rename the ``backbone.*`` weights of checkpoints written before the rename to ``flow_net.*``."""
-        from evo_toolkit.odometry.checkpoints import LEGACY_FLOW_PREFIX
+        from evo_toolkit.odometry.checkpoints import upgrade_flow_module_state
 
-        sd = checkpoint.get("state_dict", {})
-        if any(k.startswith(LEGACY_FLOW_PREFIX) for k in sd):
-            checkpoint["state_dict"] = {
-                ("flow_net." + k[len(LEGACY_FLOW_PREFIX) :] if k.startswith(LEGACY_FLOW_PREFIX) else k): v
-                for k, v in sd.items()
-            }
+        upgrade_flow_module_state(checkpoint)
 
     def forward(self, batch: dict[str, Any], iters: int | None = None) -> list[torch.Tensor]:
         """Flow predictions for a batch (list, last = final)."""

@@ -79,6 +79,7 @@ __all__ = [
     "save_tartanevo",
     "strip_prefix",
     "submodule_state_dict",
+    "upgrade_flow_module_state",
 ]
 
 CHECKPOINT_FORMAT = "evo_toolkit-tartanevo"
@@ -344,6 +345,21 @@ def flow_state_dict(blob: Any, source: str) -> dict[str, torch.Tensor]:
                 f"{e}; a flow network comes from a FlowModule or stage-2 PoseModule checkpoint"
             ) from e
     return strip_prefix(extract_state_dict(blob, ("model", "state_dict"), source))
+
+
+def upgrade_flow_module_state(checkpoint: dict[str, Any]) -> dict[str, Any]:
+    """Rename, in place, a FlowModule checkpoint's ``backbone.*`` weights (the old name) to ``flow_net.*``.
+
+    Called by ``FlowModule.on_load_checkpoint``, so ``--ckpt_path`` and ``load_from_checkpoint`` take
+    files written before the rename. Returns ``checkpoint``.
+    """
+    sd = checkpoint.get("state_dict", {})
+    if any(k.startswith(LEGACY_FLOW_PREFIX) for k in sd):
+        n = len(LEGACY_FLOW_PREFIX)
+        checkpoint["state_dict"] = {
+            ("flow_net." + k[n:] if k.startswith(LEGACY_FLOW_PREFIX) else k): v for k, v in sd.items()
+        }
+    return checkpoint
 
 
 def load_flow_weights(flow_net: nn.Module, path: str | os.PathLike[str]) -> nn.Module:
