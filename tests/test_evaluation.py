@@ -274,10 +274,11 @@ def vector_root(tmp_path_factory) -> Path:
 def test_odometry_vector(vector_root, tmp_path):
     ckpt = make_tartanevo_checkpoint(tmp_path / "tartanevo.pt", seed=3)
     out_dir = tmp_path / "eval"
-    method = "TartanEVO (shipped eraft-small)"
+    method = "TartanEVO (shipped eraft-small, learned TartanVO head)"
     _ok(run_cli(["evaluate", str(EVAL / "vo_vector.yaml"),
                  "--set", f"dataset.init_args.root={vector_root}", "--set", "sequences=[corner_slow]",
-                 "--set", f"methods.0.checkpoint={ckpt}", "--output-dir", str(out_dir)]))
+                 "--set", f"methods=[{{name: '{method}', kind: odometry, checkpoint: '{ckpt}', pose_head: stage2}}]",
+                 "--output-dir", str(out_dir)]))
     doc, _, _ = _read_tables(out_dir, method)
     assert doc["protocol"]["name"] == "vector_vo" and doc["protocol"]["alignment"] == "sim3"
     table = doc["results"][method]
