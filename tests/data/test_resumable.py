@@ -145,3 +145,23 @@ def test_lightning_mid_epoch_resume_is_exact(tmp_path):
     resumed = run(tmp_path / "b", ckpt=tmp_path / "b" / "last.ckpt")
     for (k, v), w in zip(ref.state_dict().items(), resumed.state_dict().values(), strict=True):
         assert torch.equal(v, w), k
+
+
+def test_lightning_ddp_recreation_keeps_shuffling_and_resumes():
+    """Under DDP Lightning re-creates the loader with a DistributedSampler (shuffle=True: our sampler is
+    a RandomSampler); the trained batches are then skipped by drawing them."""
+    from lightning.pytorch.utilities.data import _is_dataloader_shuffled, _update_dataloader
+    from torch.utils.data.distributed import DistributedSampler
+
+    a = ResumableDataLoader(_ds(12), batch_size=2, seed=5)
+    assert _is_dataloader_shuffled(a)
+    ddp = _update_dataloader(a, DistributedSampler(a.dataset, num_replicas=2, rank=0, shuffle=True, seed=5))
+    assert isinstance(ddp, ResumableDataLoader) and isinstance(ddp.sampler, DistributedSampler)
+    ddp.sampler.set_epoch(1)
+    it = iter(ddp)
+    next(it)
+    state = ddp.state_dict()
+    rest = [int(v) for (b,) in it for v in b]
+    again = _update_dataloader(a, DistributedSampler(a.dataset, num_replicas=2, rank=0, shuffle=True, seed=5))
+    again.load_state_dict(state)
+    assert [int(v) for (b,) in again for v in b] == rest and len(rest) == 4

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import DataLoader, Dataset, RandomSampler, Sampler
 
 __all__ = ["EpochShuffleSampler", "ResumableDataLoader", "rng_state", "set_rng_state"]
 
@@ -51,8 +51,11 @@ def _epoch_seed(seed: int, epoch: int, stream: int) -> int:
     )
 
 
-class EpochShuffleSampler(Sampler[int]):
+class EpochShuffleSampler(RandomSampler):
     """A random permutation per epoch, a pure function of ``(seed, epoch)``, with an optional start offset.
+
+    A ``RandomSampler`` for Lightning (which then knows the loader shuffles: under DDP it puts a
+    shuffling ``DistributedSampler`` in its place, deterministic per epoch as well).
 
     Args:
         num_samples: dataset length.
@@ -60,7 +63,8 @@ class EpochShuffleSampler(Sampler[int]):
     """
 
     def __init__(self, num_samples: int, seed: int = 0) -> None:
-        self.num_samples = int(num_samples)
+        super().__init__(range(int(num_samples)))
+        self.n = int(num_samples)
         self.seed = int(seed)
         self.epoch = 0
         self._start = 0
@@ -77,14 +81,14 @@ class EpochShuffleSampler(Sampler[int]):
         """The ``(num_samples,)`` int64 permutation of ``epoch`` (default: the current one)."""
         e = self.epoch if epoch is None else int(epoch)
         g = torch.Generator().manual_seed(_epoch_seed(self.seed, e, 0))
-        return torch.randperm(self.num_samples, generator=g)
+        return torch.randperm(self.n, generator=g)
 
     def __iter__(self) -> Iterator[int]:
         start, self._start = self._start, 0
         yield from self.permutation()[start:].tolist()
 
     def __len__(self) -> int:
-        return self.num_samples
+        return self.n
 
 
 class ResumableDataLoader(DataLoader):
@@ -95,24 +99,44 @@ class ResumableDataLoader(DataLoader):
         batch_size: samples per batch.
         seed: shuffle seed (epoch ``e`` uses the permutation of ``(seed, e)``).
         drop_last: drop a last incomplete batch.
+        sampler: leave out (an :class:`EpochShuffleSampler` is made). Lightning passes one when it
+            re-creates the loader with a ``DistributedSampler`` (DDP); resuming then skips the trained
+            batches by drawing them (their samples are loaded and dropped).
+        shuffle: leave out (only ``None``/``False`` are accepted, as Lightning passes with ``sampler``).
         **kwargs: the other ``DataLoader`` arguments (``num_workers``, ``collate_fn``, ...); not
-            ``shuffle``, ``sampler`` or ``batch_sampler``.
+            ``batch_sampler``.
     """
 
     def __init__(
-        self, dataset: Dataset, batch_size: int, seed: int = 0, drop_last: bool = False, **kwargs: Any
+        self,
+        dataset: Dataset,
+        batch_size: int = 1,
+        seed: int = 0,
+        drop_last: bool = False,
+        sampler: Sampler | None = None,
+        shuffle: bool | None = None,
+        **kwargs: Any,
     ) -> None:
-        for k in ("shuffle", "sampler", "batch_sampler"):
-            if k in kwargs:
-                raise ValueError(f"ResumableDataLoader sets {k!r} itself")
-        sampler = EpochShuffleSampler(len(dataset), seed)  # type: ignore[arg-type]
+        if shuffle or kwargs.get("batch_sampler") is not None:
+            raise ValueError(
+                "ResumableDataLoader shuffles through its sampler: pass neither shuffle nor batch_sampler"
+            )
+        kwargs.pop("batch_sampler", None)
+        if sampler is None:
+            sampler = EpochShuffleSampler(len(dataset), seed)  # type: ignore[arg-type]
         kwargs.setdefault("generator", torch.Generator().manual_seed(int(seed)))
         super().__init__(dataset, batch_size=batch_size, sampler=sampler, drop_last=drop_last, **kwargs)
-        self.epoch_sampler = sampler
+        self.seed = int(seed)  # Lightning re-creates the loader from its attributes
+        self.epoch_sampler = sampler if isinstance(sampler, EpochShuffleSampler) else None
         self._handed_out = 0
         self._resume_batches = 0
         self._resume_epoch = -1
         self._resume_rng: dict[str, Any] | None = None
+
+    @property
+    def epoch(self) -> int:
+        """The sampler's epoch (what Lightning last set)."""
+        return int(getattr(self.sampler, "epoch", 0))
 
     def __iter__(self) -> Iterator[Any]:  # type: ignore[override]
         # Lightning creates the epoch's iterator before it loads the loader state and sets the sampler
@@ -124,20 +148,25 @@ class ResumableDataLoader(DataLoader):
             set_rng_state(self._resume_rng)
             self._resume_rng = None
         # a checkpoint from the end of an epoch resumes at the start of the next one: nothing to skip
-        same_epoch = self.epoch_sampler.epoch == self._resume_epoch and self._resume_batches < len(self)
+        same_epoch = self.epoch == self._resume_epoch and self._resume_batches < len(self)
         skip = self._resume_batches if same_epoch else 0
         self._resume_batches, self._resume_epoch = 0, -1
-        self.epoch_sampler.start_at(skip * int(self.batch_size or 1))
-        self._handed_out = skip
+        if self.epoch_sampler is not None:
+            self.epoch_sampler.start_at(skip * int(self.batch_size or 1))
         if self.generator is not None:  # worker seeds: a function of (seed, epoch), not of the history
-            self.generator.manual_seed(_epoch_seed(self.epoch_sampler.seed, self.epoch_sampler.epoch, 1))
-        for batch in DataLoader.__iter__(self):
+            self.generator.manual_seed(_epoch_seed(self.seed, self.epoch, 1))
+        it = DataLoader.__iter__(self)
+        if self.epoch_sampler is None:  # a foreign sampler (DDP): draw the trained batches and drop them
+            for _ in range(skip):
+                next(it)
+        self._handed_out = skip
+        for batch in it:
             self._handed_out += 1
             yield batch
 
     def state_dict(self) -> dict[str, Any]:
         """``{"epoch", "batches_trained", "rng"}``: where a resumed run starts and the global RNG states."""
-        return {"epoch": self.epoch_sampler.epoch, "batches_trained": self._handed_out, "rng": rng_state()}
+        return {"epoch": self.epoch, "batches_trained": self._handed_out, "rng": rng_state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Make the next iteration (of epoch ``state["epoch"]``) start after the trained batches.
@@ -145,7 +174,8 @@ class ResumableDataLoader(DataLoader):
         With ``state["rng"]`` (what :func:`rng_state` returned at checkpoint time), the global RNGs are
         restored when that iteration starts, right before its first batch.
         """
-        self.epoch_sampler.set_epoch(int(state["epoch"]))
+        if hasattr(self.sampler, "set_epoch"):
+            self.sampler.set_epoch(int(state["epoch"]))
         self._resume_epoch = int(state["epoch"])
         self._resume_batches = int(state["batches_trained"])
         if state.get("rng") is not None:
