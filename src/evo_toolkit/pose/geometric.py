@@ -96,6 +96,9 @@ def _eight_point(p0: torch.Tensor, p1: torch.Tensor, w: torch.Tensor) -> torch.T
     return _project_essential(F)
 
 
+_MSAC_POINTS = 1024
+
+
 def _ransac_init(
     p0: torch.Tensor,
     p1: torch.Tensor,
@@ -107,13 +110,18 @@ def _ransac_init(
     """Best essential matrix of ``hypotheses`` random 8-point samples by the MSAC score.
 
     The samples are drawn among the positively weighted points with a fixed generator (the result is
-    deterministic); the score is ``sum w min(r^2, threshold^2)`` over all points (Sampson ``r``).
+    deterministic); the score is ``sum w min(r^2, threshold^2)`` (Sampson ``r``) over a regular subset
+    of at most 1024 of the points.
     """
     cand = torch.nonzero(w > 0).flatten()
     idx = cand[torch.randint(0, len(cand), (hypotheses, 8), generator=generator).to(p0.device)]
     F = find_fundamental(p0[idx][..., :2], p1[idx][..., :2])  # (H, 3, 3)
     U, _, Vh = torch.linalg.svd(F)
     E = U @ torch.diag_embed(F.new_tensor([1.0, 1.0, 0.0]).expand(hypotheses, 3)) @ Vh
+    # score on a regular subset of at most _MSAC_POINTS points (the IRLS that follows uses them all)
+    step = max(1, len(cand) // _MSAC_POINTS)
+    sub = cand[::step]
+    p0, p1, w = p0[sub], p1[sub], w[sub]
     Ex0 = torch.einsum("hij,nj->hni", E, p0)
     Etx1 = torch.einsum("hji,nj->hni", E, p1)
     num = (p1[None] * Ex0).sum(-1)
