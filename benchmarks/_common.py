@@ -2,11 +2,13 @@
 
 Every benchmark times *ours* and its *reference* alternately in one process (this machine is shared
 and noisy: alternating exposes both to the same load; the best of the repeats is the least disturbed
-run) and reports ``ratio = reference time / our time`` (> 1: ours is faster).
+run; the garbage collector runs between the timed calls, not inside them) and reports
+``ratio = reference time / our time`` (> 1: ours is faster).
 """
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import platform
@@ -52,11 +54,16 @@ def interleaved_best(
         for name, fn in fns.items():
             for _ in range((inner or {}).get(name, 1)):
                 sync(device)
-                c0, t0 = time.process_time(), time.perf_counter()
-                fn()
-                sync(device)
-                best[name] = min(best[name], time.perf_counter() - t0)
-                cpu[name] = min(cpu[name], time.process_time() - c0)
+                gc.collect()  # untimed; then no collection inside the timed call (as timeit does)
+                gc.disable()
+                try:
+                    c0, t0 = time.process_time(), time.perf_counter()
+                    fn()
+                    sync(device)
+                    best[name] = min(best[name], time.perf_counter() - t0)
+                    cpu[name] = min(cpu[name], time.process_time() - c0)
+                finally:
+                    gc.enable()
     return best
 
 

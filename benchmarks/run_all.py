@@ -124,11 +124,16 @@ def markdown(info: dict, rows: list[dict], walls: dict[str, float], errors: dict
         "|---|---|---|---|---:|---:|---:|---:|---|---|",
     ]
     lines = []
+
+    def cell(v: object) -> str:
+        return str(v).replace("|", "\\|")  # "max|diff|" must not split a Markdown cell
+
     for r in rows:
         goal = "" if r.get("goal") is None else f">= {r['goal']:g}x " + ("met" if r["met"] else "**not met**")
         lines.append(
-            f"| {r['benchmark']} | {r['case']} | {r['ours']} | {r['reference']} | {r['ours_s'] * 1e3:.2f} | "
-            f"{r['ref_s'] * 1e3:.2f} | {r['ratio']:.2f}x | {_cpu(r)} | {goal} | {r.get('note', '')} |"
+            f"| {cell(r['benchmark'])} | {cell(r['case'])} | {cell(r['ours'])} | {cell(r['reference'])} | "
+            f"{r['ours_s'] * 1e3:.2f} | {r['ref_s'] * 1e3:.2f} | {r['ratio']:.2f}x | {_cpu(r)} | {goal} | "
+            f"{cell(r.get('note', ''))} |"
         )
     tail = ["", "Wall time per benchmark: " + ", ".join(f"{k} {v:.0f} s" for k, v in walls.items()) + "."]
     for k, v in errors.items():
@@ -136,12 +141,29 @@ def markdown(info: dict, rows: list[dict], walls: dict[str, float], errors: dict
     return "\n".join(head + lines + tail) + "\n"
 
 
+def _write_md(out: str, md: str) -> None:
+    tmp = os.path.join(out, "bench.md.tmp")
+    with open(tmp, "w") as f:
+        f.write(md)
+    os.replace(tmp, os.path.join(out, "bench.md"))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu", help="cpu | cuda")
     ap.add_argument("--out", default="outputs/bench", help="output folder")
     ap.add_argument("--only", default=None, help="comma-separated subset of " + ",".join(BENCHMARKS))
+    ap.add_argument(
+        "--render", action="store_true", help="only rewrite bench.md from the existing bench.json"
+    )
     args = ap.parse_args(argv)
+    if args.render:
+        with open(os.path.join(args.out, "bench.json")) as f:
+            old = json.load(f)
+        _write_md(
+            args.out, markdown(old["machine"], old["rows"], old.get("wall_s", {}), old.get("errors", {}))
+        )
+        return 0
     names = list(BENCHMARKS) if args.only is None else [n for n in args.only.split(",") if n]
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:
@@ -174,10 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         {"machine": info, "rows": rows, "wall_s": walls, "errors": errors},
     )
     md = markdown(info, rows, walls, errors)
-    tmp = os.path.join(args.out, "bench.md.tmp")
-    with open(tmp, "w") as f:
-        f.write(md)
-    os.replace(tmp, os.path.join(args.out, "bench.md"))
+    _write_md(args.out, md)
     print(md)
     return 1 if errors else 0
 
