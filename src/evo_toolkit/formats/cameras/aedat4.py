@@ -29,8 +29,14 @@ def library_errors(path: object, what: str) -> Iterator[None]:
     """Turn a decoding library's exceptions (Rust panics included) into :class:`DataFormatError`."""
     try:
         yield
-    except (EvoToolkitError, KeyboardInterrupt, SystemExit, GeneratorExit, MemoryError):
+    except (EvoToolkitError, KeyboardInterrupt, SystemExit, GeneratorExit):
         raise
+    except MemoryError:
+        # a library asked for an allocation it could not get: in practice a corrupt length field
+        raise DataFormatError(
+            f"{path}: not a readable {what} (a record asks for more memory than is available: "
+            "a corrupt length field, or a record too large for this machine)"
+        ) from None
     except BaseException as e:  # noqa: BLE001 - pyo3 panics derive from BaseException
         if type(e).__name__ != "PanicException" and not isinstance(e, Exception):
             raise
