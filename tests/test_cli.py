@@ -411,7 +411,7 @@ def test_demo_summary_means_and_ratios():
 def test_demo_end_to_end_on_two_held_out_sequences(tmp_path):
     """``evo-toolkit demo`` (tiny size): one sequence per speed, stats, previews, odometry, summary."""
     out_dir = tmp_path / "demo"
-    args = ["demo", "--output", str(out_dir), "--height", "128", "--width", "128", "--duration-s", "0.5",
+    args = ["demo", "--output", str(out_dir), "--height", "128", "--width", "128", "--duration-s", "0.4",
             "--speed", "slow", "fast"]
     out = _ok(run_cli(args))
     seqs = ["demo_room_slow_bright", "demo_room_fast_bright"]
