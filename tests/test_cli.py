@@ -461,7 +461,7 @@ def test_demo_end_to_end_on_two_held_out_sequences(tmp_path):
     assert "(reused)" in out and "mean over 1 held-out sequences" in out
     assert list(json.loads((out_dir / "summary.json").read_text())["sequences"]) == [seqs[0]]
     # the same sequence name with other settings: a clear error that names the way out
-    other = [a if a != "0.5" else "0.6" for a in slow_only]
+    other = [a if a != "0.4" else "0.6" for a in slow_only]
     _clear_failure(run_cli(other), "demo_room_slow_bright", "--overwrite")
 
 
