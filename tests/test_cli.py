@@ -100,7 +100,8 @@ class TestSimulate:
         assert len((seq / "pose_lcam_front.txt").read_text().split("\n")) >= 4
 
     def test_adaptive_sampling(self, tmp_path):
-        args = ["simulate", "--output", str(tmp_path), *SIM_ARGS, "--speeds", "slow", "--sampling", "adaptive"]
+        args = ["simulate", "--output", str(tmp_path), *SIM_ARGS, "--speeds", "slow",
+                "--sampling", "adaptive"]
         _ok(run_cli(args))
         (seq,) = [p for p in tmp_path.iterdir() if p.is_dir()]
         meta = json.loads((seq / "meta.json").read_text())

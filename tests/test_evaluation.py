@@ -277,7 +277,8 @@ def test_odometry_vector(vector_root, tmp_path):
     method = "TartanEVO (shipped eraft-small, learned TartanVO head)"
     _ok(run_cli(["evaluate", str(EVAL / "vo_vector.yaml"),
                  "--set", f"dataset.init_args.root={vector_root}", "--set", "sequences=[corner_slow]",
-                 "--set", f"methods=[{{name: '{method}', kind: odometry, checkpoint: '{ckpt}', pose_head: stage2}}]",
+                 "--set",
+                 f"methods=[{{name: '{method}', kind: odometry, checkpoint: '{ckpt}', pose_head: stage2}}]",
                  "--output-dir", str(out_dir)]))
     doc, _, _ = _read_tables(out_dir, method)
     assert doc["protocol"]["name"] == "vector_vo" and doc["protocol"]["alignment"] == "sim3"

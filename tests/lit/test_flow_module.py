@@ -100,4 +100,5 @@ def test_init_weights_from_the_shipped_checkpoint(tmp_path):
         assert torch.equal(module.flow_net.state_dict()[k], v), k
     torch.save({"state_dict": {"pose_head.x": torch.zeros(1)}}, tmp_path / "no_flow.ckpt")
     with pytest.raises(CheckpointError, match="no_flow.ckpt"):
-        FlowModule(flow_net=ERAFT(in_channels=15, preset="small"), init_weights=str(tmp_path / "no_flow.ckpt"))
+        FlowModule(flow_net=ERAFT(in_channels=15, preset="small"),
+                   init_weights=str(tmp_path / "no_flow.ckpt"))

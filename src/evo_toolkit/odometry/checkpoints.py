@@ -869,8 +869,9 @@ def load_tartanevo_for(
 
     ``pose_head="auto"`` takes the stage-1 head (trained on ground-truth flow) for
     ``flow_source="ground_truth"`` when the file has one, and the stage-2 head otherwise;
-    ``"geometric"`` keeps the file's flow network and replaces the learned head by
-    :class:`~evo_toolkit.pose.geometric.GeometricPoseHead` (two-view geometry on the flow).
+    ``"geometric"`` keeps the file's flow network and puts
+    :class:`~evo_toolkit.pose.geometric.GeometricPoseHead` (two-view geometry on the flow) in place of
+    the learned head, which it keeps only for the translation length when no scale is given.
 
     Returns:
         ``(model, metadata, head)`` with ``head`` the pose head put into the model.
