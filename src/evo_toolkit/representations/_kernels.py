@@ -78,7 +78,8 @@ def _threads(n_events: int, per_thread: int = 1 << 16) -> int:
     """
     t = num_threads()
     impl = _impl()
-    assert impl is not None
+    if impl is None:  # callers check available() first
+        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
     t = min(t, impl.max_threads())
     return max(1, min(t, n_events // per_thread))
 
@@ -132,7 +133,8 @@ def voxel_grid(
         ``(B * C * H * W,)`` float32 grid and ``(B,)`` int64 non-zero counts (``None`` if not computed).
     """
     impl = _impl()
-    assert impl is not None
+    if impl is None:  # callers check available() first
+        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
     n = int(t.numel())
     b = int(offsets.numel()) - 1
     size = b * num_bins * height * width
@@ -178,7 +180,8 @@ def normalize_(grids: torch.Tensor, counts: torch.Tensor | None = None) -> torch
         counts: ``(B,)`` non-zero voxels of each grid when already known (from :func:`voxel_grid`).
     """
     impl = _impl()
-    assert impl is not None
+    if impl is None:  # callers check available() first
+        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
     b = grids.shape[0]
     v = grids.view(b, -1)
     a = v.numpy()
@@ -225,7 +228,8 @@ def pixel_scatter(
         ``(B * 2 * H * W,)`` float32 counts or int64 µs.
     """
     impl = _impl()
-    assert impl is not None
+    if impl is None:  # callers check available() first
+        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
     n = int(t.numel())
     nt = _threads(n, per_thread=1 << 22)
     xs, ys, ps, off = _coords(x), _coords(y), _np(p), _np(offsets)
