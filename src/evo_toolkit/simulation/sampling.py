@@ -71,8 +71,7 @@ def _track(
     """Pixel positions ``(C, N, 2)`` of points given in the reference camera, seen from ``poses`` (C, 4, 4).
 
     A point that is behind the camera or outside the image (``u`` in ``[0, W-1]``, ``v`` in
-    ``[0, H-1]``) at a candidate gets NaN there; a displacement counts when the point is in view at
-    either end, so points leaving (or entering) the view still bound the step.
+    ``[0, H-1]``) at a candidate gets NaN there (see :func:`_max_displacement`).
     """
     T_c_ref = pose_inverse(poses) @ T_world_ref  # (C, 4, 4)
     p = torch.einsum("cij,nj->cni", T_c_ref[:, :3, :3], points_cam) + T_c_ref[:, None, :3, 3]  # (C, N, 3)
@@ -83,10 +82,11 @@ def _track(
 
 
 def _max_displacement(tracks: list[torch.Tensor], s: int, stop: int) -> torch.Tensor:
-    """``(stop - s - 1,)``: over all points in view at ``s`` or at ``j``, the largest move from ``s``.
+    """``(stop - s - 1,)``: for each candidate ``j`` in ``(s, stop)``, the largest move since ``s``.
 
-    A point in view at only one end is measured against the image border it crossed (its position
-    clamped to the image), which under-estimates nothing that is visible.
+    Over the tracked points that are in view both at ``s`` and at ``j``. A point that leaves the
+    view is bounded by its moves while it is still in view (at the candidates before it leaves), and
+    the many points that stay in view bound the step as well.
     """
     out = torch.zeros(stop - s - 1, dtype=torch.float64)
     for tr in tracks:
@@ -94,9 +94,6 @@ def _max_displacement(tracks: list[torch.Tensor], s: int, stop: int) -> torch.Te
         b = tr[s + 1 : stop]  # (k, N, 2)
         both = torch.isfinite(a[..., 0]) & torch.isfinite(b[..., 0])
         d = torch.where(both, (b - a).norm(dim=-1), torch.zeros_like(b[..., 0]))
-        # in view at one end only: it travelled at least from its visible position to the border
-        # reached at the other end, which the neighbouring samples bound; count it as crossing
-        # (a step with such points is still limited by the points that stay in view)
         if d.numel():
             out = torch.maximum(out, d.amax(dim=-1))
     return out
