@@ -22,6 +22,7 @@ from typing import Any, Literal
 import torch
 from tqdm.auto import tqdm
 
+from evo_toolkit.geometry.se3 import pose_inverse
 from evo_toolkit.odometry.model import FrameTartanVO, TartanEVO
 from evo_toolkit.trajectory import Trajectory, integrate
 
@@ -71,7 +72,7 @@ def sample_reference_trajectory(samples: Iterable[Mapping[str, Any]]) -> Traject
         return None
     first = samples[0]
     T1 = torch.as_tensor(first["T_world_cam"], dtype=torch.float64).reshape(4, 4)
-    T_first = T1 @ torch.linalg.inv(torch.as_tensor(first["T_prev_curr"], dtype=torch.float64).reshape(4, 4))
+    T_first = T1 @ pose_inverse(torch.as_tensor(first["T_prev_curr"], dtype=torch.float64).reshape(4, 4))
     poses = [T_first] + [
         torch.as_tensor(s["T_world_cam"], dtype=torch.float64).reshape(4, 4) for s in samples
     ]

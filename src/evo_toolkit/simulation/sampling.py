@@ -323,7 +323,7 @@ class KeyframeReprojector:
         rays = self.rays.reshape(3, -1)
         finite = torch.isfinite(depth) & (depth > 0)
         dsafe = torch.where(finite, depth, torch.ones_like(depth)).reshape(-1)
-        T_t_k = torch.linalg.inv(T_k_t)
+        T_t_k = pose_inverse(T_k_t)
         z_t = dsafe  # target depth guess: the key frame's depth at the same pixel
         # one fixed-point step: the key-frame surface point the guess lands on, seen from the target
         u, v, _ = self._project(T_k_t, rays * z_t)
