@@ -63,7 +63,7 @@ class TestKeyframeReprojector:
         rep = KeyframeReprojector(r, keys)
         assert torch.equal(rep.image(50_000), r.render_image(50_000).float())
         t = [10_000, 25_000, 40_000]
-        err = (rep.images(t) - _renderer("slow", duration_s=0.1).render_images(t)).abs()
+        err = (rep.render_images(t) - _renderer("slow", duration_s=0.1).render_images(t)).abs()
         assert float(err.mean()) < 0.02
         with pytest.raises(SimulatorInputError, match="outside the key frames"):
             rep.image(150_000)

@@ -298,8 +298,11 @@ class KeyframeReprojector:
             out += weight * warped * (gain_t / max(gain_k, 1e-12))
         return out.clamp(0.0, 1.0)
 
-    def images(self, timestamps_us: torch.Tensor | list[int]) -> torch.Tensor:
-        """``(T, H, W)`` float32 images at ``timestamps_us``."""
+    def render_images(self, timestamps_us: torch.Tensor | list[int]) -> torch.Tensor:
+        """``(T, H, W)`` float32 images at ``timestamps_us``.
+
+        The interface of :meth:`SequenceRenderer.render_images`, which the event writer reads.
+        """
         ts = torch.as_tensor(timestamps_us, dtype=torch.int64).reshape(-1).tolist()
         if not ts:
             return torch.zeros(0, self.h, self.w)

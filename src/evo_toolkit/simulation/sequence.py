@@ -260,10 +260,6 @@ class SequenceRenderer:
         """``(H, W)`` float32 z-depth (m) at ``t_us`` (on ``device``; inf where no surface is hit)."""
         return self._render(t_us)["depth"]
 
-    def images(self, timestamps_us: torch.Tensor | list[int]) -> torch.Tensor:
-        """Alias of :meth:`render_images` (the image-source interface the event writer reads)."""
-        return self.render_images(timestamps_us)
-
     def render_images(self, timestamps_us: torch.Tensor | list[int]) -> torch.Tensor:
         """``(T, H, W)`` float32 renders at ``timestamps_us`` (each frame vectorised over its pixels)."""
         ts = torch.as_tensor(timestamps_us, dtype=torch.int64).reshape(-1).tolist()

@@ -289,7 +289,7 @@ def _simulate_events(
         sim.load_state_dict(state["simulator"])
         next_frame, segment = int(state["next_frame"]), int(state["segment"])
     else:
-        first = source.images(ts[:1])[0]
+        first = source.render_images(ts[:1])[0]
         sim.reset(_to_frame(torch.as_tensor(first)).to(device), int(ts[0]))
         next_frame, segment = 1, 0
     bar = tqdm(
@@ -303,7 +303,7 @@ def _simulate_events(
     while next_frame < len(ts):
         stop = min(next_frame + seg_len, len(ts))
         chunk_ts = ts[next_frame:stop]
-        images = torch.as_tensor(source.images(chunk_ts))
+        images = torch.as_tensor(source.render_images(chunk_ts))
         pieces = [sim.step(_to_frame(images[k]).to(device), int(chunk_ts[k])) for k in range(len(chunk_ts))]
         seg_events = Events.concat(pieces) if pieces else Events.empty(height, width)
         write_events(partial / f"events_{segment:05d}.h5", seg_events.to("cpu"), compression=None)
