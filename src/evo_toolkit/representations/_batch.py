@@ -16,8 +16,6 @@ from evo_toolkit.events import Events
 from evo_toolkit.utils.checks import checks_enabled
 from evo_toolkit.utils.errors import EventFormatError, ShapeError
 
-_INT_DTYPES = (torch.int8, torch.int16, torch.int32, torch.int64, torch.uint8)
-
 #: Events processed per scatter call. Bounds the temporaries (about 8 corners x (int32 index + float32
 #: weight) = 64 bytes per event, ~270 MB per chunk) while keeping a typical DSEC 100 ms window in one
 #: chunk, so that on CPU the accumulation order (hence every float32 rounding) equals E-RAFT's.
@@ -93,14 +91,7 @@ def _check_events_fields(ev: Events, name: str) -> None:
     """Cheap dtype checks (no data access) for streams built with ``validate=False``."""
     if not isinstance(ev, Events):
         raise EventFormatError(f"{name}: expected an evo_toolkit.events.Events, got {type(ev).__name__}")
-    if ev.t.dtype != torch.int64:
-        raise EventFormatError(f"{name}.t: expected int64 microseconds, got {ev.t.dtype}")
-    if ev.p.dtype != torch.int8:
-        raise EventFormatError(f"{name}.p: expected int8 in {{-1, +1}}, got {ev.p.dtype}")
-    if ev.x.dtype != ev.y.dtype:
-        raise EventFormatError(f"{name}.x/y: dtypes differ ({ev.x.dtype} vs {ev.y.dtype})")
-    if ev.x.dtype not in _INT_DTYPES and ev.x.dtype != torch.float32:
-        raise EventFormatError(f"{name}.x: expected an integer dtype or float32, got {ev.x.dtype}")
+    ev.check_dtypes(name)
 
 
 def _check_offsets(offsets: torch.Tensor, n: int) -> list[int]:

@@ -725,15 +725,7 @@ def simulate(
     parts = [e for e in parts if len(e)]
     if not parts:
         return Events.empty(h, w, coord_dtype=_coord_dtype(h, w), device=imgs.device)
-    return Events(
-        x=torch.cat([e.x for e in parts]),
-        y=torch.cat([e.y for e in parts]),
-        t=torch.cat([e.t for e in parts]),
-        p=torch.cat([e.p for e in parts]),
-        height=h,
-        width=w,
-        validate=False,
-    )
+    return Events.concat(parts)
 
 
 def sample_contrast_thresholds(

@@ -33,6 +33,7 @@ Example:
 
 from __future__ import annotations
 
+import importlib
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -58,6 +59,15 @@ __all__ = [
 CAMERA_SUFFIXES = (".raw", ".dat", ".aedat4", ".bag", ".db3", ".mcap", ".txt", ".csv")
 #: Format keys of :func:`detect_format`.
 FORMATS = ("raw", "dat", "aedat4", "rosbag", "text", "h5")
+#: format key -> (module, class) of its reader, imported when a file of that format is opened (the
+#: readers of the optional extras import their libraries only then); ``"h5"`` is :class:`H5Reader`.
+_READERS = {
+    "raw": ("evo_toolkit.formats.cameras.prophesee", "RawReader"),
+    "dat": ("evo_toolkit.formats.cameras.prophesee", "DatReader"),
+    "aedat4": ("evo_toolkit.formats.cameras.aedat4", "Aedat4Reader"),
+    "rosbag": ("evo_toolkit.formats.cameras.rosbag", "RosbagReader"),
+    "text": ("evo_toolkit.formats.cameras.text", "TextReader"),
+}
 
 _MAGIC = {
     b"#!AER-DAT4.0": "aedat4",
@@ -173,26 +183,10 @@ def open_events(
         FileNotFoundError, DataFormatError, MissingExtraError.
     """
     fmt = format or detect_format(path)
-    if fmt == "raw":
-        from evo_toolkit.formats.cameras.prophesee import RawReader
-
-        return RawReader(path, height, width, **options)
-    if fmt == "dat":
-        from evo_toolkit.formats.cameras.prophesee import DatReader
-
-        return DatReader(path, height, width, **options)
-    if fmt == "aedat4":
-        from evo_toolkit.formats.cameras.aedat4 import Aedat4Reader
-
-        return Aedat4Reader(path, height, width, **options)
-    if fmt == "rosbag":
-        from evo_toolkit.formats.cameras.rosbag import RosbagReader
-
-        return RosbagReader(path, height, width, **options)
-    if fmt == "text":
-        from evo_toolkit.formats.cameras.text import TextReader
-
-        return TextReader(path, height, width, **options)
     if fmt == "h5":
         return H5Reader(path, height, width, **options)
-    raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")
+    if fmt not in _READERS:
+        raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")
+    module, name = _READERS[fmt]
+    reader: type[CameraReader] = getattr(importlib.import_module(module), name)
+    return reader(path, height, width, **options)

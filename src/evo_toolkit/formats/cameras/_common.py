@@ -204,17 +204,7 @@ class CameraReader:
         h, w = self.sensor_size
         if not parts:
             return Events.empty(h, w, coord_dtype=torch.int32)
-        if len(parts) == 1:
-            return parts[0]
-        return Events(
-            x=torch.cat([e.x for e in parts]),
-            y=torch.cat([e.y for e in parts]),
-            t=torch.cat([e.t for e in parts]),
-            p=torch.cat([e.p for e in parts]),
-            height=h,
-            width=w,
-            validate=False,
-        )
+        return parts[0] if len(parts) == 1 else Events.concat(parts)
 
     def iter_triggers(self) -> Iterator[np.ndarray]:
         """External-trigger events (structured ``t, id, value``) where the format carries them."""

@@ -29,15 +29,9 @@ def _count(words: np.ndarray, th_abs0: int) -> tuple[int, int, int]:  # pragma: 
         elif typ == 0x2:
             if has_t:
                 n_ev += 1
-        elif typ == 0x4:
+        elif typ == 0x4 or typ == 0x5:  # vector of 12 (0x4) or 8 (0x5) pixels: count the set bits
             if has_t:
-                m = w & 0xFFF
-                while m:
-                    n_ev += m & 1
-                    m >>= 1
-        elif typ == 0x5:
-            if has_t:
-                m = w & 0xFF
+                m = w & (0xFFF if typ == 0x4 else 0xFF)
                 while m:
                     n_ev += m & 1
                     m >>= 1
@@ -57,8 +51,8 @@ def _fill(words, state, x, y, t, p, tr_t, tr_id, tr_v):  # pragma: no cover - co
     tl, cy, base, pol = state[4], state[5], state[6], state[7]
     k = 0
     j = 0
-    for i in range(words.shape[0]):
-        w = np.int64(words[i])
+    for word in words:
+        w = np.int64(word)
         typ = w >> 12
         if typ == 0x8:
             v = w & 0xFFF
