@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from evo_toolkit.geometry.se3 import so3_log
+from evo_toolkit.geometry.se3 import so3_exp, so3_log
 from evo_toolkit.simulation.trajectories import SPEED_PRESETS, SinusoidTrajectory, random_trajectory
 from evo_toolkit.utils.errors import ShapeError
 
@@ -72,6 +72,18 @@ class TestTrajectories:
         w_mid = 0.5 * (tr.angular_velocity(ts)[:-1] + tr.angular_velocity(ts)[1:])
         torch.testing.assert_close(w_fd, w_mid, atol=1e-4, rtol=0)
         torch.testing.assert_close(tr.pose(ts)[:, :3, 3], p)
+
+    def test_feature_scalar_time_is_a_batch_row(self) -> None:
+        # every accessor evaluates one sinusoid sum: a scalar time gives exactly that row of a batch
+        tr = random_trajectory(5, LO, HI, "fast")
+        ts = torch.tensor([0, 123_457, 2_000_001])
+        accessors = ("position", "velocity", "acceleration", "rotvec", "rotation", "angular_velocity", "pose")
+        for name in accessors:
+            batch = getattr(tr, name)(ts)
+            for i, t in enumerate(ts.tolist()):
+                torch.testing.assert_close(getattr(tr, name)(t), batch[i], atol=0, rtol=0, msg=name)
+        torch.testing.assert_close(tr.rotation(ts), tr.rot_base @ so3_exp(tr.rotvec(ts)), atol=0, rtol=0)
+        torch.testing.assert_close(tr.position(ts), tr.pose(ts)[:, :3, 3], atol=0, rtol=0)
 
     def test_feature_deterministic(self) -> None:
         a, b = random_trajectory(9, LO, HI), random_trajectory(9, LO, HI)

@@ -315,10 +315,14 @@ class KeyframeReprojector:
         zs = x[2].clamp_min(1e-6)
         return fx * x[0] / zs + cx, fy * x[1] / zs + cy, x[2]
 
-    def _grid(self, u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    def _sample(self, image: torch.Tensor, u: torch.Tensor, v: torch.Tensor, mode: str) -> torch.Tensor:
+        """``(N,)`` values of the ``(H, W)`` ``image`` at pixels ``(u, v)`` (``mode`` sampling, border)."""
         gx = 2.0 * u / max(self.w - 1, 1) - 1.0
         gy = 2.0 * v / max(self.h - 1, 1) - 1.0
-        return torch.stack([gx, gy], -1).reshape(1, self.h, self.w, 2)
+        grid = torch.stack([gx, gy], -1).reshape(1, self.h, self.w, 2)
+        return F.grid_sample(
+            image.reshape(1, 1, self.h, self.w), grid, mode=mode, padding_mode="border", align_corners=True
+        ).reshape(-1)
 
     def _warp(self, img: torch.Tensor, depth: torch.Tensor, T_k_t: torch.Tensor) -> torch.Tensor:  # noqa: N803
         """Sample key-frame ``img`` at the projections of the target pixels (fixed-point depth)."""
@@ -330,23 +334,11 @@ class KeyframeReprojector:
         z_t = dsafe  # target depth guess: the key frame's depth at the same pixel
         # one fixed-point step: the key-frame surface point the guess lands on, seen from the target
         u, v, _ = self._project(T_k_t, rays * z_t)
-        d_k = F.grid_sample(
-            dsafe.reshape(1, 1, self.h, self.w),
-            self._grid(u, v),
-            mode="nearest",
-            padding_mode="border",
-            align_corners=True,
-        ).reshape(-1)
+        d_k = self._sample(dsafe, u, v, "nearest")
         pk = torch.stack([(u - cx) / fx, (v - cy) / fy, torch.ones_like(u)], 0) * d_k
         z_new = (T_t_k[2:3, :3] @ pk + T_t_k[2:3, 3:4])[0]
         z_t = torch.where(z_new > 1e-3, z_new, z_t)
         u, v, z = self._project(T_k_t, rays * z_t)
         inside = (z > 1e-6) & (u >= 0) & (u <= self.w - 1) & (v >= 0) & (v <= self.h - 1)
-        sampled = F.grid_sample(
-            img.reshape(1, 1, self.h, self.w),
-            self._grid(u, v),
-            mode="bilinear",
-            padding_mode="border",
-            align_corners=True,
-        ).reshape(-1)
+        sampled = self._sample(img, u, v, "bilinear")
         return torch.where(inside, sampled, img.reshape(-1)).reshape(self.h, self.w)

@@ -41,6 +41,7 @@ SPEED_PRESETS: dict[str, tuple[float, float]] = {
     "aggressive": (3.0, 200.0),
 }
 _ROT_LIMITS_DEG = (30.0, 100.0, 20.0)  # pitch (x), yaw (y, down), roll (z)
+_Part = Literal["translation", "rotation"]
 
 
 def _as_seconds(t_us: torch.Tensor | int | float | list[int]) -> tuple[torch.Tensor, bool]:
@@ -73,9 +74,16 @@ class SinusoidTrajectory:
     rot_freq: torch.Tensor
     rot_phase: torch.Tensor
 
-    def _series(
-        self, t: torch.Tensor, a: torch.Tensor, f: torch.Tensor, ph: torch.Tensor, order: int
-    ) -> torch.Tensor:
+    def _series(self, t: torch.Tensor, part: _Part, order: int) -> torch.Tensor:
+        """``order``-th time derivative of the ``part`` sinusoid sum at ``t`` ``(T,)`` seconds: ``(T, 3)``.
+
+        ``"translation"`` is ``p(t) - center`` (world axes); ``"rotation"`` is the body rotation vector
+        ``phi(t)``.
+        """
+        if part == "translation":
+            a, f, ph = self.amp, self.freq, self.phase
+        else:
+            a, f, ph = self.rot_amp, self.rot_freq, self.rot_phase
         w = 2.0 * math.pi * f  # (3, K)
         arg = w[None] * t[:, None, None] + ph[None]  # (T, 3, K)
         if order == 0:
@@ -86,34 +94,32 @@ class SinusoidTrajectory:
             val = -(w[None] ** 2) * torch.sin(arg)
         return (a[None] * val).sum(-1)  # (T, 3)
 
+    def _series_at(self, t_us: torch.Tensor | int, part: _Part, order: int) -> torch.Tensor:
+        """:meth:`_series` at times in µs: ``(3,)`` for a scalar time, else ``(T, 3)``."""
+        t, scalar = _as_seconds(t_us)
+        s = self._series(t, part, order)
+        return s[0] if scalar else s
+
     def position(self, t_us: torch.Tensor | int) -> torch.Tensor:
         """Camera centre in the world, ``(3,)`` for a scalar time or ``(T, 3)``, metres."""
-        t, scalar = _as_seconds(t_us)
-        p = self.center[None] + self._series(t, self.amp, self.freq, self.phase, 0)
-        return p[0] if scalar else p
+        return self.center + self._series_at(t_us, "translation", 0)
 
     def velocity(self, t_us: torch.Tensor | int) -> torch.Tensor:
         """Linear velocity of the camera centre in the world frame, m/s (``(3,)`` or ``(T, 3)``)."""
-        t, scalar = _as_seconds(t_us)
-        v = self._series(t, self.amp, self.freq, self.phase, 1)
-        return v[0] if scalar else v
+        return self._series_at(t_us, "translation", 1)
 
     def acceleration(self, t_us: torch.Tensor | int) -> torch.Tensor:
         """Linear acceleration in the world frame, m/s^2."""
-        t, scalar = _as_seconds(t_us)
-        a = self._series(t, self.amp, self.freq, self.phase, 2)
-        return a[0] if scalar else a
+        return self._series_at(t_us, "translation", 2)
 
     def rotvec(self, t_us: torch.Tensor | int) -> torch.Tensor:
         """Body-frame rotation vector ``phi(t)`` (radians), with ``R = R_base exp(phi)``."""
-        t, scalar = _as_seconds(t_us)
-        r = self._series(t, self.rot_amp, self.rot_freq, self.rot_phase, 0)
-        return r[0] if scalar else r
+        return self._series_at(t_us, "rotation", 0)
 
     def rotation(self, t_us: torch.Tensor | int) -> torch.Tensor:
         """World-from-camera rotation, ``(3, 3)`` or ``(T, 3, 3)``."""
         t, scalar = _as_seconds(t_us)
-        phi = self._series(t, self.rot_amp, self.rot_freq, self.rot_phase, 0)
+        phi = self._series(t, "rotation", 0)
         R = self.rot_base[None] @ so3_exp(phi)
         return R[0] if scalar else R
 
@@ -123,8 +129,8 @@ class SinusoidTrajectory:
         ``omega = J_r(phi) d phi / dt`` with kornia's SO(3) right Jacobian.
         """
         t, scalar = _as_seconds(t_us)
-        phi = self._series(t, self.rot_amp, self.rot_freq, self.rot_phase, 0)
-        dphi = self._series(t, self.rot_amp, self.rot_freq, self.rot_phase, 1)
+        phi = self._series(t, "rotation", 0)
+        dphi = self._series(t, "rotation", 1)
         jr = So3.right_jacobian(phi).detach()
         w = (jr @ dphi[..., None])[..., 0]
         return w[0] if scalar else w
@@ -132,8 +138,8 @@ class SinusoidTrajectory:
     def pose(self, t_us: torch.Tensor | int) -> torch.Tensor:
         """``T_world_cam`` float64, ``(4, 4)`` for a scalar time or ``(T, 4, 4)`` for ``(T,)`` times (µs)."""
         t, scalar = _as_seconds(t_us)
-        p = self.center[None] + self._series(t, self.amp, self.freq, self.phase, 0)
-        phi = self._series(t, self.rot_amp, self.rot_freq, self.rot_phase, 0)
+        p = self.center[None] + self._series(t, "translation", 0)
+        phi = self._series(t, "rotation", 0)
         T = pose_from_rotation_translation(self.rot_base[None] @ so3_exp(phi), p)
         return T[0] if scalar else T
 
