@@ -110,6 +110,23 @@ def parse_size(value: Any, what: str, path: Path) -> int:
     return v
 
 
+def parse_sensor_size(
+    height: Any, width: Any, path: Path, names: tuple[str, str] = ("height", "width")
+) -> tuple[int, int]:
+    """``(height, width)`` from two header values, each checked by :func:`parse_size`.
+
+    Args:
+        height: the height as the file states it (text or a number).
+        width: the width, likewise.
+        path: the file, named in errors.
+        names: how the errors name the two fields (e.g. ``("geometry height", "geometry width")``).
+
+    Raises:
+        DataFormatError: a value that is not an integer in 1 ... 65536 (naming its field).
+    """
+    return parse_size(height, names[0], path), parse_size(width, names[1], path)
+
+
 class CameraReader:
     """Base class of the camera-file readers: streaming, validated, in the toolkit's conventions.
 

@@ -29,10 +29,12 @@ Metavision does). External triggers are decoded too (:meth:`CameraReader.iter_tr
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -40,7 +42,7 @@ from evo_toolkit.formats.cameras._common import (
     TRIGGER_DTYPE,
     CameraReader,
     EventChunk,
-    parse_size,
+    parse_sensor_size,
     read_blocks,
 )
 from evo_toolkit.utils.errors import DataFormatError
@@ -139,20 +141,21 @@ def _triggers(t: np.ndarray, ids: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------- EVT 3.0
-_KERNEL: dict[str, object] = {}
+@functools.cache
+def _import_evt3_kernel() -> ModuleType | None:
+    """Import (and so compile or load from the disk cache) the numba kernel once; ``None`` without numba."""
+    try:
+        from evo_toolkit.formats.cameras import _evt3_numba
+    except ImportError:
+        return None
+    return _evt3_numba
 
 
-def _evt3_kernel():  # noqa: ANN202 - a module or None
+def _evt3_kernel() -> ModuleType | None:
     """The numba EVT 3.0 kernel module, ``None`` without numba or with ``EVO_TOOLKIT_NUMBA=0``."""
     if os.environ.get("EVO_TOOLKIT_NUMBA", "1").strip().lower() in ("0", "false", "no", "off"):
         return None
-    if "evt3" not in _KERNEL:
-        try:
-            from evo_toolkit.formats.cameras import _evt3_numba as kernel
-        except ImportError:
-            kernel = None
-        _KERNEL["evt3"] = kernel
-    return _KERNEL["evt3"]
+    return _import_evt3_kernel()
 
 
 class Evt3Decoder:
@@ -304,26 +307,39 @@ class Evt2Decoder:
         self.th_abs = int(high[-1]) if high.size and high[-1] >= 0 else self.th_abs
         return high
 
-    def decode(self, words: np.ndarray) -> EventChunk:
-        """Decode a block of little-endian uint32 words into events (µs)."""
-        w = words.astype(np.int64)
-        if w.shape[0] == 0:
-            return EventChunk.empty()
+    def _times(self, w: np.ndarray, fmt: str, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Type, time (µs) and "after the first time high" of each EVT 2.0 word (EVT 2.1: its high half).
+
+        Raises:
+            DataFormatError: for an undefined word type (naming the word's byte offset).
+        """
         typ = w >> 28
-        self._types(w, typ, "EVT 2.0", 4)
+        self._types(w, typ, fmt, size)
         is_th = typ == 0x8
         high = self._high(is_th, w[is_th] & 0x0FFFFFFF)
-        t = (high << 6) | ((w >> 22) & 0x3F)
-        ok = high >= 0
-        cd = np.flatnonzero((typ <= 1) & ok)
-        chunk = EventChunk(
-            x=(w[cd] >> 11) & 0x7FF, y=w[cd] & 0x7FF, t=t[cd], p=(typ[cd] * 2 - 1).astype(np.int8)
-        )
+        return typ, (high << 6) | ((w >> 22) & 0x3F), high >= 0
+
+    def _add_triggers(
+        self, chunk: EventChunk, w: np.ndarray, typ: np.ndarray, t: np.ndarray, ok: np.ndarray
+    ) -> EventChunk:
+        """``chunk`` with the block's external-trigger words (type 0xA); counts the block's words."""
         trig = np.flatnonzero((typ == 0xA) & ok)
         if trig.size:
             chunk.triggers = _triggers(t[trig], (w[trig] >> 8) & 0x1F, w[trig] & 1)
         self.words_done += w.shape[0]
         return chunk
+
+    def decode(self, words: np.ndarray) -> EventChunk:
+        """Decode a block of little-endian uint32 words into events (µs)."""
+        w = words.astype(np.int64)
+        if w.shape[0] == 0:
+            return EventChunk.empty()
+        typ, t, ok = self._times(w, "EVT 2.0", 4)
+        cd = np.flatnonzero((typ <= 1) & ok)
+        chunk = EventChunk(
+            x=(w[cd] >> 11) & 0x7FF, y=w[cd] & 0x7FF, t=t[cd], p=(typ[cd] * 2 - 1).astype(np.int8)
+        )
+        return self._add_triggers(chunk, w, typ, t, ok)
 
 
 # ---------------------------------------------------------------------------------------- EVT 2.1
@@ -349,17 +365,11 @@ class Evt21Decoder(Evt2Decoder):
     def decode(self, words: np.ndarray) -> EventChunk:
         """Decode a block of 64-bit words (see :meth:`words_from_bytes`) into events (µs)."""
         w64 = words.astype(np.uint64)
-        n = w64.shape[0]
-        if n == 0:
+        if w64.shape[0] == 0:
             return EventChunk.empty()
         hi = (w64 >> np.uint64(32)).astype(np.int64)
         lo = (w64 & np.uint64(0xFFFFFFFF)).astype(np.uint32)
-        typ = hi >> 28
-        self._types(hi, typ, "EVT 2.1", 8)
-        is_th = typ == 0x8
-        high = self._high(is_th, hi[is_th] & 0x0FFFFFFF)
-        t = (high << 6) | ((hi >> 22) & 0x3F)
-        ok = high >= 0
+        typ, t, ok = self._times(hi, "EVT 2.1", 8)
         cd = np.flatnonzero((typ <= 1) & ok)
         bits = np.unpackbits(lo[cd].astype("<u4").view(np.uint8).reshape(-1, 4), axis=1, bitorder="little")
         r, c = np.nonzero(bits)
@@ -370,11 +380,7 @@ class Evt21Decoder(Evt2Decoder):
             t=t[word],
             p=(typ[word] * 2 - 1).astype(np.int8),
         )
-        trig = np.flatnonzero((typ == 0xA) & ok)
-        if trig.size:
-            chunk.triggers = _triggers(t[trig], (hi[trig] >> 8) & 0x1F, hi[trig] & 1)
-        self.words_done += n
-        return chunk
+        return self._add_triggers(chunk, hi, typ, t, ok)
 
 
 # ---------------------------------------------------------------------------------------- readers
@@ -457,9 +463,8 @@ class RawReader(CameraReader):
         self.legacy = (opts.get("endianness") or fields.get("endianness", "")).lower() == "legacy"
         size = None
         if "height" in opts and "width" in opts:
-            size = (
-                parse_size(opts["height"], "format height", self.path),
-                parse_size(opts["width"], "format width", self.path),
+            size = parse_sensor_size(
+                opts["height"], opts["width"], self.path, ("format height", "format width")
             )
         elif "geometry" in fields:
             m = re.fullmatch(r"\s*(\d+)\s*x\s*(\d+)\s*", fields["geometry"])
@@ -467,15 +472,9 @@ class RawReader(CameraReader):
                 raise DataFormatError(
                     f"{self.path}: header field geometry = {fields['geometry']!r}, expected 'WIDTHxHEIGHT'"
                 )
-            size = (
-                parse_size(m.group(2), "geometry height", self.path),
-                parse_size(m.group(1), "geometry width", self.path),
-            )
+            size = parse_sensor_size(m.group(2), m.group(1), self.path, ("geometry height", "geometry width"))
         elif "height" in fields and "width" in fields:
-            size = (
-                parse_size(fields["height"], "height", self.path),
-                parse_size(fields["width"], "width", self.path),
-            )
+            size = parse_sensor_size(fields["height"], fields["width"], self.path)
         self._resolve_size(size)
 
     def _iter_raw(self) -> Iterator[EventChunk]:
@@ -540,10 +539,7 @@ class DatReader(CameraReader):
         self.data_offset = offset + 2
         size = None
         if "height" in fields and "width" in fields:
-            size = (
-                parse_size(fields["height"], "Height", self.path),
-                parse_size(fields["width"], "Width", self.path),
-            )
+            size = parse_sensor_size(fields["height"], fields["width"], self.path, ("Height", "Width"))
         self._resolve_size(size)
 
     def _iter_raw(self) -> Iterator[EventChunk]:

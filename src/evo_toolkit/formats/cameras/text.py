@@ -23,7 +23,7 @@ from typing import Literal
 
 import numpy as np
 
-from evo_toolkit.formats.cameras._common import CameraReader, EventChunk, parse_size
+from evo_toolkit.formats.cameras._common import CameraReader, EventChunk, parse_sensor_size
 from evo_toolkit.utils.errors import DataFormatError
 
 __all__ = ["TextReader"]
@@ -102,10 +102,8 @@ class TextReader(CameraReader):
                     self._skip += 1
                     continue
                 if len(fields) == 2 and size is None and all(f.isdigit() for f in fields):
-                    size = (
-                        parse_size(fields[1], "height (first line)", self.path),
-                        parse_size(fields[0], "width (first line)", self.path),
-                    )
+                    names = ("height (first line)", "width (first line)")
+                    size = parse_sensor_size(fields[1], fields[0], self.path, names)
                     self._skip += 1
                     continue
                 first_data = line
