@@ -88,6 +88,9 @@ class TestPinholeCamera:
 
     def test_from_vector(self) -> None:
         cam = PinholeCamera.from_vector(torch.tensor([1.0, 2.0, 3.0, 4.0]), 5, 6)
-        assert cam.to_dict() == {"fx": 1.0, "fy": 2.0, "cx": 3.0, "cy": 4.0, "height": 5, "width": 6}
+        d = cam.to_dict()
+        assert d == {"fx": 1.0, "fy": 2.0, "cx": 3.0, "cy": 4.0, "height": 5, "width": 6}
+        assert list(d) == ["fx", "fy", "cx", "cy", "height", "width"]  # the JSON key order
+        assert [type(v) for v in d.values()] == [float] * 4 + [int] * 2
         with pytest.raises(ValueError):
             PinholeCamera.from_vector([1.0, 2.0], 5, 6)

@@ -13,7 +13,7 @@ delegate to them.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Literal
 
 import torch
@@ -287,12 +287,5 @@ class PinholeCamera:
         return backproject_depth(ones, self.as_vector(dtype=dtype, device=device))
 
     def to_dict(self) -> dict[str, float | int]:
-        """JSON-friendly dict of the six fields."""
-        return {
-            "fx": self.fx,
-            "fy": self.fy,
-            "cx": self.cx,
-            "cy": self.cy,
-            "height": self.height,
-            "width": self.width,
-        }
+        """JSON-friendly dict of the six fields (floats and ints, in field order)."""
+        return asdict(self)
