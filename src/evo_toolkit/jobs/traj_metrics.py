@@ -257,18 +257,12 @@ def run_traj_metrics(
     est_format: str = "auto",
     ref_times: PathLike | None = None,
     est_times: PathLike | None = None,
-    align: AlignChoice = "se3",
-    correct_scale: bool = False,
-    delta: float = 1,
-    delta_unit: str = "frames",
-    all_pairs: bool = False,
-    pairs_from_reference: bool = False,
-    max_diff_s: float = 0.01,
-    t_offset_s: float = 0.0,
+    *,
     strict: bool = False,
     plot: PathLike | None = None,
     json_path: PathLike | None = None,
     include_series: bool = False,
+    **metric_options: Any,
 ) -> dict[str, Any]:
     """Read two trajectory files and compute the report of :func:`trajectory_metrics_report`.
 
@@ -279,18 +273,14 @@ def run_traj_metrics(
         est_format: the same for ``estimate``.
         ref_times: KITTI ``times.txt`` of a KITTI reference (else KITTI poses are associated by index).
         est_times: the same for the estimate.
-        align: see :func:`trajectory_metrics_report` (and the rest of the metric options).
-        correct_scale: see :func:`trajectory_metrics_report`.
-        delta: see :func:`trajectory_metrics_report`.
-        delta_unit: see :func:`trajectory_metrics_report`.
-        all_pairs: see :func:`trajectory_metrics_report`.
-        pairs_from_reference: see :func:`trajectory_metrics_report`.
-        max_diff_s: see :func:`trajectory_metrics_report`.
-        t_offset_s: see :func:`trajectory_metrics_report`.
         strict: raise on repeated or decreasing timestamps instead of repairing them.
         plot: write a PNG (or any matplotlib format, by suffix) of trajectories and errors here.
         json_path: write the report as JSON here (atomic).
         include_series: keep the per-pose series in the returned dict and the JSON (large files).
+        **metric_options: the options of :func:`trajectory_metrics_report` by name: ``align``,
+            ``correct_scale``, ``delta``, ``delta_unit``, ``all_pairs``, ``pairs_from_reference``,
+            ``max_diff_s``, ``t_offset_s`` (its defaults where left out; ``by_index`` follows from
+            the files: KITTI poses without times are associated by index).
 
     Returns:
         The report, with ``reference`` / ``estimate`` file information and ``warnings`` (the
@@ -300,6 +290,7 @@ def run_traj_metrics(
         FileNotFoundError: if a file does not exist.
         DataFormatError: for malformed files, or a KITTI file without times against a timed one.
         AssociationError, AlignmentError, ValueError: see :func:`trajectory_metrics_report`.
+        TypeError: for an option :func:`trajectory_metrics_report` does not take.
     """
     notes: list[str] = []
     ref = _load(reference, ref_format, ref_times, strict, notes)
@@ -310,20 +301,9 @@ def run_traj_metrics(
             f"{untimed.path}: KITTI poses without timestamps cannot be associated with the timestamps of "
             f"the other file; pass its times.txt ({flag})"
         )
-    report = trajectory_metrics_report(
-        ref.trajectory,
-        est.trajectory,
-        align,
-        correct_scale,
-        delta,
-        delta_unit,
-        all_pairs,
-        pairs_from_reference,
-        max_diff_s,
-        t_offset_s,
-        by_index=not ref.timed,
-    )
-    report = {"reference": _file_info(ref), "estimate": _file_info(est), **report, "warnings": notes}
+    by_index = not ref.timed
+    metrics = trajectory_metrics_report(ref.trajectory, est.trajectory, by_index=by_index, **metric_options)
+    report = {"reference": _file_info(ref), "estimate": _file_info(est), **metrics, "warnings": notes}
     if plot is not None:
         report["plot"] = str(plot_report(report, plot))
     series = report.pop("series")
@@ -460,48 +440,28 @@ def plot_report(report: dict[str, Any], path: PathLike) -> Path:
 def traj_metrics_command(
     ref: str,
     est: str,
-    ref_format: str = "auto",
-    est_format: str = "auto",
-    ref_times: str | None = None,
-    est_times: str | None = None,
-    align: str = "se3",
-    correct_scale: bool = False,
-    delta: float = 1,
-    delta_unit: str = "frames",
-    all_pairs: bool = False,
-    pairs_from_reference: bool = False,
     max_diff: float = 0.01,
     t_offset: float = 0.0,
-    strict: bool = False,
-    plot: str | None = None,
     json: str | None = None,
+    **options: Any,
 ) -> int:
     """``evo-toolkit traj-metrics``: :func:`run_traj_metrics`, warnings to stderr, the report printed.
 
-    The arguments are the command's options (``max_diff`` / ``t_offset`` in seconds, ``json``: the
-    JSON file to write); returns the exit status 0.
+    Args:
+        ref: the reference file (``reference``).
+        est: the estimate file (``estimate``).
+        max_diff: ``max_diff_s``, seconds (the command's ``--max-diff``).
+        t_offset: ``t_offset_s``, seconds (``--t-offset``).
+        json: ``json_path``, the JSON file to write (``--json``).
+        **options: the other options of :func:`run_traj_metrics` by name (``ref_format``,
+            ``est_times``, ``align``, ``delta``, ``strict``, ``plot``, ...; the command's options).
+
+    Returns:
+        The exit status 0.
     """
     import sys
 
-    report = run_traj_metrics(
-        ref,
-        est,
-        ref_format=ref_format,
-        est_format=est_format,
-        ref_times=ref_times,
-        est_times=est_times,
-        align=align,
-        correct_scale=correct_scale,
-        delta=delta,
-        delta_unit=delta_unit,
-        all_pairs=all_pairs,
-        pairs_from_reference=pairs_from_reference,
-        max_diff_s=max_diff,
-        t_offset_s=t_offset,
-        strict=strict,
-        plot=plot,
-        json_path=json,
-    )
+    report = run_traj_metrics(ref, est, max_diff_s=max_diff, t_offset_s=t_offset, json_path=json, **options)
     for w in report["warnings"]:
         print(f"evo-toolkit traj-metrics: warning: {w}", file=sys.stderr)
     print("\n".join(line for line in format_report(report).splitlines() if not line.startswith("warning: ")))
