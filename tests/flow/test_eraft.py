@@ -5,6 +5,7 @@ import torch
 import torch.nn.functional as F
 
 from evo_toolkit.flow import ERAFT, build_eraft, forward_interpolate, pad_to_multiple
+from evo_toolkit.flow.eraft import FeatureMemo
 from evo_toolkit.utils.errors import ShapeError
 
 
@@ -247,3 +248,104 @@ class TestERAFT:
         instantiate = getattr(parser, "instantiate", None) or parser.instantiate_classes
         model = instantiate(cfg).model
         assert isinstance(model, ERAFT) and model.preset == "small" and model.iters == 4
+
+
+class TestInferencePaths:
+    """The prepared refinement step, ``upsample="last"`` and the feature memo against the reference."""
+
+    def test_prepared_matches_reference_float64(self, rng: torch.Generator) -> None:
+        torch.manual_seed(0)
+        ours = ERAFT(preset="standard", corr_levels=2).double().eval()
+        ref = ERAFT(preset="standard", corr_levels=2, update_impl="reference").double().eval()
+        ref.load_state_dict(ours.state_dict())
+        v0, v1 = (v.double() for v in _pair(rng, h=64, w=64))
+        with torch.no_grad():
+            low_a, a = ours(v0, v1, iters=4)
+            low_b, b = ref(v0, v1, iters=4)
+        assert len(a) == len(b) == 4
+        for x, y in zip(a, b):
+            torch.testing.assert_close(x, y, atol=1e-10, rtol=0)
+        torch.testing.assert_close(low_a, low_b, atol=1e-10, rtol=0)
+
+    def test_prepared_matches_reference_float32(self, small_model: ERAFT, rng: torch.Generator) -> None:
+        ref = ERAFT.small(update_impl="reference").eval()
+        ref.load_state_dict(small_model.state_dict())
+        v0, v1 = _pair(rng)
+        with torch.no_grad():
+            _, a = small_model(v0, v1, iters=12)
+            _, b = ref(v0, v1, iters=12)
+        assert float((a[-1] - b[-1]).abs().max()) <= 1e-4
+
+    def test_prepared_gradients_match_reference(self, rng: torch.Generator) -> None:
+        torch.manual_seed(0)
+        ours = ERAFT.small(corr_levels=2).double()
+        ref = ERAFT.small(corr_levels=2, update_impl="reference").double()
+        ref.load_state_dict(ours.state_dict())
+        v0, v1 = (v.double() for v in _pair(rng, h=64, w=64))
+        grads = []
+        for model in (ours, ref):
+            model.zero_grad()
+            _, preds = model(v0, v1, iters=3)
+            sum(p.square().mean() for p in preds).backward()
+            grads.append({k: p.grad.clone() for k, p in model.named_parameters()})
+        assert grads[0].keys() == grads[1].keys()
+        for k in grads[0]:
+            torch.testing.assert_close(grads[0][k], grads[1][k], atol=1e-9, rtol=1e-7, msg=k)
+
+    def test_upsample_last_is_the_final_estimate(self, small_model: ERAFT, rng: torch.Generator) -> None:
+        v0, v1 = _pair(rng, h=100, w=120)  # padded: the crop must still apply
+        with torch.no_grad():
+            low_all, every = small_model(v0, v1, iters=5)
+            low_last, last = small_model(v0, v1, iters=5, upsample="last")
+        assert len(every) == 5 and len(last) == 1 and last[0].shape == (1, 2, 100, 120)
+        assert torch.equal(last[0], every[-1]) and torch.equal(low_last, low_all)
+
+    def test_bad_options_raise(self, small_model: ERAFT, rng: torch.Generator) -> None:
+        with pytest.raises(ValueError, match="update_impl"):
+            ERAFT.small(update_impl="fast")
+        v0, v1 = _pair(rng)
+        with pytest.raises(ValueError, match="upsample"):
+            small_model(v0, v1, iters=1, upsample="some")
+
+    def test_memo_reuses_features_of_consecutive_windows(
+        self, small_model: ERAFT, rng: torch.Generator
+    ) -> None:
+        grids = [torch.randn(1, 15, 128, 160, generator=rng) for _ in range(4)]
+        memo = FeatureMemo()
+        calls = []
+        hook = small_model.fnet.register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
+        try:
+            with torch.no_grad():
+                with_memo = [small_model(a, b, iters=3, memo=memo)[1][-1] for a, b in zip(grids, grids[1:])]
+                plain = [small_model(a, b, iters=3)[1][-1] for a, b in zip(grids, grids[1:])]
+                fresh = small_model(grids[2], grids[3], iters=3, memo=FeatureMemo())[1][-1]
+        finally:
+            hook.remove()
+        assert memo.hits == 2
+        assert calls[:4] == [1, 1, 1, 1]  # first pair: two grids; then one new grid per pair
+        for a, b in zip(with_memo, plain):
+            assert float((a - b).abs().max()) <= 1e-4
+        assert torch.equal(with_memo[-1], fresh)  # what the memo held does not change the result
+
+    def test_memo_is_not_fooled(self, rng: torch.Generator) -> None:
+        torch.manual_seed(0)
+        model = ERAFT.small().eval()
+        a, b, c = (torch.randn(1, 15, 128, 128, generator=rng) for _ in range(3))
+        memo = FeatureMemo()
+        with torch.no_grad():
+            model(a, b, iters=1, memo=memo)
+            model(a, c, iters=1, memo=memo)  # voxel_old is not the remembered grid
+            assert memo.hits == 0
+            model(c, b, iters=1, memo=memo)  # c was remembered: a hit
+            assert memo.hits == 1
+            model.fnet.conv1.weight.add_(0.01)  # new weights: the remembered features are stale
+            model(b, a, iters=1, memo=memo)
+            assert memo.hits == 1
+            model(a, b, iters=1, memo=memo)
+            assert memo.hits == 2
+            memo.clear()
+            model(b, a, iters=1, memo=memo)
+            assert memo.hits == 2
+        _, preds = model(a, b, iters=1, memo=memo)  # autograd on: no reuse, gradients flow
+        preds[-1].sum().backward()
+        assert memo.hits == 2 and model.fnet.conv1.weight.grad is not None

@@ -15,6 +15,16 @@ Differences from the authors' code, none of which changes outputs for the offici
   ``"grid_sample"`` is the reference formulation. They agree to float rounding (~1e-5 px).
 * ``torch.autocast(device_type=<input device>)`` replaces the CUDA-only autocast, so mixed precision also
   runs on CPU (bfloat16).
+* The refinement loop convolves the context features' share of the GRU gates once per forward, not once
+  per iteration (``update_impl="prepared"``, :meth:`~evo_toolkit.flow.raft.UpdateBlock.prepare`); the
+  weights and the maths are the reference's, the results differ by float summation order only (~1e-5 px
+  after 12 iterations). ``update_impl="reference"`` runs the reference formulation.
+* A :class:`FeatureMemo` passed to ``forward`` reuses the feature map of the previous call's newer grid
+  when this call's older grid is the same tensor values (consecutive windows of a sequence), so the
+  feature encoder runs once per window instead of twice.
+* ``upsample="last"`` (inference) skips the mask head and the convex upsampling of the intermediate
+  iterations and returns only the final estimate; the default ``"all"`` returns every iteration, as the
+  reference does and as the sequence loss needs.
 """
 
 from __future__ import annotations
@@ -33,7 +43,7 @@ from evo_toolkit.flow.raft.upsample import convex_upsample
 from evo_toolkit.utils.checks import check_shape
 from evo_toolkit.utils.errors import ShapeError
 
-__all__ = ["ERAFT", "ERAFT_PRESETS", "build_eraft", "pad_to_multiple"]
+__all__ = ["ERAFT", "ERAFT_PRESETS", "FeatureMemo", "build_eraft", "pad_to_multiple"]
 
 PAD_MULTIPLE = 32
 """E-RAFT pads inputs (top and left) to a multiple of 32 pixels."""
@@ -63,6 +73,71 @@ ERAFT_PRESETS: dict[str, dict[str, object]] = {
         "head_dim": 128,
     },
 }
+
+
+class FeatureMemo:
+    """Remembers the feature map of the last newer grid, for consecutive windows of a sequence.
+
+    Pass one memo to successive :meth:`ERAFT.forward` calls over a sequence (window ``k`` as
+    ``voxel_new``, then as ``voxel_old`` of the next call). When a call's ``voxel_old`` equals the
+    remembered grid exactly (``torch.equal``) and the model and its weights are unchanged, the
+    remembered feature map is reused instead of running the feature encoder again. The results do not
+    depend on what is remembered, because with a memo the encoder always runs on one grid at a time.
+    Without autograd only: under ``torch.is_grad_enabled()`` nothing is remembered or reused.
+
+    Holds one voxel grid and one feature map, (B, C, H_p, W_p) and (B, D, H_p/8, W_p/8).
+
+    Example:
+        >>> model, memo = ERAFT.small(iters=2).eval(), FeatureMemo()
+        >>> grids = [torch.randn(1, 15, 128, 128) for _ in range(3)]
+        >>> with torch.no_grad():
+        ...     flows = [model(a, b, memo=memo)[1][-1] for a, b in zip(grids, grids[1:])]
+        >>> memo.hits
+        1
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple | None = None
+        self._grid: torch.Tensor | None = None
+        self._fmap: torch.Tensor | None = None
+        self.hits = 0
+        """How many feature maps were reused so far."""
+
+    @staticmethod
+    def _model_key(encoder: nn.Module, grid: torch.Tensor) -> tuple:
+        versions = tuple(t._version for t in [*encoder.parameters(), *encoder.buffers()])
+        return id(encoder), versions, grid.dtype, grid.device, torch.is_autocast_enabled(grid.device.type)
+
+    def features(self, encoder: nn.Module, grid: torch.Tensor, remember: bool) -> torch.Tensor:
+        """``encoder(grid)``, reused if ``grid`` is the remembered one; remember it if ``remember``.
+
+        Args:
+            encoder: the feature encoder (:attr:`ERAFT.fnet`).
+            grid: (B, C, H_p, W_p) padded input grid.
+            remember: keep ``grid`` and its features for the next call.
+
+        Returns:
+            (B, D, H_p/8, W_p/8) feature map.
+        """
+        if torch.is_grad_enabled():
+            return encoder(grid)
+        key = self._model_key(encoder, grid)
+        if (
+            self._grid is not None
+            and self._key == key
+            and self._grid.shape == grid.shape
+            and torch.equal(self._grid, grid)
+        ):
+            self.hits += 1
+            return self._fmap  # type: ignore[return-value]
+        fmap = encoder(grid)
+        if remember:
+            self._key, self._grid, self._fmap = key, grid.clone(), fmap
+        return fmap
+
+    def clear(self) -> None:
+        """Forget the remembered grid (e.g. at a sequence boundary; not needed for correctness)."""
+        self._key = self._grid = self._fmap = None
 
 
 def pad_to_multiple(x: torch.Tensor, multiple: int = PAD_MULTIPLE) -> tuple[torch.Tensor, tuple[int, int]]:
@@ -115,6 +190,10 @@ class ERAFT(nn.Module):
             :func:`~evo_toolkit.flow.raft.forward_interpolate` of the previous low-res flow as
             ``flow_init``). The network is identical either way (as the authors' ``warm_start`` subtype).
         corr_impl: correlation lookup implementation: ``"grid_sample"`` (reference, default) or ``"gather"``.
+        update_impl: refinement step implementation: ``"prepared"`` (default: the context's share of the
+            GRU gates convolved once per forward) or ``"reference"`` (every gate convolves
+            ``cat(h, context, motion)`` at every iteration, as the authors' code). Same weights, same
+            results to float rounding.
         context_from: which input the context encoder reads: ``"new"`` (E-RAFT, default: the flow
             window's grid) or ``"old"`` (original RAFT: the first image; used by
             :class:`~evo_toolkit.flow.FrameRAFT`). The weights are the same either way.
@@ -153,6 +232,7 @@ class ERAFT(nn.Module):
         warm_start: bool = False,
         corr_impl: Literal["grid_sample", "gather"] = "grid_sample",
         context_from: Literal["new", "old"] = "new",
+        update_impl: Literal["prepared", "reference"] = "prepared",
     ) -> None:
         super().__init__()
         if preset not in ERAFT_PRESETS:
@@ -161,6 +241,8 @@ class ERAFT(nn.Module):
             raise ValueError(f"corr_impl must be 'gather' or 'grid_sample', got {corr_impl!r}")
         if context_from not in ("new", "old"):
             raise ValueError(f"context_from must be 'new' or 'old', got {context_from!r}")
+        if update_impl not in ("prepared", "reference"):
+            raise ValueError(f"update_impl must be 'prepared' or 'reference', got {update_impl!r}")
         cfg = dict(ERAFT_PRESETS[preset])
         overrides = {
             "feature_dim": feature_dim,
@@ -189,6 +271,7 @@ class ERAFT(nn.Module):
         self.warm_start = bool(warm_start)
         self.corr_impl: LookupImpl = corr_impl
         self.context_from = context_from
+        self.update_impl = update_impl
         self.feature_dim = int(cfg["feature_dim"])  # type: ignore[call-overload]
         self.hidden_dim = int(cfg["hidden_dim"])  # type: ignore[call-overload]
         self.context_dim = int(cfg["context_dim"])  # type: ignore[call-overload]
@@ -254,6 +337,8 @@ class ERAFT(nn.Module):
         voxel_new: torch.Tensor,
         iters: int | None = None,
         flow_init: torch.Tensor | None = None,
+        upsample: Literal["all", "last"] = "all",
+        memo: FeatureMemo | None = None,
     ) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """Estimate forward flow from the boundary of the two windows to the end of the newer one.
 
@@ -262,6 +347,13 @@ class ERAFT(nn.Module):
             voxel_new: (B, C, H, W) voxel grid of the flow window [t0, t1).
             iters: refinement iterations (default: ``self.iters``).
             flow_init: optional (B, 2, H_p/8, W_p/8) initial low-resolution flow (warm start).
+            upsample: ``"all"`` (default) upsamples every iteration, as the reference and the sequence loss
+                need. ``"last"`` upsamples only the final estimate, and then ``predictions`` has one entry.
+                That is for inference: the mask head then runs once instead of ``iters`` times. The final
+                flow is the same either way.
+            memo: a :class:`FeatureMemo` shared by consecutive calls of a sequence. It reuses the
+                previous call's feature map of ``voxel_new`` when it equals this call's ``voxel_old``.
+                It has no effect with autograd enabled.
 
         Returns:
             ``(flow_low, predictions)``, see the class ``Shape`` section.
@@ -274,6 +366,8 @@ class ERAFT(nn.Module):
         iters = self.iters if iters is None else int(iters)
         if iters < 1:
             raise ValueError(f"iters must be >= 1, got {iters}")
+        if upsample not in ("all", "last"):
+            raise ValueError(f"upsample must be 'all' or 'last', got {upsample!r}")
         x1, (pad_h, pad_w) = pad_to_multiple(voxel_old.contiguous())
         x2, _ = pad_to_multiple(voxel_new.contiguous())
         b, _, hp, wp = x1.shape
@@ -296,8 +390,12 @@ class ERAFT(nn.Module):
         amp = self.mixed_precision
 
         with torch.autocast(device_type=device_type, enabled=amp):
-            fmaps = self.fnet(torch.cat([x1, x2], dim=0))
-        fmap1, fmap2 = fmaps.to(work_dtype).split([b, b], dim=0)
+            if memo is None:
+                fmap1, fmap2 = self.fnet(torch.cat([x1, x2], dim=0)).split([b, b], dim=0)
+            else:
+                fmap1 = memo.features(self.fnet, x1, remember=False)
+                fmap2 = memo.features(self.fnet, x2, remember=True)
+        fmap1, fmap2 = fmap1.to(work_dtype), fmap2.to(work_dtype)
         corr_fn = CorrBlock(fmap1, fmap2, self.corr_levels, self.corr_radius, impl=self.corr_impl)
 
         with torch.autocast(device_type=device_type, enabled=amp):
@@ -305,20 +403,27 @@ class ERAFT(nn.Module):
             net, inp = torch.split(context, [self.hidden_dim, self.context_dim], dim=1)
             net = torch.tanh(net)
             inp = torch.relu(inp)
+            prepared = self.update_block.prepare(inp) if self.update_impl == "prepared" else None
 
         coords0 = coords_grid(b, h8, w8, device=x1.device, dtype=work_dtype)
         coords1 = coords0 if flow_init is None else coords0 + flow_init.to(work_dtype)
 
         predictions: list[torch.Tensor] = []
-        for _ in range(iters):
+        for i in range(iters):
             coords1 = coords1.detach()
             corr = corr_fn(coords1)
             flow = coords1 - coords0
+            with_mask = upsample == "all" or i == iters - 1
             with torch.autocast(device_type=device_type, enabled=amp):
-                net, up_mask, delta_flow = self.update_block(net, inp, corr, flow)
+                if prepared is None:
+                    net, up_mask, delta_flow = self.update_block(net, inp, corr, flow)
+                    up_mask = up_mask if with_mask else None
+                else:
+                    net, up_mask, delta_flow = self.update_block.step(net, prepared, corr, flow, with_mask)
             coords1 = coords1 + delta_flow.to(work_dtype)
-            flow_up = convex_upsample(coords1 - coords0, up_mask, factor=8)
-            predictions.append(flow_up[..., pad_h:, pad_w:])
+            if up_mask is not None:
+                flow_up = convex_upsample(coords1 - coords0, up_mask, factor=8)
+                predictions.append(flow_up[..., pad_h:, pad_w:])
         return coords1 - coords0, predictions
 
     def extra_repr(self) -> str:
@@ -327,7 +432,7 @@ class ERAFT(nn.Module):
             f"in_channels={self.in_channels}, iters={self.iters}, preset={self.preset!r}, "
             f"corr_levels={self.corr_levels}, corr_radius={self.corr_radius}, "
             f"mixed_precision={self.mixed_precision}, corr_impl={self.corr_impl!r}, "
-            f"context_from={self.context_from!r}"
+            f"update_impl={self.update_impl!r}, context_from={self.context_from!r}"
         )
 
 

@@ -32,13 +32,12 @@ Differences from the authors' code:
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
 from typing import Any, Literal
 
 import torch
 import torch.nn.functional as F
 
-from evo_toolkit.flow.eraft import ERAFT, PAD_MULTIPLE
+from evo_toolkit.flow.eraft import ERAFT, PAD_MULTIPLE, FeatureMemo
 from evo_toolkit.utils.checks import check_shape
 from evo_toolkit.utils.errors import ShapeError
 
@@ -51,21 +50,11 @@ class FrameRAFT(ERAFT):
     Args:
         in_channels: 1 (grayscale frames, the thesis' baseline on the simulated/MVSEC frames) or 3
             (RGB; RAFT's official weights).
-        iters: default refinement iterations (RAFT: 12 at test time on Sintel/KITTI-like inputs).
-        preset: ``"standard"`` (RAFT's full network) or ``"small"`` (E-RAFT's ``eraft-small`` widths).
-        feature_dim: feature-encoder output channels (standard 256).
-        context_dim: context channels (standard 128).
-        hidden_dim: GRU hidden channels (standard 128).
-        corr_levels: correlation pyramid levels (standard 4).
-        corr_radius: correlation lookup radius (standard 4).
-        encoder_dims: encoder stage widths (standard (64, 96, 128)).
-        motion_dims: motion-encoder widths (standard (256, 192, 128, 64, 128)).
-        head_dim: flow/mask head hidden width (standard 256).
-        mixed_precision: autocast the encoders and the update block (see :class:`ERAFT`).
-        warm_start: marks the model for warm-started sequence inference (network unchanged).
-        corr_impl: ``"grid_sample"`` (reference) or ``"gather"`` correlation lookup.
         context_from: ``"old"`` (RAFT: context from ``image_t0``, default) or ``"new"`` (E-RAFT's choice,
             for ablations).
+        **kwargs: the other :class:`~evo_toolkit.flow.ERAFT` arguments, same names and defaults
+            (``iters`` (RAFT: 12 at test time), ``preset``, the widths, ``mixed_precision``,
+            ``warm_start``, ``corr_impl``, ``update_impl``).
 
     Shape:
         - image_t0: :math:`(B, C, H, W)` float in ``[0, 1]``, the frame at ``t0``; ``C`` =
@@ -86,42 +75,11 @@ class FrameRAFT(ERAFT):
     """
 
     def __init__(
-        self,
-        in_channels: Literal[1, 3] = 1,
-        iters: int = 12,
-        preset: Literal["standard", "small"] = "standard",
-        feature_dim: int | None = None,
-        context_dim: int | None = None,
-        hidden_dim: int | None = None,
-        corr_levels: int | None = None,
-        corr_radius: int | None = None,
-        encoder_dims: Sequence[int] | None = None,
-        motion_dims: Sequence[int] | None = None,
-        head_dim: int | None = None,
-        mixed_precision: bool = False,
-        warm_start: bool = False,
-        corr_impl: Literal["grid_sample", "gather"] = "grid_sample",
-        context_from: Literal["new", "old"] = "old",
+        self, in_channels: Literal[1, 3] = 1, context_from: Literal["new", "old"] = "old", **kwargs: Any
     ) -> None:
         if in_channels not in (1, 3):
             raise ValueError(f"FrameRAFT: in_channels must be 1 (grayscale) or 3 (RGB), got {in_channels!r}")
-        super().__init__(
-            in_channels=in_channels,
-            iters=iters,
-            preset=preset,
-            feature_dim=feature_dim,
-            context_dim=context_dim,
-            hidden_dim=hidden_dim,
-            corr_levels=corr_levels,
-            corr_radius=corr_radius,
-            encoder_dims=encoder_dims,
-            motion_dims=motion_dims,
-            head_dim=head_dim,
-            mixed_precision=mixed_precision,
-            warm_start=warm_start,
-            corr_impl=corr_impl,
-            context_from=context_from,
-        )
+        super().__init__(in_channels=in_channels, context_from=context_from, **kwargs)
 
     def _prepare(self, image: torch.Tensor, name: str) -> torch.Tensor:
         check_shape(image, "B C H W", name)
@@ -144,6 +102,8 @@ class FrameRAFT(ERAFT):
         image_t1: torch.Tensor,
         iters: int | None = None,
         flow_init: torch.Tensor | None = None,
+        upsample: Literal["all", "last"] = "all",
+        memo: FeatureMemo | None = None,
     ) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """Estimate the forward flow from ``image_t0`` to ``image_t1``.
 
@@ -152,6 +112,8 @@ class FrameRAFT(ERAFT):
             image_t1: (B, C, H, W) frame at t1, values in [0, 1].
             iters: refinement iterations (default: ``self.iters``).
             flow_init: optional (B, 2, H_p/8, W_p/8) initial low-resolution flow (warm start).
+            upsample: ``"all"`` iterations or only the ``"last"`` (see :meth:`ERAFT.forward`).
+            memo: a :class:`~evo_toolkit.flow.eraft.FeatureMemo` for consecutive frames of a sequence.
 
         Returns:
             ``(flow_low, predictions)``, see the class ``Shape`` section.
@@ -172,7 +134,9 @@ class FrameRAFT(ERAFT):
         if pad_h or pad_w:
             x0 = F.pad(x0, (pad_w, 0, pad_h, 0), mode="replicate")
             x1 = F.pad(x1, (pad_w, 0, pad_h, 0), mode="replicate")
-        flow_low, preds = super().forward(x0, x1, iters=iters, flow_init=flow_init)
+        flow_low, preds = super().forward(
+            x0, x1, iters=iters, flow_init=flow_init, upsample=upsample, memo=memo
+        )
         if pad_h or pad_w:
             preds = [p[..., pad_h:, pad_w:] for p in preds]
         return flow_low, preds

@@ -3,11 +3,24 @@
 Names and default widths follow ``BasicUpdateBlock`` of RAFT (Teed & Deng, ECCV 2020) as used unchanged by
 E-RAFT, so the official state_dict loads with ``strict=True``; the widths are arguments so that the
 ``eraft-small`` preset can be narrower.
+
+Two ways to run a refinement step, with the same weights and the same maths:
+
+* :meth:`UpdateBlock.forward` is the reference formulation: every GRU gate convolves
+  ``cat(h, context, motion)``.
+* :meth:`UpdateBlock.prepare` + :meth:`UpdateBlock.step` split each gate convolution by input
+  channels. The context features do not change during the refinement loop, so their share of every gate
+  (with the biases) is convolved once per forward instead of once per iteration. The z and r gates of a
+  pass share one convolution of ``h``, and the mask head can be skipped on steps whose upsampled flow
+  nobody reads. E-RAFT's loop uses this path. It saves about a third of the update block's
+  multiply-adds. The results differ from the reference only by float summation order (about 1e-6
+  relative per step).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -82,6 +95,81 @@ class SepConvGRU(nn.Module):
         h = self._step(h, x, self.convz1, self.convr1, self.convq1)
         return self._step(h, x, self.convz2, self.convr2, self.convq2)
 
+    def prepare(self, context: torch.Tensor) -> tuple[PreparedPass, PreparedPass]:
+        """Split the gate weights by input and convolve the constant leading input channels once.
+
+        Args:
+            context: (B, C_ctx, H, W), the first ``C_ctx`` channels of every later input ``x``
+                (E-RAFT: the context features, constant over the refinement loop).
+
+        Returns:
+            One :class:`PreparedPass` per pass (horizontal, vertical) for :meth:`step`.
+        """
+        hid = self.convz1.out_channels
+        ctx = context.shape[1]
+        if not 0 < ctx < self.convz1.in_channels - hid:
+            raise ValueError(
+                f"context has {ctx} channels; expected between 1 and {self.convz1.in_channels - hid - 1} "
+                "(the GRU input minus at least one varying channel)"
+            )
+        passes = []
+        for cz, cr, cq in ((self.convz1, self.convr1, self.convq1), (self.convz2, self.convr2, self.convq2)):
+            w = torch.cat([cz.weight, cr.weight, cq.weight], dim=0)  # (3 hid, hid + in, kh, kw)
+            bias = torch.cat([cz.bias, cr.bias, cq.bias], dim=0)
+            pad = cz.padding
+            passes.append(
+                PreparedPass(
+                    context_gates=F.conv2d(context, w[:, hid : hid + ctx], bias, padding=pad),
+                    w_input=w[:, hid + ctx :].contiguous(),
+                    w_hidden_zr=w[: 2 * hid, :hid].contiguous(),
+                    w_hidden_q=w[2 * hid :, :hid].contiguous(),
+                    padding=pad,  # type: ignore[arg-type]
+                )
+            )
+        return passes[0], passes[1]
+
+    @staticmethod
+    def step(
+        h: torch.Tensor, x_rest: torch.Tensor, prepared: tuple[PreparedPass, PreparedPass]
+    ) -> torch.Tensor:
+        """Update ``h`` given the varying input channels (the same maths as :meth:`forward`).
+
+        Args:
+            h: (B, hidden, H, W) hidden state.
+            x_rest: (B, C_in - C_ctx, H, W), the input channels after the prepared context.
+            prepared: :meth:`prepare` of the context.
+
+        Returns:
+            (B, hidden, H, W) new hidden state.
+        """
+        hid = h.shape[1]
+        for p in prepared:
+            gates = F.conv2d(x_rest, p.w_input, None, padding=p.padding) + p.context_gates
+            zr = torch.sigmoid(F.conv2d(h, p.w_hidden_zr, None, padding=p.padding) + gates[:, : 2 * hid])
+            z, r = zr.split(hid, dim=1)
+            q = torch.tanh(F.conv2d(r * h, p.w_hidden_q, None, padding=p.padding) + gates[:, 2 * hid :])
+            h = (1 - z) * h + z * q
+        return h
+
+
+class PreparedPass(NamedTuple):
+    """One GRU pass with its gate convolutions split by input (see :meth:`SepConvGRU.prepare`).
+
+    Attributes:
+        context_gates: (B, 3 hidden, H, W) z, r, q pre-activations of the constant context, biases
+            included.
+        w_input: (3 hidden, C_rest, kh, kw) gate weights of the varying input channels.
+        w_hidden_zr: (2 hidden, hidden, kh, kw) z and r weights of the hidden state.
+        w_hidden_q: (hidden, hidden, kh, kw) q weights of the reset hidden state ``r * h``.
+        padding: the pass's convolution padding (rows, cols).
+    """
+
+    context_gates: torch.Tensor
+    w_input: torch.Tensor
+    w_hidden_zr: torch.Tensor
+    w_hidden_q: torch.Tensor
+    padding: tuple[int, int]
+
 
 class FlowHead(nn.Module):
     """Two 3x3 convs predicting the flow update (RAFT ``FlowHead``).
@@ -146,4 +234,42 @@ class UpdateBlock(nn.Module):
         net = self.gru(net, torch.cat([inp, motion], dim=1))
         delta_flow = self.flow_head(net)
         mask = 0.25 * self.mask(net)
+        return net, mask, delta_flow
+
+    def prepare(self, inp: torch.Tensor) -> tuple[PreparedPass, PreparedPass]:
+        """Convolve the context's share of the GRU gates once (see :meth:`SepConvGRU.prepare`).
+
+        Args:
+            inp: (B, context, H, W) context features, constant over the refinement loop.
+
+        Returns:
+            The prepared GRU passes for :meth:`step`.
+        """
+        return self.gru.prepare(inp)
+
+    def step(
+        self,
+        net: torch.Tensor,
+        prepared: tuple[PreparedPass, PreparedPass],
+        corr: torch.Tensor,
+        flow: torch.Tensor,
+        with_mask: bool = True,
+    ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+        """:meth:`forward` with the context prepared by :meth:`prepare`; same outputs to float rounding.
+
+        Args:
+            net: (B, hidden, H, W) GRU state.
+            prepared: :meth:`prepare` of this forward's context features.
+            corr: (B, C_corr, H, W) correlation features.
+            flow: (B, 2, H, W) current flow.
+            with_mask: compute the upsampling mask (``False``: returned as ``None``, the mask head is
+                skipped).
+
+        Returns:
+            ``(net, mask or None, delta_flow)`` as :meth:`forward`.
+        """
+        motion = self.encoder(flow, corr)
+        net = self.gru.step(net, motion, prepared)
+        delta_flow = self.flow_head(net)
+        mask = 0.25 * self.mask(net) if with_mask else None
         return net, mask, delta_flow
