@@ -15,6 +15,7 @@ from evo_toolkit.simulation.writer import (
     SimulatorSettings,
     make_sequence_specs,
     read_meta,
+    sequence_spec_options,
     simulate_dataset,
     write_sequence,
 )
@@ -100,6 +101,20 @@ class TestWriteSequence:
         with pytest.raises(ValueError, match="unknown keys"):
             SimulatorSettings.from_dict({"cp_range": 1})
 
+    def test_simulator_takes_the_settings(self):
+        settings = SimulatorSettings(
+            refractory_us=250,
+            log_eps=0.01,
+            threshold_sigma=0.02,
+            shot_noise_rate_hz=0.5,
+            hot_pixel_fraction=0.001,
+            leak_rate_hz=0.1,
+        )
+        sim = settings.simulator(0.2, 0.3, seed=4)
+        assert (sim.cp, sim.cn, sim.seed) == (0.2, 0.3, 4)
+        assert (sim.refractory_us, sim.log_eps, sim.threshold_sigma) == (250, 0.01, 0.02)
+        assert (sim.shot_noise_rate_hz, sim.hot_pixel_fraction, sim.leak_rate_hz) == (0.5, 0.001, 0.1)
+
 
 class TestSimulateDataset:
     def test_specs(self):
@@ -111,6 +126,14 @@ class TestSimulateDataset:
         assert len(combos) == 15
         with pytest.raises(ValueError):
             make_sequence_specs(0)
+
+    def test_spec_options(self):
+        spec = {"seed": 1, "duration_s": 0.5, "height": 24, "width": 32}
+        hparams = {**spec, "num_bins": 15, "refractory_us": 0, "num_sequences": 9}
+        assert sequence_spec_options(hparams) == spec
+        specs = make_sequence_specs(2, **sequence_spec_options(hparams))
+        assert [(s.height, s.width, s.duration_s) for s in specs] == [(24, 32, 0.5)] * 2
+        assert sequence_spec_options({"prefix": "val"}) == {"prefix": "val"}
 
     def test_trainer_predict_writes_index(self, tmp_path):
         specs = make_sequence_specs(2, seed=5, duration_s=0.04, height=16, width=24, gt_rate_hz=50.0)

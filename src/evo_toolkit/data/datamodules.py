@@ -215,23 +215,12 @@ class SimulatedDataModule(_FlowDataModuleBase):
 
     def split_specs(self, split: str):
         """The sequence specs of one split (deterministic from the seed)."""
-        from evo_toolkit.simulation.writer import make_sequence_specs
+        from evo_toolkit.simulation.writer import make_sequence_specs, sequence_spec_options
 
         hp = self.hparams
         offset = {"train": 0, "val": 1, "test": 2}[split]
-        return make_sequence_specs(
-            self.split_sizes[split],
-            seed=hp.seed * 3 + offset,
-            duration_s=hp.duration_s,
-            height=hp.height,
-            width=hp.width,
-            fov_deg=hp.fov_deg,
-            speeds=hp.speeds,
-            lightings=hp.lightings,
-            render_rate_hz=hp.render_rate_hz,
-            gt_rate_hz=hp.gt_rate_hz,
-            prefix=split,
-        )
+        options = {**sequence_spec_options(hp), "seed": hp.seed * 3 + offset, "prefix": split}
+        return make_sequence_specs(self.split_sizes[split], **options)
 
     def prepare_data(self) -> None:
         """Write the missing sequences of every split (once per node)."""

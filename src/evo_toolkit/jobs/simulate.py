@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 __all__ = ["simulate_command"]
@@ -11,70 +10,51 @@ __all__ = ["simulate_command"]
 def simulate_command(
     output: str,
     num_sequences: int = 4,
-    seed: int = 0,
-    duration_s: float = 2.0,
-    height: int = 480,
-    width: int = 640,
-    fov_deg: float = 90.0,
-    speeds: Sequence[str] = ("slow", "fast", "aggressive"),
-    lightings: Sequence[str] = ("bright", "dim", "low_light", "flicker", "hdr"),
-    render_rate_hz: float = 1000.0,
-    gt_rate_hz: float = 10.0,
-    prefix: str = "seq",
     contrast_range: tuple[float, float] = (0.15, 1.0),
-    refractory_us: int = 1000,
-    log_eps: float = 1e-3,
-    threshold_sigma: float = 0.0,
-    shot_noise_rate_hz: float = 0.0,
-    hot_pixel_fraction: float = 0.0,
-    leak_rate_hz: float = 0.0,
-    compression: str | None = "blosc-zstd",
-    sampling: str = "fixed",
-    max_displacement_px: float = 1.0,
-    keyframe_displacement_px: float | None = None,
     accelerator: str = "cpu",
     devices: str = "1",
     strategy: str = "auto",
     num_nodes: int = 1,
+    **options: Any,
 ) -> list[dict[str, Any]]:
     """Write ``num_sequences`` simulated sequences under ``output`` (finished ones reused), a line each.
 
-    The sequence specs come from :func:`evo_toolkit.simulation.writer.make_sequence_specs`, the
-    simulator settings from the contrast and noise arguments; simulation runs as ``Trainer.predict``
-    (``accelerator``/``devices``/``strategy``/``num_nodes``), so it shards across devices.
+    Simulation runs as ``Trainer.predict`` (:func:`evo_toolkit.simulation.writer.simulate_dataset`),
+    so it shards across devices.
+
+    Args:
+        output: the dataset root.
+        num_sequences: how many sequences.
+        contrast_range: ``(low, high)`` of the drawn positive threshold (``contrast_low`` /
+            ``contrast_high`` of :class:`~evo_toolkit.simulation.writer.SimulatorSettings`).
+        accelerator: Lightning accelerator (``"cpu"``, ``"gpu"``, ``"auto"``).
+        devices: Lightning devices.
+        strategy: Lightning strategy (``"ddp"`` shards the sequences).
+        num_nodes: Lightning nodes.
+        **options: by name, the keyword arguments of
+            :func:`~evo_toolkit.simulation.writer.make_sequence_specs` (``seed``, ``duration_s``,
+            ``height``, ``width``, ``speeds``, ``render_rate_hz``, ...) and the other fields of
+            :class:`~evo_toolkit.simulation.writer.SimulatorSettings` (``refractory_us``, ``log_eps``,
+            the noise rates, ``compression``, ``sampling``, ...); their defaults where left out.
 
     Returns:
         One summary row per sequence (:func:`evo_toolkit.simulation.writer.simulate_dataset`).
-    """
-    from evo_toolkit.simulation.writer import SimulatorSettings, make_sequence_specs, simulate_dataset
 
-    settings = SimulatorSettings(
-        contrast_low=contrast_range[0],
-        contrast_high=contrast_range[1],
-        refractory_us=refractory_us,
-        log_eps=log_eps,
-        threshold_sigma=threshold_sigma,
-        shot_noise_rate_hz=shot_noise_rate_hz,
-        hot_pixel_fraction=hot_pixel_fraction,
-        leak_rate_hz=leak_rate_hz,
-        compression=compression,
-        sampling=sampling,
-        max_displacement_px=max_displacement_px,
-        keyframe_displacement_px=keyframe_displacement_px,
+    Raises:
+        TypeError: for an option that is neither.
+    """
+    from evo_toolkit.simulation.writer import (
+        SimulatorSettings,
+        make_sequence_specs,
+        sequence_spec_options,
+        simulate_dataset,
     )
-    specs = make_sequence_specs(
-        num_sequences,
-        seed=seed,
-        duration_s=duration_s,
-        height=height,
-        width=width,
-        fov_deg=fov_deg,
-        speeds=speeds,
-        lightings=lightings,
-        render_rate_hz=render_rate_hz,
-        gt_rate_hz=gt_rate_hz,
-        prefix=prefix,
-    )
+
+    spec_options = sequence_spec_options(options)
+    settings_options = {k: v for k, v in options.items() if k not in spec_options}
+    low, high = contrast_range
+    settings = SimulatorSettings(contrast_low=low, contrast_high=high, **settings_options)
+    specs = make_sequence_specs(num_sequences, **spec_options)
     rows = simulate_dataset(
         specs,
         output,

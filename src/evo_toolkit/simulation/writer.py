@@ -31,10 +31,11 @@ records one summary line per sequence and merges them into ``index.json``.
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
@@ -63,6 +64,7 @@ __all__ = [
     "SimulatorSettings",
     "make_sequence_specs",
     "read_meta",
+    "sequence_spec_options",
     "simulate_dataset",
     "write_sequence",
 ]
@@ -187,18 +189,19 @@ class SimulatorSettings:
         return cls(**d)
 
     def simulator(self, cp: float, cn: float, seed: int) -> EventSimulator:
-        """An :class:`EventSimulator` with these settings."""
-        return EventSimulator(
-            cp,
-            cn,
-            refractory_us=self.refractory_us,
-            log_eps=self.log_eps,
-            threshold_sigma=self.threshold_sigma,
-            shot_noise_rate_hz=self.shot_noise_rate_hz,
-            hot_pixel_fraction=self.hot_pixel_fraction,
-            leak_rate_hz=self.leak_rate_hz,
-            seed=seed,
-        )
+        """An :class:`EventSimulator` with these settings (the fields of :data:`_SIMULATOR_FIELDS`)."""
+        return EventSimulator(cp, cn, seed=seed, **{k: getattr(self, k) for k in _SIMULATOR_FIELDS})
+
+
+#: The :class:`SimulatorSettings` fields that are :class:`EventSimulator` arguments of the same name.
+_SIMULATOR_FIELDS = (
+    "refractory_us",
+    "log_eps",
+    "threshold_sigma",
+    "shot_noise_rate_hz",
+    "hot_pixel_fraction",
+    "leak_rate_hz",
+)
 
 
 # ------------------------------------------------------------------------------------------ helpers
@@ -461,6 +464,22 @@ def make_sequence_specs(
             )
         )
     return specs
+
+
+def sequence_spec_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of :func:`make_sequence_specs` among ``options``, picked by name.
+
+    For callers that hold the dataset's options in one flat mapping (a command's parsed arguments, a
+    datamodule's hyper-parameters); the other keys are left out.
+
+    Example:
+        >>> sequence_spec_options({"seed": 3, "height": 24, "num_bins": 15, "refractory_us": 0})
+        {'seed': 3, 'height': 24}
+    """
+    return {k: v for k, v in options.items() if k in _SPEC_OPTIONS}
+
+
+_SPEC_OPTIONS = frozenset(inspect.signature(make_sequence_specs).parameters) - {"num_sequences"}
 
 
 # ------------------------------------------------------------------------ Lightning (Trainer.predict)
