@@ -66,6 +66,27 @@ def _rel(p: Path) -> str:
     return str(p.relative_to(REPO))
 
 
+def _presets(recipe: Path) -> list[Path]:
+    """The preset files a recipe names under ``presets:`` (relative to the recipe), in their order."""
+    return [(recipe.parent / p).resolve() for p in yaml.safe_load(recipe.read_text()).get("presets", [])]
+
+
+def _composed_trainer(recipe: Path) -> dict:
+    """The trainer a recipe declares once its presets are applied before it (their values, then its own).
+
+    A logger without ``class_path`` updates the ``init_args`` of the preset's logger (jsonargparse's
+    rule for a subclass spec given again without its class).
+    """
+    out: dict = {}
+    for path in [*_presets(recipe), recipe]:
+        for key, value in yaml.safe_load(path.read_text()).get("trainer", {}).items():
+            prev = out.get(key)
+            if isinstance(prev, dict) and isinstance(value, dict) and "class_path" not in value:  # the logger
+                value = {**prev, "init_args": {**prev.get("init_args", {}), **value.get("init_args", {})}}
+            out[key] = value
+    return out
+
+
 @pytest.fixture(autouse=True)
 def _in_repo(monkeypatch):
     # recipes use relative paths (runs/, outputs/): resolve them against the repository, write nothing
@@ -113,13 +134,19 @@ class TestLightningRecipe:
         if isinstance(data, str):  # a data preset, named by its path relative to the recipe
             data = yaml.safe_load((recipe.parent / data).read_text())
         assert printed["data"]["class_path"] == data["class_path"]
-        # recipe values survive the round trip through jsonargparse (no silent coercion or drop)
+        # recipe values survive the round trip through jsonargparse (no silent coercion or drop), and the
+        # trainer holds its presets' values where the recipe sets none (the composition guard)
         for key, value in declared["model"]["init_args"].items():
             if not isinstance(value, dict):
                 assert printed["model"]["init_args"][key] == value, key
-        for key, value in declared["trainer"].items():
-            if not isinstance(value, (dict, list)):
+        for key, value in _composed_trainer(recipe).items():
+            if isinstance(value, dict):  # the logger: the preset's class with the recipe's init_args
+                assert printed["trainer"][key]["class_path"] == value["class_path"], key
+                for arg, v in value.get("init_args", {}).items():
+                    assert printed["trainer"][key]["init_args"][arg] == v, (key, arg)
+            elif not isinstance(value, list):
                 assert printed["trainer"][key] == value, key
+        assert "presets" not in printed  # read before parsing; the printed config holds the values
 
     def test_builds_on_tiny_data(self, recipe, tmp_path):
         # the CPU preset last, so the GPU recipe builds here too
@@ -173,10 +200,10 @@ class TestLightningRecipe:
         )
         assert code == 0, err
         printed = yaml.safe_load(out)["trainer"]
-        declared = yaml.safe_load(recipe.read_text())["trainer"]
         cpu = yaml.safe_load((BASE / "trainer_cpu.yaml").read_text())["trainer"]
+        composed = _composed_trainer(recipe)  # the recipe and its own presets, given after the CPU preset
         for key, value in cpu.items():
-            assert printed[key] == declared.get(key, value), key
+            assert printed[key] == composed.get(key, value), key
         # the debug preset on top turns the recipe into a smoke run
         code, out, err = run_cli(
             ["fit", "--config", _rel(recipe), "--config", _rel(BASE / "debug.yaml"), "--print_config"]
@@ -184,6 +211,24 @@ class TestLightningRecipe:
         assert code == 0, err
         printed = yaml.safe_load(out)["trainer"]
         assert printed["fast_dev_run"] is True  # (fast_dev_run itself disables logging and checkpoints)
+
+
+@pytest.mark.parametrize("recipe", LIGHTNING_RECIPES, ids=_ids(LIGHTNING_RECIPES))
+def test_recipe_composes_the_base_presets(recipe):
+    """A recipe names its trainer (and logger) preset instead of copying the preset's block."""
+    presets = _presets(recipe)
+    assert all(p.is_file() and p.parent == BASE for p in presets), presets
+    composed = _composed_trainer(recipe)
+    on_gpu = composed.get("accelerator") in ("gpu", "cuda", "auto")
+    assert [p.name for p in presets if p.name.startswith("trainer_")] == [
+        "trainer_gpu.yaml" if on_gpu else "trainer_cpu.yaml"
+    ]
+    if composed.get("logger") is not False:  # a training recipe: the offline W&B policy in one place
+        assert BASE / "logger_wandb.yaml" in presets
+    own = yaml.safe_load(recipe.read_text())["trainer"]
+    for preset in presets:  # nothing copied back: a value the recipe sets is not its preset's value
+        for key, value in yaml.safe_load(preset.read_text())["trainer"].items():
+            assert key == "logger" or key not in own or own[key] != value, (preset.name, key)
 
 
 @pytest.mark.parametrize("logger", LOGGER_PRESETS, ids=_ids(LOGGER_PRESETS))

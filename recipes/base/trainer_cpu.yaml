@@ -1,4 +1,6 @@
-# CPU trainer preset: one process, float32. Compose: --config recipes/base/trainer_cpu.yaml --config <recipe>
+# CPU trainer preset: one process, float32. The CPU recipes name it (`presets: [../base/trainer_cpu.yaml, ...]`);
+# on the command line: --config recipes/base/trainer_cpu.yaml --config <recipe> (the recipe wins), or
+# --config <recipe> --config recipes/base/trainer_cpu.yaml (the preset wins: a GPU recipe on a CPU).
 trainer:
   accelerator: cpu
   devices: 1

@@ -1,4 +1,5 @@
 # GPU trainer preset: all visible GPUs with DDP, bf16 mixed precision (E-RAFT/RAFT clip gradients at 1.0).
+# The GPU recipes name it (`presets: [../base/trainer_gpu.yaml, ...]`, pretrain_eraft.yaml).
 trainer:
   accelerator: gpu
   devices: auto

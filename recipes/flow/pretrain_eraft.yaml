@@ -2,20 +2,15 @@
 #   make pretrain-eraft DATA_ROOT=data/tartanair_v2_event
 # Defaults follow E-RAFT / RAFT training: AdamW, one-cycle (pct_start 0.05, linear), lr 2e-4, wd 1e-5,
 # gradient clipping 1.0, sequence loss gamma 0.8; ~250k steps as in the authors' retraining note (E-RAFT #10).
+presets: [../base/trainer_gpu.yaml, ../base/logger_wandb.yaml]   # applied first; the values below win
 seed_everything: 0
 trainer:
-  accelerator: gpu
-  devices: auto
-  precision: bf16-mixed
   max_steps: 250000
   val_check_interval: 5000
   check_val_every_n_epoch: null
-  log_every_n_steps: 50
-  gradient_clip_val: 1.0
   default_root_dir: runs/pretrain_eraft
-  logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
-    init_args: {project: evo_toolkit, name: pretrain_eraft, save_dir: runs/pretrain_eraft, offline: true}
+  logger:   # the preset's WandbLogger (offline), named after the recipe
+    init_args: {name: pretrain_eraft, save_dir: runs/pretrain_eraft}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       # best.ckpt: the best epoch by the monitored metric (what the next stage / export takes)

@@ -2,17 +2,13 @@
 #   make pretrain-eraft-small                      (= evo-toolkit fit --config recipes/flow/pretrain_eraft_small.yaml)
 #   evo-toolkit fit --config recipes/flow/pretrain_eraft_small.yaml --trainer.max_epochs 20 --model.init_args.lr 2e-4
 # Resume a run: add --ckpt_path runs/pretrain_eraft_small/checkpoints/last.ckpt (best.ckpt: the best epoch)
+presets: [../base/trainer_cpu.yaml, ../base/logger_wandb.yaml]   # applied first; the values below win
 seed_everything: 0
 trainer:
-  accelerator: cpu
-  devices: 1
   max_epochs: 6
-  log_every_n_steps: 5
-  gradient_clip_val: 1.0
   default_root_dir: runs/pretrain_eraft_small
-  logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
-    init_args: {project: evo_toolkit, name: pretrain_eraft_small, save_dir: runs/pretrain_eraft_small, offline: true}
+  logger:   # the preset's WandbLogger (offline), named after the recipe
+    init_args: {name: pretrain_eraft_small, save_dir: runs/pretrain_eraft_small}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       # best.ckpt: the best epoch by the monitored metric (what the next stage / export takes)

@@ -5,17 +5,13 @@
 # encoding), so the datamodule is built with include_histogram: true. EV-FlowNet needs H and W to be
 # multiples of 16, hence 128x160 (the CPU preset of the other recipes is 120x160) and its own data folder.
 # Optimiser as in event_flow's train_flow.yml: Adam, lr 2e-4, no schedule (AdamW with weight_decay 0 here).
+presets: [../base/trainer_cpu.yaml, ../base/logger_wandb.yaml]   # applied first; the values below win
 seed_everything: 0
 trainer:
-  accelerator: cpu
-  devices: 1
   max_epochs: 10
-  log_every_n_steps: 5
-  gradient_clip_val: 1.0
   default_root_dir: runs/pretrain_evflownet
-  logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
-    init_args: {project: evo_toolkit, name: pretrain_evflownet, save_dir: runs/pretrain_evflownet, offline: true}
+  logger:   # the preset's WandbLogger (offline), named after the recipe
+    init_args: {name: pretrain_evflownet, save_dir: runs/pretrain_evflownet}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       # the best epoch by val/epe, named after it

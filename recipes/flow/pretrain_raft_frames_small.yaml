@@ -5,17 +5,13 @@
 # Inputs: `image_t0`, `image_t1` (1, H, W) in [0, 1] (the grayscale ground-truth frames at t0 and t1;
 # datamodule include_images: true). FrameRAFT normalises them as RAFT does (2 I - 1) and takes the
 # context features from the first frame. Same optimiser, schedule and iterations as eraft-small.
+presets: [../base/trainer_cpu.yaml, ../base/logger_wandb.yaml]   # applied first; the values below win
 seed_everything: 0
 trainer:
-  accelerator: cpu
-  devices: 1
   max_epochs: 10
-  log_every_n_steps: 5
-  gradient_clip_val: 1.0
   default_root_dir: runs/pretrain_raft_frames_small
-  logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
-    init_args: {project: evo_toolkit, name: pretrain_raft_frames_small, save_dir: runs/pretrain_raft_frames_small, offline: true}
+  logger:   # the preset's WandbLogger (offline), named after the recipe
+    init_args: {name: pretrain_raft_frames_small, save_dir: runs/pretrain_raft_frames_small}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       # the best epoch by val/epe, named after it

@@ -4,17 +4,13 @@
 #   evo-toolkit fit --config recipes/pose/stage1_gt_flow.yaml --model.init_args.pose_head.init_args.pose_net null \
 #     --model.init_args.pose_head.init_args.weights tartanvo_1914.pkl
 # (the default CPU preset starts a small pose net from scratch).
+presets: [../base/trainer_cpu.yaml, ../base/logger_wandb.yaml]   # applied first; the values below win
 seed_everything: 0
 trainer:
-  accelerator: cpu
-  devices: 1
   max_epochs: 8
-  log_every_n_steps: 5
-  gradient_clip_val: 1.0
   default_root_dir: runs/stage1_gt_flow
-  logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
-    init_args: {project: evo_toolkit, name: stage1_gt_flow, save_dir: runs/stage1_gt_flow, offline: true}
+  logger:   # the preset's WandbLogger (offline), named after the recipe
+    init_args: {name: stage1_gt_flow, save_dir: runs/stage1_gt_flow}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       # best.ckpt: the best epoch by the monitored metric (what the next stage / export takes)

@@ -2,17 +2,13 @@
 #   make finetune-stage2 FLOW_CKPT=runs/pretrain_eraft_small/checkpoints/best.ckpt POSE_CKPT=runs/stage1_gt_flow/checkpoints/best.ckpt
 # The flow network is loaded from flow_checkpoint (FlowModule checkpoint or official E-RAFT file, strict keys),
 # the pose head from pose_checkpoint (stage-1 PoseModule checkpoint). --ckpt_path is only for resuming stage 2.
+presets: [../base/trainer_cpu.yaml, ../base/logger_wandb.yaml]   # applied first; the values below win
 seed_everything: 0
 trainer:
-  accelerator: cpu
-  devices: 1
   max_epochs: 6
-  log_every_n_steps: 5
-  gradient_clip_val: 1.0
   default_root_dir: runs/stage2_frozen_flow
-  logger:
-    class_path: lightning.pytorch.loggers.WandbLogger
-    init_args: {project: evo_toolkit, name: stage2_frozen_flow, save_dir: runs/stage2_frozen_flow, offline: true}
+  logger:   # the preset's WandbLogger (offline), named after the recipe
+    init_args: {name: stage2_frozen_flow, save_dir: runs/stage2_frozen_flow}
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       # best.ckpt: the best epoch by val/loss, which `evo-toolkit export` takes (for the shipped

@@ -4,10 +4,9 @@
 #   evo-toolkit test --config recipes/pose/test_tartanevo.yaml
 #   evo-toolkit test --config recipes/pose/test_tartanevo.yaml --model.init_args.checkpoint runs/stage2_frozen_flow/checkpoints/best.ckpt
 #   ... --trainer.devices 2 --trainer.strategy ddp   (several processes, same numbers)
+presets: [../base/trainer_cpu.yaml]   # applied first; the values below win
 seed_everything: 0
 trainer:
-  accelerator: cpu
-  devices: 1
   logger: false
   default_root_dir: runs/test_tartanevo
 model:
