@@ -270,6 +270,13 @@ def test_bad_override_is_a_clear_error():
     assert code != 0
     assert "no_such_recipe.yaml" in err and "Traceback" not in err
 
+def test_missing_preset_is_a_clear_error(tmp_path):
+    recipe = tmp_path / "r.yaml"
+    recipe.write_text("presets: [../base/trainer_tpu.yaml]\n")
+    code, _, err = run_cli(["fit", "--config", str(recipe), "--print_config"])
+    assert code == 2 and "Traceback" not in err
+    assert "r.yaml: preset '../base/trainer_tpu.yaml' not found" in err
+
 
 @pytest.mark.parametrize("recipe", EVAL_RECIPES, ids=_ids(EVAL_RECIPES))
 def test_eval_recipe_loads(recipe):
