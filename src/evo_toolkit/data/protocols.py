@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from typing import Any, Literal
 
 __all__ = [
@@ -271,6 +272,19 @@ def list_protocols() -> list[str]:
     return sorted(PROTOCOLS)
 
 
+#: What MVSEC's two flow protocols share: the indoor_flying sequences, EV-FlowNet's frame ranges,
+#: the 256 x 256 centre crop, pixels with events; ``dt`` in grayscale frames.
+_mvsec_flow = partial(
+    EvalProtocol, dataset="mvsec", task="flow", dt_unit="frames", window_us=None, split=_MVSEC_INDOOR,
+    frame_ranges=_VALID_TIME_INDEX[:3], crop=(256, 256), mask="events", metrics=_FLOW_MVSEC_METRICS,
+)  # fmt: skip
+#: What the odometry protocols share: every pose, Sim(3) alignment, the translation scale from ground
+#: truth, :data:`_VO_METRICS`; ``dt`` in ground-truth frames.
+_odometry = partial(
+    EvalProtocol, task="odometry", dt_unit="frames", window_us=None, mask="all", alignment="sim3",
+    scale_from_gt=True, metrics=_VO_METRICS,
+)  # fmt: skip
+
 for _p in (
     EvalProtocol(
         name="dsec_flow", dataset="dsec", task="flow", dt=100_000, dt_unit="us", window_us=100_000,
@@ -283,34 +297,25 @@ for _p in (
             "the benchmark site)."
         ),
     ),
-    EvalProtocol(
-        name="mvsec_dt1", dataset="mvsec", task="flow", dt=1, dt_unit="frames", window_us=None,
-        split=_MVSEC_INDOOR, frame_ranges=_VALID_TIME_INDEX[:3], crop=(256, 256), mask="events",
-        metrics=_FLOW_MVSEC_METRICS, notes="dt = 1 grayscale frame. " + _MVSEC_NOTE,
-    ),
-    EvalProtocol(
-        name="mvsec_dt4", dataset="mvsec", task="flow", dt=4, dt_unit="frames", window_us=None,
-        split=_MVSEC_INDOOR, frame_ranges=_VALID_TIME_INDEX[:3], crop=(256, 256), mask="events",
-        metrics=_FLOW_MVSEC_METRICS,
+    _mvsec_flow(name="mvsec_dt1", dt=1, notes="dt = 1 grayscale frame. " + _MVSEC_NOTE),
+    _mvsec_flow(
+        name="mvsec_dt4", dt=4,
         notes="dt = 4 grayscale frames (EV-FlowNet _TEST_SKIP_FRAMES = 4). " + _MVSEC_NOTE,
     ),
-    EvalProtocol(
-        name="tartanair_vo", dataset="tartanair", task="odometry", dt=1, dt_unit="frames", window_us=None,
-        split=(), mask="all", alignment="sim3", scale_from_gt=True, metrics=_VO_METRICS,
+    _odometry(
+        name="tartanair_vo", dataset="tartanair", dt=1, split=(),
         notes=(
             "TartanAir-v2 (or simulated) test trajectories as given to the datamodule (no official "
             "TartanAir-v2 event-VO split is known); event windows between consecutive GT frames. " + _VO_NOTE
         ),
     ),
-    EvalProtocol(
-        name="mvsec_vo", dataset="mvsec", task="odometry", dt=1, dt_unit="frames", window_us=None,
+    _odometry(
+        name="mvsec_vo", dataset="mvsec", dt=1,
         split=("indoor_flying1", "indoor_flying2", "indoor_flying3", "indoor_flying4"),
-        mask="all", alignment="sim3", scale_from_gt=True, metrics=_VO_METRICS,
         notes="DEVO's MVSEC VO split (indoor_flying1-4), GT davis/left/pose. " + _VO_NOTE,
     ),
-    EvalProtocol(
-        name="vector_vo", dataset="vector", task="odometry", dt=2, dt_unit="frames", window_us=None,
-        split=(), mask="all", alignment="sim3", scale_from_gt=True, metrics=_VO_METRICS,
+    _odometry(
+        name="vector_vo", dataset="vector", dt=2, split=(),
         notes=(
             "VECtor as DEVO evaluates it: GT poses_evs_left.txt, association max_diff 0.01 s; DEVO's "
             "event windows are 2 frame periods (~66.7 ms, half for *_fast) and its sequences are in "
