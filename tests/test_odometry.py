@@ -94,6 +94,26 @@ class TestRunOdometry:
             steps, torch.tensor([0.1, 0.2, 0.3], dtype=torch.float64), rtol=1e-4, atol=1e-6
         )
 
+    def test_consecutive_windows_share_features(self, model):
+        """The runner encodes each window once (a feature memo) and upsamples only the final flow."""
+        samples = _samples(4)
+        for prev, cur in zip(samples, samples[1:]):
+            cur["voxel_t0"] = prev["voxel_t1"]  # consecutive windows, as a sequence dataset gives them
+        calls = []
+        hook = model.flow_net.fnet.register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
+        try:
+            res = run_odometry(model, samples, scale_from_gt=True, progress=False)
+        finally:
+            hook.remove()
+        assert len(calls) == 5  # 2 for the first pair, then 1 per pair
+        intr = torch.tensor([[64.0, 64.0, 64.0, 64.0]])
+        with torch.no_grad():
+            plain = [
+                model(s["voxel_t0"][None], s["voxel_t1"][None], intr, scale=0.1 * (i + 1)).pose.T_prev_curr[0]
+                for i, s in enumerate(samples)
+            ]
+        torch.testing.assert_close(res.T_prev_curr, torch.stack(plain).double(), atol=1e-4, rtol=0)
+
     def test_network_scale_without_gt(self, model):
         samples = [
             {k: v for k, v in s.items() if k not in ("T_prev_curr", "T_world_cam")} for s in _samples(2)

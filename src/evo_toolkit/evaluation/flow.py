@@ -77,7 +77,7 @@ def write_dsec_submission(
             if "file_index" not in batch:
                 raise KeyError(f"{type(ds).__name__}: test samples need 'file_index' (DSECFlow split='test')")
             batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
-            flow = predict_flow(backbone, batch, iters=iters)[0][-1][0].float().cpu()
+            flow = predict_flow(backbone, batch, iters=iters, upsample="last")[0][-1][0].float().cpu()
             write_submission(out_dir, batch["sequence"][0], int(batch["file_index"][0]), flow)
             count += 1
     return count
@@ -132,7 +132,7 @@ def evaluate_flow(
             if "flow" not in batch:
                 raise KeyError(f"{type(ds).__name__}: samples have no ground-truth flow (test split?)")
             batch = {k: v.to(device) if torch.is_tensor(v) else v for k, v in batch.items()}
-            pred = predict_flow(backbone, batch, iters=iters)[0][-1].float()
+            pred = predict_flow(backbone, batch, iters=iters, upsample="last")[0][-1].float()
             gt = batch["flow"].float()
             valid = batch["flow_valid"].bool()
             if protocol.mask == "events":

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import warnings
 import weakref
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from torch import nn
 
-from evo_toolkit.flow.eraft import ERAFT
+from evo_toolkit.flow.eraft import ERAFT, FeatureMemo
 from evo_toolkit.flow.evflownet import EVFlowNet
 from evo_toolkit.flow.frames import FrameRAFT
 
@@ -118,6 +118,8 @@ def predict_flow(
     iters: int | None = None,
     flow_init: torch.Tensor | None = None,
     frozen: bool = False,
+    upsample: Literal["all", "last"] = "all",
+    memo: FeatureMemo | None = None,
 ) -> tuple[list[torch.Tensor], torch.Tensor | None]:
     """Run a flow backbone on a batch of samples.
 
@@ -134,7 +136,11 @@ def predict_flow(
             input size traces the model). Measured on a shared 2-core CPU: ~1.2x for EV-FlowNet,
             0.7-1.05x for E-RAFT (its time is in oneDNN convolutions either way), see
             ``benchmarks/bench_flow.py``; opt-in for that reason. Falls back to the module for
-            mixed-precision models.
+            mixed-precision models. Takes precedence over ``upsample`` and ``memo``.
+        upsample: RAFT models: ``"all"`` iterations upsampled (default) or only the ``"last"``, the
+            faster choice when only the final flow is read (see :meth:`ERAFT.forward`).
+        memo: RAFT models: a :class:`~evo_toolkit.flow.eraft.FeatureMemo` shared by the consecutive
+            pairs of a sequence (the feature encoder then runs once per window).
 
     Returns:
         ``(predictions, flow_low)``: full-resolution flows ``(B, 2, H, W)`` (last = final estimate; for
@@ -154,9 +160,10 @@ def predict_flow(
                 f"predict_flow: FrameRAFT needs frames {missing} in the batch "
                 "(build the dataset with include_images=True)"
             )
-        return _raft(backbone, batch["image_t0"], batch["image_t1"], iters, flow_init, fast)
+        a, b = batch["image_t0"], batch["image_t1"]
+        return _raft(backbone, a, b, iters, flow_init, fast, upsample, memo)
     if isinstance(backbone, ERAFT):
-        return _raft(backbone, batch["voxel_t0"], batch["voxel_t1"], iters, flow_init, fast)
+        return _raft(backbone, batch["voxel_t0"], batch["voxel_t1"], iters, flow_init, fast, upsample, memo)
     if isinstance(backbone, EVFlowNet):
         x = batch["histogram"] if "histogram" in batch else batch["voxel_t1"]
         if fast:
@@ -174,12 +181,14 @@ def _raft(
     iters: int | None,
     flow_init: torch.Tensor | None,
     fast: bool,
+    upsample: Literal["all", "last"],
+    memo: FeatureMemo | None,
 ) -> tuple[list[torch.Tensor], torch.Tensor]:
     if fast:
         inputs = (a, b) if flow_init is None else (a, b, flow_init)
         flow_low, *preds = frozen_flow(backbone, inputs, iters)(*inputs)
         return list(preds), flow_low
-    kwargs: dict[str, Any] = {"flow_init": flow_init}
+    kwargs: dict[str, Any] = {"flow_init": flow_init, "upsample": upsample, "memo": memo}
     if iters is not None:
         kwargs["iters"] = iters
     flow_low, preds = backbone(a, b, **kwargs)

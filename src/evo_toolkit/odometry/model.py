@@ -9,6 +9,7 @@ voxel grids, or two grayscale frames). :mod:`evo_toolkit.odometry.run` runs them
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import nn
@@ -25,7 +26,8 @@ class OdometryOutput:
 
     Attributes:
         flow: ``(B, 2, H, W)`` final flow estimate (px over the window).
-        flow_predictions: all iterations (E-RAFT) or scales (EV-FlowNet); last = ``flow``.
+        flow_predictions: all iterations (E-RAFT; only the final one with ``upsample="last"``) or scales
+            (EV-FlowNet); last = ``flow``.
         flow_low: ``(B, 2, H/8, W/8)`` 1/8-resolution flow for warm start (``None`` if the flow network
             has none).
         pose: the pose head's :class:`~evo_toolkit.pose.PoseHeadOutput` (``T_prev_curr`` (B, 4, 4)).
@@ -79,9 +81,15 @@ class TartanEVO(nn.Module):
         intrinsics: torch.Tensor,
         scale: torch.Tensor | float | None = None,
         flow_init: torch.Tensor | None = None,
+        **flow_options: Any,
     ) -> OdometryOutput:
-        """Run the network on a batch of voxel-grid pairs."""
-        return self._step(voxel_t0, voxel_t1, intrinsics, scale, flow_init)
+        """Run the network on a batch of voxel-grid pairs.
+
+        ``flow_options`` go to :func:`~evo_toolkit.flow.predict.predict_flow` (``upsample``, ``memo``,
+        ``frozen``); :func:`~evo_toolkit.odometry.run.run_odometry` passes ``upsample="last"`` and a
+        feature memo.
+        """
+        return self._step(voxel_t0, voxel_t1, intrinsics, scale, flow_init, **flow_options)
 
     def _step(
         self,
@@ -90,6 +98,7 @@ class TartanEVO(nn.Module):
         intrinsics: torch.Tensor,
         scale: torch.Tensor | float | None,
         flow_init: torch.Tensor | None,
+        **flow_options: Any,
     ) -> OdometryOutput:
         from evo_toolkit.flow.predict import predict_flow
 
@@ -98,7 +107,11 @@ class TartanEVO(nn.Module):
         check_shape(input_t1, "B C H W", k1)
         check_shape(intrinsics, "B 4", "intrinsics")
         preds, flow_low = predict_flow(
-            self.flow_net, {k0: input_t0, k1: input_t1}, iters=self.flow_iters, flow_init=flow_init
+            self.flow_net,
+            {k0: input_t0, k1: input_t1},
+            iters=self.flow_iters,
+            flow_init=flow_init,
+            **flow_options,
         )
         flow = preds[-1]
         pose = self.pose_head(flow, intrinsics.to(flow.dtype), scale=scale)
@@ -147,9 +160,10 @@ class FrameTartanVO(TartanEVO):
         intrinsics: torch.Tensor,
         scale: torch.Tensor | float | None = None,
         flow_init: torch.Tensor | None = None,
+        **flow_options: Any,
     ) -> OdometryOutput:
-        """Run the network on a batch of frame pairs."""
-        return self._step(image_t0, image_t1, intrinsics, scale, flow_init)
+        """Run the network on a batch of frame pairs (``flow_options``: see :meth:`TartanEVO.forward`)."""
+        return self._step(image_t0, image_t1, intrinsics, scale, flow_init, **flow_options)
 
 
 def resolve_num_bins(model: TartanEVO, num_bins: int | None, where: str) -> int:

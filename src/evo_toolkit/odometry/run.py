@@ -22,6 +22,7 @@ from typing import Any, Literal
 import torch
 from tqdm.auto import tqdm
 
+from evo_toolkit.flow.eraft import ERAFT, FeatureMemo
 from evo_toolkit.geometry.se3 import pose_inverse
 from evo_toolkit.odometry.model import FrameTartanVO, TartanEVO
 from evo_toolkit.trajectory import Trajectory, integrate
@@ -148,6 +149,11 @@ def run_odometry(
     model.eval()
     kept: list[Mapping[str, Any]] = []
     motions = []
+    # Only the final flow is read, and consecutive samples share a window: the flow network upsamples
+    # its last iteration only and encodes each window once (same flow, see ERAFT.forward).
+    flow_options: dict[str, Any] = {}
+    if isinstance(model.flow_net, ERAFT):
+        flow_options = {"upsample": "last", "memo": FeatureMemo()}
     try:
         n = total if total is not None else (len(samples) if hasattr(samples, "__len__") else None)
         for sample in tqdm(samples, total=n, desc="odometry", unit="pair", disable=not progress):
@@ -163,7 +169,8 @@ def run_odometry(
                 t_gt = torch.as_tensor(sample["T_prev_curr"], dtype=torch.float64)[:3, 3]
                 scale = torch.linalg.vector_norm(t_gt).reshape(1).to(device)
             if flow_source == "network":
-                pose = model(batch[keys[0]], batch[keys[1]], batch["intrinsics"], scale=scale).pose
+                inputs = (batch[keys[0]], batch[keys[1]], batch["intrinsics"])
+                pose = model(*inputs, scale=scale, **flow_options).pose
             else:
                 flow = batch["flow"].float()
                 extra = {}
