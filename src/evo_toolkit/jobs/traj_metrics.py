@@ -30,7 +30,6 @@ draws the trajectories and the errors. Writers are atomic.
 from __future__ import annotations
 
 import math
-import os
 import warnings
 from pathlib import Path
 from typing import Any, Literal
@@ -50,6 +49,7 @@ from evo_toolkit.trajectory.associate import associate
 from evo_toolkit.trajectory.io import TrajectoryFile, TrajectoryFileWarning, read_trajectory
 from evo_toolkit.trajectory.trajectory import Trajectory
 from evo_toolkit.utils.errors import DataFormatError
+from evo_toolkit.utils.io import PathLike
 
 __all__ = [
     "alignment_mode",
@@ -60,7 +60,6 @@ __all__ = [
     "trajectory_metrics_report",
 ]
 
-PathLike = str | os.PathLike
 AlignChoice = Literal["se3", "sim3", "none"]
 _ALIGN_TEXT = {
     "none": "none",

@@ -47,7 +47,7 @@ from kornia.geometry.conversions import quaternion_to_rotation_matrix, rotation_
 from evo_toolkit.geometry.se3 import SE3_ATOL, as_float64, check_se3
 from evo_toolkit.trajectory.trajectory import Trajectory
 from evo_toolkit.utils.errors import DataFormatError
-from evo_toolkit.utils.io import write_text_atomic
+from evo_toolkit.utils.io import PathLike, write_text_atomic
 
 __all__ = [
     "QUAT_NORM_TOL",
@@ -66,7 +66,6 @@ __all__ = [
     "write_tum",
 ]
 
-PathLike = str | os.PathLike
 TrajectoryFormat = Literal["tum", "kitti", "euroc"]
 #: The formats :func:`read_trajectory` reads (``"auto"`` detects one of them).
 TRAJECTORY_FORMATS: tuple[str, ...] = ("tum", "kitti", "euroc")
