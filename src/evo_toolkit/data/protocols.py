@@ -50,6 +50,8 @@ _MASKS = ("valid", "events", "all")
 _ALIGNMENTS = ("none", "se3", "sim3", "scale")
 _TASKS = ("flow", "odometry")
 _DT_UNITS = ("frames", "us")
+#: The fields that take one of a fixed set of values.
+_CHOICES = {"task": _TASKS, "dt_unit": _DT_UNITS, "mask": _MASKS, "alignment": _ALIGNMENTS}
 _NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_]*$")
 _STAGES = ("train", "val", "test", "predict")
 
@@ -107,20 +109,13 @@ class EvalProtocol:
         where = f"EvalProtocol {self.name!r}"
         if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
             raise ValueError(f"{where}: name must match [a-z0-9_]+ (it goes into metric keys)")
-        if self.task not in _TASKS:
-            raise ValueError(f"{where}: task must be one of {_TASKS}, got {self.task!r}")
+        for key, choices in _CHOICES.items():
+            if getattr(self, key) not in choices:
+                raise ValueError(f"{where}: {key} must be one of {choices}, got {getattr(self, key)!r}")
         if isinstance(self.dt, bool) or not isinstance(self.dt, int) or self.dt <= 0:
             raise ValueError(f"{where}: dt must be a positive int, got {self.dt!r}")
-        if self.dt_unit not in _DT_UNITS:
-            raise ValueError(f"{where}: dt_unit must be one of {_DT_UNITS}, got {self.dt_unit!r}")
         if self.window_us is not None and (not isinstance(self.window_us, int) or self.window_us <= 0):
             raise ValueError(f"{where}: window_us must be a positive int or None")
-        if self.mask not in _MASKS:
-            raise ValueError(f"{where}: mask must be one of {_MASKS}, got {self.mask!r}")
-        if self.alignment not in _ALIGNMENTS:
-            raise ValueError(
-                f"{where}: alignment must be one of {_ALIGNMENTS}, got {self.alignment!r}"
-            )
         if self.crop is not None:
             crop = tuple(self.crop)
             if len(crop) != 2 or any(isinstance(c, bool) or not isinstance(c, int) or c <= 0 for c in crop):

@@ -40,13 +40,11 @@ __all__ = ["RESOLUTION_PRESETS", "SequenceRenderer", "SequenceSpec", "resolution
 
 #: name -> (height, width)
 RESOLUTION_PRESETS: dict[str, tuple[int, int]] = {
-    "640x480": (480, 640),
-    "640x640": (640, 640),
-    "320x240": (240, 320),
-    "160x120": (120, 160),
-    "64x48": (48, 64),
+    f"{w}x{h}": (h, w) for h, w in ((480, 640), (640, 640), (240, 320), (120, 160), (48, 64))
 }
 _SCENES: tuple[str, ...] = ("room", "corridor", "empty_room")
+#: The :class:`SequenceSpec` fields that take one of a fixed set of values.
+_CHOICES = {"speed": tuple(SPEED_PRESETS), "lighting": LIGHTING_PRESETS, "scene": _SCENES}
 
 
 def resolution_preset(name: str) -> tuple[int, int]:
@@ -115,14 +113,9 @@ class SequenceSpec:
             raise ValueError(f"SequenceSpec.fov_deg must be in (0, 180), got {self.fov_deg}")
         if not (self.duration_s > 0 and math.isfinite(self.duration_s)):
             raise ValueError(f"SequenceSpec.duration_s must be positive, got {self.duration_s}")
-        if self.speed not in SPEED_PRESETS:
-            raise ValueError(f"SequenceSpec.speed must be one of {tuple(SPEED_PRESETS)}, got {self.speed!r}")
-        if self.lighting not in LIGHTING_PRESETS:
-            raise ValueError(
-                f"SequenceSpec.lighting must be one of {LIGHTING_PRESETS}, got {self.lighting!r}"
-            )
-        if self.scene not in _SCENES:
-            raise ValueError(f"SequenceSpec.scene must be one of {_SCENES}, got {self.scene!r}")
+        for key, choices in _CHOICES.items():
+            if getattr(self, key) not in choices:
+                raise ValueError(f"SequenceSpec.{key} must be one of {choices}, got {getattr(self, key)!r}")
         if not (self.render_rate_hz > 0 and self.gt_rate_hz > 0):
             raise ValueError("SequenceSpec: render_rate_hz and gt_rate_hz must be positive")
         if self.gt_rate_hz > self.render_rate_hz:
