@@ -135,12 +135,12 @@ class H5Reader(CameraReader):
 
     format_name = "DSEC-layout HDF5"
 
-    def __init__(self, path: str | os.PathLike, height: int | None = None, width: int | None = None) -> None:
-        super().__init__(path, height, width)
+    def _read_header(self) -> tuple[int, int] | None:
+        """Open the file's index (:class:`~evo_toolkit.events.h5.EventReader`); its sensor size."""
         from evo_toolkit.events.h5 import EventReader
 
         self._reader = EventReader(self.path, sensor_size=self._user_size)
-        self._resolve_size(self._reader.sensor_size)
+        return self._reader.sensor_size
 
     def iter_chunks(
         self, chunk_events: int = 1_000_000, t_start_us: int | None = None, t_end_us: int | None = None

@@ -9,6 +9,7 @@ the field and what was expected (:class:`~evo_toolkit.utils.errors.DataFormatErr
 
 from __future__ import annotations
 
+import inspect
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -130,19 +131,32 @@ def parse_sensor_size(
 class CameraReader:
     """Base class of the camera-file readers: streaming, validated, in the toolkit's conventions.
 
-    Subclasses set :attr:`format_name`, fill :attr:`_size` (``(height, width)`` from the header, or
-    ``None``) in ``__init__`` and implement :meth:`_iter_raw`, which yields :class:`EventChunk`
-    objects of bounded size. Nothing is decoded before the first :meth:`iter_chunks` call.
+    Subclasses set :attr:`format_name` and implement :meth:`_read_header` (check the file's header,
+    taking the format's options by name, and return the sensor size it states) and
+    :meth:`_iter_raw`, which yields :class:`EventChunk` objects of bounded size. Nothing is decoded
+    before the first :meth:`iter_chunks` call.
 
     Args:
         path: the file (or ROS 2 bag folder).
         height, width: sensor size; required when the file does not state it, and checked against
             the file when it does.
+        **options: the format's options (the arguments of the reader's :meth:`_read_header`, listed
+            in its docstring).
+
+    Raises:
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: only one of ``height`` / ``width``, or one that is not positive.
+        TypeError: an option the format does not take.
+        DataFormatError: a malformed header, or a size other than the file's.
     """
 
     format_name = "events"
+    #: How the message for a missing sensor size says to give it.
+    size_hint = "--height/--width"
 
-    def __init__(self, path: str | os.PathLike, height: int | None = None, width: int | None = None) -> None:
+    def __init__(
+        self, path: str | os.PathLike, height: int | None = None, width: int | None = None, **options: Any
+    ) -> None:
         self.path = Path(path)
         if not self.path.exists():
             raise FileNotFoundError(f"event file not found: {self.path}")
@@ -151,17 +165,28 @@ class CameraReader:
         self._user_size = None if height is None else (int(height), int(width))  # type: ignore[arg-type]
         if self._user_size is not None and min(self._user_size) <= 0:
             raise ValueError(f"{self.path}: height and width must be positive, got {self._user_size}")
+        known = inspect.signature(self._read_header).parameters
+        unknown = sorted(set(options) - set(known))
+        if unknown:
+            raise TypeError(
+                f"{type(self).__name__}: unknown option(s) {unknown}; the {self.format_name} reader takes "
+                f"{sorted(known) or 'none'}"
+            )
         self._size: tuple[int, int] | None = None
+        self._resolve_size(self._read_header(**options))
+
+    def _read_header(self) -> tuple[int, int] | None:
+        """Check the file's header; the ``(height, width)`` it states, or ``None`` (none stated)."""
+        return None
 
     # ------------------------------------------------------------------ size
-    def _resolve_size(self, file_size: tuple[int, int] | None, option_hint: str = "--height/--width") -> None:
+    def _resolve_size(self, file_size: tuple[int, int] | None) -> None:
         if file_size is not None and self._user_size is not None and file_size != self._user_size:
             raise DataFormatError(
                 f"{self.path}: the file says the sensor is {file_size[0]}x{file_size[1]} (height x width), "
                 f"but {self._user_size[0]}x{self._user_size[1]} was given"
             )
         self._size = file_size or self._user_size
-        self._size_hint = option_hint
 
     @property
     def sensor_size(self) -> tuple[int, int]:
@@ -169,7 +194,7 @@ class CameraReader:
         if self._size is None:
             raise DataFormatError(
                 f"{self.path}: the {self.format_name} file does not state the sensor size; pass "
-                f"height and width ({self._size_hint})"
+                f"height and width ({self.size_hint})"
             )
         return self._size
 

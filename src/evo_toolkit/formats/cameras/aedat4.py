@@ -10,7 +10,6 @@ International Centre for Neuromorphic Systems), an optional dependency
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -59,14 +58,8 @@ class Aedat4Reader(CameraReader):
 
     format_name = "AEDAT4"
 
-    def __init__(
-        self,
-        path: str | os.PathLike,
-        height: int | None = None,
-        width: int | None = None,
-        stream_id: int | None = None,
-    ) -> None:
-        super().__init__(path, height, width)
+    def _read_header(self, stream_id: int | None = None) -> tuple[int, int] | None:
+        """Check the magic, choose the event stream; its size from the header (see the class)."""
         with open(self.path, "rb") as f:
             magic = f.read(len(AEDAT4_MAGIC))
         if magic != AEDAT4_MAGIC:
@@ -93,7 +86,7 @@ class Aedat4Reader(CameraReader):
         size = None
         if info.get("width") and info.get("height"):
             size = (int(info["height"]), int(info["width"]))
-        self._resolve_size(size)
+        return size
 
     def _iter_raw(self) -> Iterator[EventChunk]:
         with library_errors(self.path, "AEDAT4 file"):

@@ -415,14 +415,8 @@ class RawReader(CameraReader):
 
     format_name = "Prophesee RAW"
 
-    def __init__(
-        self,
-        path: str | os.PathLike,
-        height: int | None = None,
-        width: int | None = None,
-        encoding: str | None = None,
-    ) -> None:
-        super().__init__(path, height, width)
+    def _read_header(self, encoding: str | None = None) -> tuple[int, int] | None:
+        """Parse the ``%`` header: encoding, word order and size (see the class)."""
         fields, self.data_offset = read_prophesee_header(self.path)
         if not fields:
             raise DataFormatError(
@@ -475,7 +469,7 @@ class RawReader(CameraReader):
             size = parse_sensor_size(m.group(2), m.group(1), self.path, ("geometry height", "geometry width"))
         elif "height" in fields and "width" in fields:
             size = parse_sensor_size(fields["height"], fields["width"], self.path)
-        self._resolve_size(size)
+        return size
 
     def _iter_raw(self) -> Iterator[EventChunk]:
         word = {"evt3": 2, "evt2": 4, "evt21": 8}[self.encoding]
@@ -508,8 +502,8 @@ class DatReader(CameraReader):
     format_name = "Prophesee DAT"
     EVENT_TYPES = {0x00: "2D", 0x0C: "CD"}
 
-    def __init__(self, path: str | os.PathLike, height: int | None = None, width: int | None = None) -> None:
-        super().__init__(path, height, width)
+    def _read_header(self) -> tuple[int, int] | None:
+        """Parse the ``%`` header and the event type / size bytes (see the class)."""
         fields, offset = read_prophesee_header(self.path)
         if not fields:
             raise DataFormatError(
@@ -540,7 +534,7 @@ class DatReader(CameraReader):
         size = None
         if "height" in fields and "width" in fields:
             size = parse_sensor_size(fields["height"], fields["width"], self.path, ("Height", "Width"))
-        self._resolve_size(size)
+        return size
 
     def _iter_raw(self) -> Iterator[EventChunk]:
         last: int | None = None

@@ -19,7 +19,6 @@ the sensor time the codecs define (ns, floored to µs).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -181,14 +180,8 @@ class RosbagReader(CameraReader):
 
     format_name = "ROS bag"
 
-    def __init__(
-        self,
-        path: str | os.PathLike,
-        height: int | None = None,
-        width: int | None = None,
-        topic: str | None = None,
-    ) -> None:
-        super().__init__(path, height, width)
+    def _read_header(self, topic: str | None = None) -> tuple[int, int] | None:
+        """Choose the event topic; the size its first message states (see the class)."""
         self._highlevel = require_module("rosbags.highlevel", "ROS bags", self.path)
         self._store = event_typestore()
         reader = self._open()
@@ -216,7 +209,7 @@ class RosbagReader(CameraReader):
         size = None
         if first is not None and first[0] > 0 and first[1] > 0:
             size = (first[0], first[1])
-        self._resolve_size(size)
+        return size
 
     def _open(self) -> Any:
         with library_errors(self.path, "ROS bag"):

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import io
 import itertools
-import os
 import re
 from collections.abc import Iterator
 from typing import Literal
@@ -61,16 +60,12 @@ class TextReader(CameraReader):
     """
 
     format_name = "text events"
+    size_hint = "--height/--width, or a 'width height' first line"
 
-    def __init__(
-        self,
-        path: str | os.PathLike,
-        height: int | None = None,
-        width: int | None = None,
-        time_unit: TimeUnit = "auto",
-        delimiter: str | None = None,
-    ) -> None:
-        super().__init__(path, height, width)
+    def _read_header(
+        self, time_unit: TimeUnit = "auto", delimiter: str | None = None
+    ) -> tuple[int, int] | None:
+        """Find the column order, the size line and the time unit in the first lines (see the class)."""
         if time_unit not in ("auto", *_UNIT_SCALE):
             raise ValueError(f"time_unit must be one of auto, s, ms, us, ns; got {time_unit!r}")
         self.time_unit = time_unit
@@ -114,7 +109,7 @@ class TextReader(CameraReader):
         if first_data is not None and self.time_unit == "auto":
             t_text = self._split(first_data)[self.columns.index("t")]
             self._seconds = bool(re.search(r"[.eE]", t_text))
-        self._resolve_size(size, "--height/--width, or a 'width height' first line")
+        return size
 
     def _split(self, line: str) -> list[str]:
         comma = "," in line if self.delimiter is None else self.delimiter == ","
