@@ -22,6 +22,7 @@ __all__ = [
     "align_poses",
     "align_trajectory",
     "umeyama_alignment",
+    "umeyama_from_moments",
 ]
 
 AlignmentMode = Literal["none", "se3", "sim3", "origin", "scale"]
@@ -93,6 +94,32 @@ def umeyama_alignment(
     xc, yc = x - mx, y - my
     var_x = (xc * xc).sum() / n  # eq. 36
     cov = yc.transpose(0, 1) @ xc / n  # eq. 38: 1/n sum (y_i - my)(x_i - mx)^T
+    return umeyama_from_moments(mx, my, cov, var_x, with_scale)
+
+
+def umeyama_from_moments(
+    mean_src: torch.Tensor,
+    mean_dst: torch.Tensor,
+    cov: torch.Tensor,
+    var_src: torch.Tensor | float,
+    with_scale: bool = False,
+) -> tuple[torch.Tensor, torch.Tensor, float]:
+    """The Umeyama solution from the point sets' moments (what :func:`umeyama_alignment` computes first).
+
+    Args:
+        mean_src: ``(3,)`` mean of the source points.
+        mean_dst: ``(3,)`` mean of the target points.
+        cov: ``(3, 3)`` cross-covariance ``1/n sum (dst_i - mean_dst)(src_i - mean_src)^T`` (eq. 38).
+        var_src: variance of the source points, ``1/n sum |src_i - mean_src|^2`` (eq. 36).
+        with_scale: estimate the scale too (Sim(3)).
+
+    Returns:
+        ``(R (3, 3), t (3,), s)`` as :func:`umeyama_alignment`.
+
+    Raises:
+        AlignmentError: for a covariance of rank < 2 (collinear or coincident points).
+    """
+    mx, my = mean_src, mean_dst
     U, D, Vh = torch.linalg.svd(cov)
     eps = torch.finfo(torch.float64).eps
     if int((D > eps).sum()) < 2:
@@ -100,11 +127,11 @@ def umeyama_alignment(
             f"degenerate covariance (singular values {D.tolist()}): the points are (nearly) collinear or "
             "coincident, so the Umeyama rotation is not unique"
         )
-    S = torch.ones(3, dtype=x.dtype, device=x.device)
+    S = torch.ones(3, dtype=cov.dtype, device=cov.device)
     if float(torch.linalg.det(U) * torch.linalg.det(Vh)) < 0.0:  # eq. 43
         S[2] = -1.0
     R = U @ torch.diag(S) @ Vh  # eq. 40
-    s = float((D * S).sum() / var_x) if with_scale else 1.0  # eq. 42
+    s = float((D * S).sum() / var_src) if with_scale else 1.0  # eq. 42
     t = my - s * (R @ mx)  # eq. 41
     return R, t, s
 

@@ -99,6 +99,9 @@ def test_kernels_and_torch_path_agree(pair, monkeypatch):
         values.append(
             [
                 absolute_trajectory_error(P, Q, "se3"),
+                absolute_trajectory_error(P, Q, "sim3"),
+                absolute_trajectory_error(P, Q, "sim3", align_first_n=40),
+                relative_pose_error(P, Q, 0.8, "meters")["trans"]["max"],
                 mean_position_error(P, Q, 5, all_pairs=True),
                 normalized_ape(P, Q, "sim3"),
                 relative_pose_error(P, Q, 3, all_pairs=True)["rot"]["rmse"],

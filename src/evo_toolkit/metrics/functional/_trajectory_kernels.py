@@ -111,7 +111,67 @@ def _build() -> dict[str, Any]:
                 acc = 0.0
         return ids[:m].copy()
 
-    return {"se3_error": se3_error, "pair_errors": pair_errors, "path_ids": path_ids}
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def step_lengths(P):  # noqa: ANN001, ANN202
+        n = P.shape[0]
+        out = np.empty(max(n - 1, 0))
+        for k in range(n - 1):
+            d0 = P[k + 1, 0, 3] - P[k, 0, 3]
+            d1 = P[k + 1, 1, 3] - P[k, 1, 3]
+            d2 = P[k + 1, 2, 3] - P[k, 2, 3]
+            out[k] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        return out
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def position_moments(P, Q, n):  # noqa: ANN001, ANN202
+        sx0 = sx1 = sx2 = sy0 = sy1 = sy2 = 0.0
+        for k in range(n):
+            sx0 += P[k, 0, 3]
+            sx1 += P[k, 1, 3]
+            sx2 += P[k, 2, 3]
+            sy0 += Q[k, 0, 3]
+            sy1 += Q[k, 1, 3]
+            sy2 += Q[k, 2, 3]
+        mx = np.array([sx0, sx1, sx2]) / n
+        my = np.array([sy0, sy1, sy2]) / n
+        c00 = c01 = c02 = c10 = c11 = c12 = c20 = c21 = c22 = var = 0.0
+        for k in range(n):
+            x0, x1, x2 = P[k, 0, 3] - mx[0], P[k, 1, 3] - mx[1], P[k, 2, 3] - mx[2]
+            y0, y1, y2 = Q[k, 0, 3] - my[0], Q[k, 1, 3] - my[1], Q[k, 2, 3] - my[2]
+            var += x0 * x0 + x1 * x1 + x2 * x2
+            c00 += y0 * x0
+            c01 += y0 * x1
+            c02 += y0 * x2
+            c10 += y1 * x0
+            c11 += y1 * x1
+            c12 += y1 * x2
+            c20 += y2 * x0
+            c21 += y2 * x1
+            c22 += y2 * x2
+        cov = np.array([[c00, c01, c02], [c10, c11, c12], [c20, c21, c22]]) / n
+        return mx, my, cov, var / n
+
+    @njit(cache=True, nogil=True, error_model="numpy")
+    def aligned_errors(P, Q, R, t, s):  # noqa: ANN001, ANN202
+        n = P.shape[0]
+        out = np.empty(n)
+        for k in range(n):
+            sq = 0.0
+            for a in range(3):  # (s p) R^T + t, the expression of _aligned_positions
+                v = (s * P[k, 0, 3]) * R[a, 0] + (s * P[k, 1, 3]) * R[a, 1] + (s * P[k, 2, 3]) * R[a, 2]
+                d = v + t[a] - Q[k, a, 3]
+                sq += d * d
+            out[k] = np.sqrt(sq)
+        return out
+
+    return {
+        "se3_error": se3_error,
+        "pair_errors": pair_errors,
+        "path_ids": path_ids,
+        "step_lengths": step_lengths,
+        "position_moments": position_moments,
+        "aligned_errors": aligned_errors,
+    }
 
 
 def se3_error(P: torch.Tensor) -> torch.Tensor:
@@ -128,6 +188,31 @@ def pair_errors(
         P.contiguous().numpy(), Q.contiguous().numpy(), idx[:, 0].copy(), idx[:, 1].copy(), rotation
     )
     return torch.from_numpy(trans), torch.from_numpy(rot) if rotation else None, torch.from_numpy(ref)
+
+
+def step_lengths(P: torch.Tensor) -> np.ndarray:
+    """``(N - 1,)`` distances between consecutive positions of ``(N, 4, 4)`` poses (m)."""
+    return _STATE["impl"]["step_lengths"](P.contiguous().numpy())
+
+
+def position_moments(
+    P: torch.Tensor, Q: torch.Tensor, n: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, float]:
+    """Means of the first ``n`` positions of ``P`` and ``Q``, their cross-covariance and ``P``'s variance.
+
+    The inputs of :func:`~evo_toolkit.trajectory.align.umeyama_from_moments`: ``(3,)``, ``(3,)``,
+    ``(3, 3)`` ``1/n sum (q_i - mq)(p_i - mp)^T`` and ``1/n sum |p_i - mp|^2``, in two passes.
+    """
+    mx, my, cov, var = _STATE["impl"]["position_moments"](P.contiguous().numpy(), Q.contiguous().numpy(), n)
+    return torch.from_numpy(mx), torch.from_numpy(my), torch.from_numpy(cov), float(var)
+
+
+def aligned_errors(
+    P: torch.Tensor, Q: torch.Tensor, R: torch.Tensor, t: torch.Tensor, s: float
+) -> torch.Tensor:
+    """``(N,)`` distances ``|s R p_i + t - q_i|`` of the aligned estimate to the reference positions (m)."""
+    p, q, r, tt = (v.contiguous().numpy() for v in (P, Q, R, t))
+    return torch.from_numpy(_STATE["impl"]["aligned_errors"](p, q, r, tt, float(s)))
 
 
 def path_ids(steps: np.ndarray, delta: float) -> np.ndarray:

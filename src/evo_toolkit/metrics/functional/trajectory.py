@@ -18,7 +18,13 @@ import torch
 
 from evo_toolkit.geometry.se3 import SE3_ATOL, as_float64, check_se3
 from evo_toolkit.metrics.functional import _trajectory_kernels as _kernels
-from evo_toolkit.trajectory.align import AlignmentError, AlignmentMode, align_poses, umeyama_alignment
+from evo_toolkit.trajectory.align import (
+    AlignmentError,
+    AlignmentMode,
+    align_poses,
+    umeyama_alignment,
+    umeyama_from_moments,
+)
 from evo_toolkit.trajectory.trajectory import Trajectory
 from evo_toolkit.utils.checks import check_shape, checks_enabled
 from evo_toolkit.utils.errors import ShapeError
@@ -136,7 +142,20 @@ def absolute_translation_errors(
     evo ``APE`` with ``PoseRelation.translation_part``; see :func:`absolute_trajectory_error`.
     """
     P, Q = _pair(estimate, reference)
+    if alignment in ("se3", "sim3") and _kernels.usable(P, Q):
+        n = _first_n(P, align_first_n)
+        mx, my, cov, var = _kernels.position_moments(P, Q, n)
+        R, t, scale = umeyama_from_moments(mx, my, cov, var, with_scale=alignment == "sim3")
+        return _kernels.aligned_errors(P, Q, R, t, scale)  # one pass, no (N, 3) temporaries
     return torch.linalg.vector_norm(_aligned_positions(P, Q, alignment, align_first_n) - Q[:, :3, 3], dim=-1)
+
+
+def _first_n(P: torch.Tensor, align_first_n: int | None) -> int:
+    """How many poses the alignment is fitted on (all, or evo's ``--n_to_align``), checked."""
+    n = P.shape[0] if align_first_n is None else int(align_first_n)
+    if n < 2 or n > P.shape[0]:
+        raise AlignmentError(f"align_first_n must be in [2, {P.shape[0]}], got {align_first_n}")
+    return n
 
 
 def _aligned_positions(
@@ -152,9 +171,7 @@ def _aligned_positions(
         return P[:, :3, 3]
     if alignment not in ("se3", "sim3", "scale") or P.shape[0] == 0:
         return align_poses(P, Q, alignment, align_first_n)[0][:, :3, 3]  # type: ignore[arg-type]
-    n = P.shape[0] if align_first_n is None else int(align_first_n)
-    if n < 2 or n > P.shape[0]:
-        raise AlignmentError(f"align_first_n must be in [2, {P.shape[0]}], got {align_first_n}")
+    n = _first_n(P, align_first_n)
     R, t, scale = umeyama_alignment(P[:n, :3, 3], Q[:n, :3, 3], with_scale=alignment != "se3")
     if alignment == "scale":
         R = torch.eye(3, dtype=P.dtype, device=P.device)
@@ -261,7 +278,7 @@ def _rpe_pairs(
         raise ValueError(f"delta must be > 0 for unit='meters', got {delta}")
     if n < 2:
         return torch.zeros(0, 2, dtype=torch.int64)
-    steps = _step_lengths(P[:, :3, 3].cpu().numpy())
+    steps = _kernels.step_lengths(P) if _kernels.usable(P) else _step_lengths(P[:, :3, 3].cpu().numpy())
     if not all_pairs:
         if _kernels.available():
             a = _kernels.path_ids(steps, delta)  # the same sequential accumulation, compiled
