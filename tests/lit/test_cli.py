@@ -72,8 +72,11 @@ def test_expand_presets_puts_a_recipes_presets_before_it(tmp_path):
     assert expand_presets(["-c", recipe]) == expand_presets([f"--config={recipe}"]) == [
         "--config", cpu, "--config", log, "--config", recipe
     ]  # fmt: skip
-    # a file without presets, a config string and a missing file are jsonargparse's to read
-    for args in (["--config", plain], ["--config", "trainer: {max_epochs: 1}"], ["--config", "no/such.yaml"]):
+    # a file without presets, config strings (one longer than a file name may be) and a missing file are
+    # jsonargparse's to read
+    long_string = "trainer: {max_epochs: 1}  # " + "x" * 300
+    for args in (["--config", plain], ["--config", "trainer: {max_epochs: 1}"], ["--config", long_string],
+                 ["--config", "no/such.yaml"]):  # fmt: skip
         assert expand_presets(args) == args
 
 

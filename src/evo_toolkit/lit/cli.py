@@ -23,7 +23,7 @@ from lightning.pytorch.cli import LightningCLI
 
 from evo_toolkit.utils.errors import DataFormatError, EvoToolkitError
 
-__all__ = ["PRESETS_KEY", "EvoCLI", "expand_presets", "flow_net_num_bins"]
+__all__ = ["PRESETS_KEY", "EvoCLI", "expand_presets", "flow_net_num_bins", "main"]
 
 #: The voxel-grid bins of the datamodule when the model has no voxel flow network to take them from.
 DEFAULT_NUM_BINS = 15
@@ -35,7 +35,11 @@ _CONFIG_OPTIONS = ("--config", "-c")
 def _presets_of(config: str, chain: tuple[str, ...]) -> list[str]:
     """``--config`` options of the presets ``config`` names (theirs first, recursively), then ``config``."""
     path = Path(config)
-    if not path.is_file():  # a config string, or a missing file: jsonargparse reports it
+    try:
+        is_file = path.is_file()
+    except OSError:  # e.g. a config string longer than a file name may be
+        is_file = False
+    if not is_file:  # a config string, or a missing file: jsonargparse reads or reports it
         return ["--config", config]
     if str(path.resolve()) in chain:
         cycle = " -> ".join((*chain, str(path.resolve())))
@@ -210,3 +214,38 @@ class EvoCLI(LightningCLI):
             compute_fn=flow_net_num_bins,
             apply_on="parse",
         )
+
+
+def _user_error(e: BaseException) -> BaseException | None:
+    """The first missing-file or toolkit error in ``e``'s cause/context chain (``None``: none there)."""
+    seen: set[int] = set()
+    cur: BaseException | None = e
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, (FileNotFoundError, EvoToolkitError)):
+            return cur
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return None
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """``evo-toolkit fit|validate|test|predict ...``: run :class:`EvoCLI`; the exit status.
+
+    A missing data folder, recipe preset or checkpoint, or a checkpoint that does not match, is the
+    user's to fix: one line on stderr and status 2, not a traceback. jsonargparse wraps the errors raised
+    while it instantiates the model, so the cause chain is searched; any other error keeps its traceback
+    (it is a bug to report).
+
+    Args:
+        args: the subcommand and its arguments (``None``: ``sys.argv[1:]``, read by LightningCLI).
+    """
+    command = list(sys.argv[1:] if args is None else args)[:1]
+    try:
+        EvoCLI(args=args)
+    except Exception as e:
+        cause = _user_error(e)
+        if cause is None:
+            raise
+        print(f"evo-toolkit {' '.join(command)}: error: {cause}", file=sys.stderr)
+        return 2
+    return 0
