@@ -21,12 +21,12 @@ from typing import Any
 __all__ = ["build_parser", "main"]  # EvoCLI, run_demo, ...: moved, still importable (see _MOVED)
 
 LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
-#: Copies of :data:`evo_toolkit.odometry.FLOW_SOURCES` / ``POSE_HEAD_CHOICES`` for the parser (this
-#: module imports no model code at start-up; a test keeps them equal).
+#: Copies of ``evo_toolkit.odometry.FLOW_SOURCES`` / ``POSE_HEAD_CHOICES`` (no model import; a test checks).
 FLOW_SOURCES = ("network", "ground_truth")
 POSE_HEAD_CHOICES = ("auto", "stage2", "stage1", "geometric")
 SPEEDS = ("slow", "fast", "aggressive")
 LIGHTINGS = ("bright", "dim", "low_light", "flicker", "hdr")
+Parser = argparse.ArgumentParser
 
 #: Names that used to live here, now in the jobs (still importable from ``evo_toolkit.cli``, lazily).
 _MOVED = {"EvoCLI": "evo_toolkit.lit.cli", "simulate_tartanair_folder": "evo_toolkit.jobs.simulate_folder"}
@@ -38,9 +38,6 @@ def __getattr__(name: str) -> Any:
     if name in _MOVED:
         return getattr(importlib.import_module(_MOVED[name]), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-Parser = argparse.ArgumentParser
 
 
 # Aligned by hand below: one statement an option, its help continued under it (not a line a keyword).
@@ -257,9 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
         "recipes/flow/pretrain_eraft_small.yaml`; `evo-toolkit fit --help`)."))
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (job, add_arguments, help) in TOOLS.items():
-        module, _, function = job.rpartition(".")
-        add_arguments(sub.add_parser(name, help=help))
-        sub.choices[name].set_defaults(job=(f"evo_toolkit.jobs.{module}", function))
+        p = sub.add_parser(name, help=help)
+        p.set_defaults(job=tuple(f"evo_toolkit.jobs.{job}".rsplit(".", 1)))  # (module, function)
+        add_arguments(p)
     for name in LIGHTNING_COMMANDS:
         help = f"LightningCLI {name} (recipes: --config FILE; see `evo-toolkit {name} --help`)"
         sub.add_parser(name, help=help, add_help=False)
