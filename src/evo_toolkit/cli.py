@@ -244,8 +244,6 @@ TOOLS: dict[str, tuple[str, Callable[[Parser], None], str]] = {
 }
 
 
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The parser of the tool subcommands (the Lightning ones are parsed by LightningCLI)."""
     parser = argparse.ArgumentParser(prog="evo-toolkit", description=(
@@ -253,13 +251,13 @@ def build_parser() -> argparse.ArgumentParser:
         f"{', '.join(LIGHTNING_COMMANDS)} (e.g. `evo-toolkit fit --config "
         "recipes/flow/pretrain_eraft_small.yaml`; `evo-toolkit fit --help`)."))
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (job, add_arguments, help) in TOOLS.items():
-        p = sub.add_parser(name, help=help)
+    for name, (job, add_arguments, summary) in TOOLS.items():
+        p = sub.add_parser(name, help=summary)
         p.set_defaults(job=tuple(f"evo_toolkit.jobs.{job}".rsplit(".", 1)))  # (module, function)
         add_arguments(p)
     for name in LIGHTNING_COMMANDS:
-        help = f"LightningCLI {name} (recipes: --config FILE; see `evo-toolkit {name} --help`)"
-        sub.add_parser(name, help=help, add_help=False)
+        summary = f"LightningCLI {name} (recipes: --config FILE; see `evo-toolkit {name} --help`)"
+        sub.add_parser(name, help=summary, add_help=False)
     return parser
 # fmt: on
 
