@@ -325,6 +325,23 @@ def test_moved_names_still_importable_from_cli():
         cli.no_such_name  # noqa: B018
 
 
+def test_every_tool_names_a_job_that_takes_its_arguments():
+    # the TOOLS table names each job as a string: a misspelt one would fail only when the tool runs
+    import importlib
+    import inspect
+
+    import evo_toolkit.cli as cli
+
+    sub = next(a for a in cli.build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(cli.TOOLS) | set(cli.LIGHTNING_COMMANDS) == set(sub.choices)
+    for name in cli.TOOLS:
+        module, function = sub.choices[name].get_default("job")
+        params = inspect.signature(getattr(importlib.import_module(module), function)).parameters
+        dests = {a.dest for a in sub.choices[name]._actions if a.dest != "help"}
+        if not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+            assert dests <= set(params), f"{name}: {function} takes no {sorted(dests - set(params))}"
+
+
 def test_parser_choices_match_the_library():
     import evo_toolkit.cli as cli
     import evo_toolkit.odometry as odometry
