@@ -1,4 +1,9 @@
-"""The numba CPU kernels against the torch path (the reference): same values, bit for bit."""
+"""The numba CPU kernels against the torch path (the reference).
+
+Bit for bit, except rectified ``dsec`` voxel grids (trilinear): there the kernel sums each voxel's
+float32 terms in event order instead of corner by corner, so the values agree to float rounding
+(``<= 1e-6`` of the grid's largest magnitude) and the non-zero voxels are the same.
+"""
 
 from __future__ import annotations
 
@@ -25,6 +30,15 @@ def threads():
     torch.set_num_threads(before)
 
 
+def _assert_same(ours, ref, trilinear):
+    if not trilinear:
+        assert torch.equal(ours, ref)  # same additions in the same order: identical floats
+        return
+    assert torch.equal(ours != 0, ref != 0)
+    if ref.numel():
+        assert float((ours - ref).abs().max()) <= 1e-6 * float(ref.abs().max())
+
+
 def _both(fb, num_bins, normalize, mode):
     return (
         voxel_mod._voxel_from_flat_numba(fb, num_bins, normalize, mode),
@@ -39,9 +53,7 @@ def test_voxel_equals_torch_path(mode, rectified, normalize, rng):
     for n, (h, w), c in ((3000, (17, 23), 15), (700, (5, 9), 1), (1, (4, 4), 3), (0, (3, 5), 4)):
         ev = random_events(n, h, w, rng, rectified=rectified)
         ours, ref = _both(flatten_windows(ev), c, normalize, mode)
-        assert torch.equal(ours, ref)  # same additions in the same order: identical floats
-        if rectified:
-            torch.testing.assert_close(ours, ref, rtol=1e-6, atol=0)
+        _assert_same(ours, ref, rectified and mode == "dsec")
 
 
 @pytest.mark.parametrize("mode", ["dsec", "mvsec"])
@@ -51,7 +63,7 @@ def test_voxel_csr_batch_equals_torch_path(mode, rectified, rng):
     off = torch.tensor([0, 0, 400, 401, 401, 1800, 2500])  # empty, single-event and long windows
     for normalize in (False, True):
         ours, ref = _both(flatten_windows(ev, off), 5, normalize, mode)
-        assert torch.equal(ours, ref)
+        _assert_same(ours, ref, rectified and mode == "dsec")
 
 
 @pytest.mark.parametrize("rectified", [False, True])
@@ -60,7 +72,7 @@ def test_voxel_multi_chunk_and_unsorted(rectified, rng, monkeypatch):
     off = torch.tensor([0, 300, 1000])
     monkeypatch.setattr(voxel_mod, "CHUNK_EVENTS", 128)  # several chunks: the chunk order is kept
     ours, ref = _both(flatten_windows(ev, off), 4, True, "dsec")
-    assert torch.equal(ours, ref)
+    _assert_same(ours, ref, rectified)
     # unsorted times (checks disabled): the serial corner-major fallback, still the torch path's order
     monkeypatch.setenv("EVO_TOOLKIT_DISABLE_CHECKS", "1")
     perm = torch.randperm(len(ev), generator=rng)
@@ -110,12 +122,13 @@ def test_histogram_and_time_surface_equal_torch_path(rectified, rng):
         assert torch.equal(ts_mod._latest_times(fb), ts_mod._latest_times_torch(fb))
 
 
-def test_env_switch_selects_the_torch_path(rng, monkeypatch):
-    ev = random_events(500, 6, 8, rng, rectified=True)
+@pytest.mark.parametrize("rectified", [False, True])
+def test_env_switch_selects_the_torch_path(rectified, rng, monkeypatch):
+    ev = random_events(500, 6, 8, rng, rectified=rectified)
     with_numba = voxel_mod.events_to_voxel_grid(ev, 5)
     monkeypatch.setenv("EVO_TOOLKIT_NUMBA", "0")
     assert not _kernels.available()
-    assert torch.equal(voxel_mod.events_to_voxel_grid(ev, 5), with_numba)
+    _assert_same(voxel_mod.events_to_voxel_grid(ev, 5), with_numba, rectified)
 
 
 def test_normalize_voxel_grid_kernel_equals_torch(rng):

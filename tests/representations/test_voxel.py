@@ -174,8 +174,9 @@ class TestVoxelGrid:
             out = events_to_voxel_grid(ev, num_bins=c, normalize=normalize)
             expected = ref(ev, c, normalize)
             torch.testing.assert_close(out, expected, rtol=1e-5, atol=1e-5)
-            if not normalize:
+            if not normalize and not rectified:
                 # one chunk, CPU, E-RAFT's corner order and product association: every rounding matches
+                # (rectified: the CPU kernel adds each voxel's identical terms in event order instead)
                 assert torch.equal(out, expected)
 
     @pytest.mark.parametrize("normalize", [True, False])

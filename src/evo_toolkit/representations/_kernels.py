@@ -4,11 +4,16 @@ The torch implementations in :mod:`~evo_toolkit.representations.voxel`, ``histog
 ``time_surface`` are the reference (and the CUDA path). On CPU these kernels compute the same
 results in one pass over the events, without the per-corner index/weight temporaries:
 
-* **Voxel grids** reproduce the torch path's *summation order* exactly: events are taken chunk by
-  chunk (``CHUNK_EVENTS``), and inside a chunk corner by corner (E-RAFT's order: x outer, then y,
-  then t), event by event, with the same float32 operations and association. Every voxel therefore
+* **Voxel grids** add the torch path's float32 terms (the same operations and association). For
+  integer pixels and the ``mvsec`` mode they also keep its *summation order*: events are taken chunk by
+  chunk (``CHUNK_EVENTS``), and inside a chunk corner by corner, event by event. Every voxel therefore
   receives the same additions in the same order, so the un-normalised grid is bit for bit the torch
-  path's (integer and rectified pixels).
+  path's. Rectified ``dsec`` grids (trilinear, eight corners) are filled event by event instead, all
+  of an event's corners in a time bin at once. That reads and weighs each event once per bin instead
+  of once per corner (about 2x faster), and it sums each voxel's terms in event order, not corner
+  order. The values then agree to float32 rounding, within 1e-6 of the grid's largest magnitude, and
+  a test pins this. As on CUDA, a voxel whose terms cancel to exactly 0 in one order but not in the
+  other would change the non-zero set of the normalisation.
 * **Threads** split a chunk into contiguous event ranges whose (window, time bin) keys do not
   overlap (the events are sorted by time inside each window, so the key is non-decreasing); in one
   corner pass every thread then writes its own time bins only, and each voxel still receives its
@@ -17,7 +22,8 @@ results in one pass over the events, without the per-corner index/weight tempora
   on the number of threads.
 * **Normalisation** keeps torch's float32 reductions (``Tensor.sum`` of the grid and of the squared
   deviations, the same tensors as the torch path sums) and does the element-wise passes here, so
-  the normalised grid is also bit for bit the torch path's (given the same torch thread count).
+  the normalised grid is also bit for bit the torch path's where the un-normalised one is (given the
+  same torch thread count).
 * **Histograms / time surfaces**: per-thread private counts (or latest timestamps) over contiguous
   event ranges, then a reduction. Counts are exact integers in float32 (below 2**24 events per
   pixel), latest timestamps are a max: both independent of the order. The time surface's
@@ -108,7 +114,10 @@ def voxel_grid(
     chunk: int,
     keys_sorted: bool,
 ) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """Un-normalised voxel grids, bit for bit the torch path's, and their non-zero counts when known.
+    """Un-normalised voxel grids and their non-zero counts when known.
+
+    Bit for bit the torch path's, except rectified ``dsec`` grids (equal to float32 rounding, see the
+    module notes).
 
     Sorted windows are done time bin by time bin (each bin of each window is one independent task:
     the events whose lower temporal corner falls in it are a contiguous range, and the bin's memory

@@ -203,6 +203,39 @@ def _bin_bounds(t, t0, sp, num_bins, dsec, a, b, out):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _trilinear_events(x, y, t, p, t0, sp, grid, num_bins, height, width, base, kf, a, b):  # noqa: ANN001, ANN202
+    """Add events ``a:b`` to the time bin at ``grid[base:]``, whose index is ``kf``, with trilinear weights.
+
+    Each term is E-RAFT's float32 ``((p * wx) * wy) * wt`` with ``wt = 1 - |kf - t_norm|``, as in the
+    torch path; the events come one after the other (their four pixel corners together), so a voxel's
+    terms are summed in event order, not corner by corner.
+    """
+    cm1 = np.float32(num_bins - 1)
+    for e in range(a, b):
+        xf = np.float32(x[e])
+        yf = np.float32(y[e])
+        if not (xf > -2.0 and xf < width + 1.0 and yf > -2.0 and yf < height + 1.0):
+            continue  # also drops NaN before the integer casts
+        tn = np.float32(np.float32(t[e] - t0) / np.float32(sp)) * cm1
+        wt = _F1 - abs(kf - tn)
+        val = np.float32(p[e])
+        x0 = np.int64(xf)  # trunc toward zero, as Tensor.int()
+        y0 = np.int64(yf)
+        for yi in range(2):
+            yc = y0 + yi
+            if yc < 0 or yc >= height:
+                continue
+            wy = _F1 - abs(np.float32(yc) - yf)
+            row = base + yc * width
+            for xi in range(2):
+                xc = x0 + xi
+                if xc < 0 or xc >= width:
+                    continue
+                wx = _F1 - abs(np.float32(xc) - xf)
+                grid[row + xc] += ((val * wx) * wy) * wt
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _slab(
     x,
     y,
@@ -228,8 +261,10 @@ def _slab(
     """Fill time bin ``k`` of window ``wi``; returns its non-zero count when ``count``.
 
     Corners with t-offset 0 of events ``lo0:hi0`` (lower bin ``k``) and t-offset 1 of events
-    ``lo1:hi1`` (lower bin ``k - 1``), corner by corner in the torch path's order, so every voxel of
-    the bin gets its additions in the same order.
+    ``lo1:hi1`` (lower bin ``k - 1``; ``hi1 == lo0``). Integer pixels and the ``mvsec`` mode go corner
+    by corner in the torch path's order, so every voxel gets its additions in the same order (bit for
+    bit the torch path). Rectified ``dsec`` (trilinear) goes event by event: each event's four pixel
+    corners at once (:func:`_trilinear_events`), the same float32 terms summed in event order.
     """
     hw = height * width
     base = (wi * num_bins + k) * hw
@@ -237,32 +272,18 @@ def _slab(
         grid[base : base + hw] = np.float32(0.0)
     cm1 = np.float32(num_bins - 1)
     kf = np.float32(k)
-    ncorner = 8 if (dsec and rect) else 2
-    for corner in range(ncorner):
+    if dsec and rect:
+        _trilinear_events(x, y, t, p, t0, sp, grid, num_bins, height, width, base, kf, lo1, hi0)
+        return _count_block(grid[base : base + hw]) if count else 0
+    for corner in range(2):
         ti = corner & 1
-        xi = corner >> 2
-        yi = (corner >> 1) & 1
         a = lo0 if ti == 0 else lo1
         b = hi0 if ti == 0 else hi1
         for e in range(a, b):
             val = np.float32(p[e])
             if dsec:
                 tn = np.float32(np.float32(t[e] - t0) / np.float32(sp)) * cm1
-                wt = _F1 - abs(kf - tn)
-                if not rect:
-                    grid[base + np.int64(y[e]) * width + np.int64(x[e])] += val * wt
-                else:
-                    xf = np.float32(x[e])
-                    yf = np.float32(y[e])
-                    if not (xf > -2.0 and xf < width + 1.0 and yf > -2.0 and yf < height + 1.0):
-                        continue  # also drops NaN before the integer casts
-                    xc = np.float32(np.int64(xf) + xi)  # trunc toward zero, as Tensor.int()
-                    yc = np.float32(np.int64(yf) + yi)
-                    if not (xc >= 0 and xc < width and yc >= 0 and yc < height):
-                        continue
-                    wx = _F1 - abs(xc - xf)
-                    wy = _F1 - abs(yc - yf)
-                    grid[base + np.int64(yc) * width + np.int64(xc)] += ((val * wx) * wy) * wt
+                grid[base + np.int64(y[e]) * width + np.int64(x[e])] += val * (_F1 - abs(kf - tn))
             else:
                 ts = np.float64((t[e] - t0) * (num_bins - 1)) / sp
                 frac = np.float32(ts - np.floor(ts))

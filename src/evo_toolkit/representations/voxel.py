@@ -25,11 +25,13 @@ constructions to float rounding, batched over many windows with one scatter per 
 ``floor(ts) + 1``, same normalisation.
 
 Numerics: the splat is one ``index_add_`` per chunk of up to ``CHUNK_EVENTS`` (4M) events with
-E-RAFT's corner order and product association, so on CPU a window of one chunk reproduces E-RAFT's
-un-normalised grid bit for bit (pinned by a test). Larger windows, and CUDA (atomic adds in any
-order), sum in another order: values differ by float32 rounding, and a voxel whose contributions
-cancel to exactly 0 in one order but not in the other enters or leaves the non-zero set of the
-normalisation (it then reads ``-mean/std``, ~1e-3, instead of 0). The normalisation statistics are
+E-RAFT's corner order and product association, so a window of one chunk reproduces E-RAFT's
+un-normalised grid bit for bit (pinned by a test; on CPU the numba kernel does so for integer pixels,
+and sums rectified pixels' identical terms in event order, equal to float32 rounding). Larger
+windows, and CUDA (atomic adds in any order), sum in another order: values differ by float32
+rounding, and a voxel whose contributions cancel to exactly 0 in one order but not in the other
+enters or leaves the non-zero set of the normalisation (it then reads ``-mean/std``, ~1e-3, instead
+of 0). The normalisation statistics are
 float32 sums over the whole grid (agree with float64 to ~1e-7 relative).
 
 Deviations from E-RAFT (only where E-RAFT's output is undefined or crashes):
@@ -222,7 +224,7 @@ def _time_terms(fb: FlatBatch, mode: str) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def _voxel_from_flat_numba(fb: FlatBatch, num_bins: int, normalize: bool, mode: str) -> torch.Tensor:
-    """Single-pass CPU kernel: the torch path's additions in the torch path's order (bit for bit)."""
+    """Single-pass CPU kernel: the torch path's terms, in its order but for rectified ``dsec``."""
     b, c, h, w = fb.num_windows, num_bins, fb.height, fb.width
     t_first, span = _time_terms(fb, mode)
     grid, counts = _kernels.voxel_grid(fb.x, fb.y, fb.t, fb.p, fb.offsets, t_first, span, c, h, w, mode,
