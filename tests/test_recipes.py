@@ -160,6 +160,7 @@ class TestLightningRecipe:
         assert (cli.datamodule.hparams.height, cli.datamodule.hparams.width) == (128, 128)
         assert cli.datamodule.crop_size is None  # no crop left over from the recipe's own data
         assert cli.trainer.accelerator.__class__.__name__ == "CPUAccelerator"
+        assert cli.trainer.default_root_dir == declared["trainer"]["default_root_dir"]  # the preset keeps it
         assert not (tmp_path / "sim").exists()  # building writes no data (prepare_data does)
         n_trainable = sum(p.numel() for p in cli.model.parameters() if p.requires_grad)
         assert n_trainable > 0
