@@ -50,29 +50,17 @@ PAD_MULTIPLE = 32
 
 ERAFT_PRESETS: dict[str, dict[str, object]] = {
     # The authors' network (DSEC / MVSEC checkpoints).
-    "standard": {
-        "feature_dim": 256,
-        "context_dim": 128,
-        "hidden_dim": 128,
-        "corr_levels": 4,
-        "corr_radius": 4,
-        "encoder_dims": (64, 96, 128),
-        "motion_dims": (256, 192, 128, 64, 128),
-        "head_dim": 256,
-    },
+    "standard": dict(
+        feature_dim=256, context_dim=128, hidden_dim=128, corr_levels=4, corr_radius=4,
+        encoder_dims=(64, 96, 128), motion_dims=(256, 192, 128, 64, 128), head_dim=256,
+    ),
     # Same architecture at about half width and radius 3: for CPU training and demos. Not RAFT-small
     # (which has different encoders, a plain ConvGRU and bilinear upsampling); no official weights exist.
-    "small": {
-        "feature_dim": 128,
-        "context_dim": 64,
-        "hidden_dim": 64,
-        "corr_levels": 4,
-        "corr_radius": 3,
-        "encoder_dims": (32, 48, 64),
-        "motion_dims": (96, 64, 64, 32, 64),
-        "head_dim": 128,
-    },
-}
+    "small": dict(
+        feature_dim=128, context_dim=64, hidden_dim=64, corr_levels=4, corr_radius=3,
+        encoder_dims=(32, 48, 64), motion_dims=(96, 64, 64, 32, 64), head_dim=128,
+    ),
+}  # fmt: skip
 
 
 class FeatureMemo:

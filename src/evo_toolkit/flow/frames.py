@@ -37,7 +37,7 @@ from typing import Any, Literal
 import torch
 import torch.nn.functional as F
 
-from evo_toolkit.flow.eraft import ERAFT, PAD_MULTIPLE, FeatureMemo
+from evo_toolkit.flow.eraft import ERAFT, PAD_MULTIPLE
 from evo_toolkit.utils.checks import check_shape
 from evo_toolkit.utils.errors import ShapeError
 
@@ -97,23 +97,16 @@ class FrameRAFT(ERAFT):
         return 2.0 * image - 1.0
 
     def forward(  # type: ignore[override]
-        self,
-        image_t0: torch.Tensor,
-        image_t1: torch.Tensor,
-        iters: int | None = None,
-        flow_init: torch.Tensor | None = None,
-        upsample: Literal["all", "last"] = "all",
-        memo: FeatureMemo | None = None,
+        self, image_t0: torch.Tensor, image_t1: torch.Tensor, **options: Any
     ) -> tuple[torch.Tensor, list[torch.Tensor]]:
         """Estimate the forward flow from ``image_t0`` to ``image_t1``.
 
         Args:
             image_t0: (B, C, H, W) frame at t0, values in [0, 1].
             image_t1: (B, C, H, W) frame at t1, values in [0, 1].
-            iters: refinement iterations (default: ``self.iters``).
-            flow_init: optional (B, 2, H_p/8, W_p/8) initial low-resolution flow (warm start).
-            upsample: ``"all"`` iterations or only the ``"last"`` (see :meth:`ERAFT.forward`).
-            memo: a :class:`~evo_toolkit.flow.eraft.FeatureMemo` for consecutive frames of a sequence.
+            **options: :meth:`ERAFT.forward`'s ``iters``, ``flow_init`` (the warm start, on the padded
+                1/8 grid), ``upsample`` and ``memo`` (a :class:`~evo_toolkit.flow.eraft.FeatureMemo`
+                for consecutive frames of a sequence).
 
         Returns:
             ``(flow_low, predictions)``, see the class ``Shape`` section.
@@ -134,9 +127,7 @@ class FrameRAFT(ERAFT):
         if pad_h or pad_w:
             x0 = F.pad(x0, (pad_w, 0, pad_h, 0), mode="replicate")
             x1 = F.pad(x1, (pad_w, 0, pad_h, 0), mode="replicate")
-        flow_low, preds = super().forward(
-            x0, x1, iters=iters, flow_init=flow_init, upsample=upsample, memo=memo
-        )
+        flow_low, preds = super().forward(x0, x1, **options)
         if pad_h or pad_w:
             preds = [p[..., pad_h:, pad_w:] for p in preds]
         return flow_low, preds

@@ -153,17 +153,15 @@ class FrameTartanVO(TartanEVO):
             raise TypeError(f"FrameTartanVO: flow_net must be a FrameRAFT, got {type(flow_net).__name__}")
         super().__init__(flow_net, pose_head, flow_iters)
 
-    def forward(
-        self,
-        image_t0: torch.Tensor,
-        image_t1: torch.Tensor,
-        intrinsics: torch.Tensor,
-        scale: torch.Tensor | float | None = None,
-        flow_init: torch.Tensor | None = None,
-        **flow_options: Any,
+    def forward(  # type: ignore[override]
+        self, image_t0: torch.Tensor, image_t1: torch.Tensor, intrinsics: torch.Tensor, **options: Any
     ) -> OdometryOutput:
-        """Run the network on a batch of frame pairs (``flow_options``: see :meth:`TartanEVO.forward`)."""
-        return self._step(image_t0, image_t1, intrinsics, scale, flow_init, **flow_options)
+        """Run the network on a batch of frame pairs.
+
+        ``options``: :meth:`TartanEVO.forward`'s ``scale``, ``flow_init`` and flow options, by name.
+        """
+        scale, flow_init = options.pop("scale", None), options.pop("flow_init", None)
+        return self._step(image_t0, image_t1, intrinsics, scale, flow_init, **options)
 
 
 def resolve_num_bins(model: TartanEVO, num_bins: int | None, where: str) -> int:

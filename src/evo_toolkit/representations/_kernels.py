@@ -169,7 +169,7 @@ def voxel_grid(
     nt = _threads(n)
     for i0 in range(0, max(n, 1), chunk):
         i1 = min(i0 + chunk, n)
-        args = (xs, ys, ts, ps, off, tf, sp, g, c, h, w, dsec, rect, i0, i1, single, single)
+        args = ((xs, ys, ts, ps), (off, tf, sp), g, (c, h, w, dsec, rect), i0, i1, single, single)
         if nt > 1 and b * c > 1:
             with _LOCK:
                 impl.set_threads(nt)

@@ -236,49 +236,28 @@ def _trilinear_events(x, y, t, p, t0, sp, grid, num_bins, height, width, base, k
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _slab(
-    x,
-    y,
-    t,
-    p,
-    t0,
-    sp,
-    grid,
-    num_bins,
-    height,
-    width,
-    dsec,
-    rect,  # noqa: ANN001, ANN202
-    wi,
-    k,
-    lo0,
-    hi0,
-    lo1,
-    hi1,
-    zero,
-    count,
-):
+def _slab(ev, t0, sp, grid, geo, wi, k, lo0, hi0, lo1, count):  # noqa: ANN001, ANN202
     """Fill time bin ``k`` of window ``wi``; returns its non-zero count when ``count``.
 
+    ``ev = (x, y, t, p)`` are the event columns and ``geo = (num_bins, height, width, dsec, rect)``.
     Corners with t-offset 0 of events ``lo0:hi0`` (lower bin ``k``) and t-offset 1 of events
-    ``lo1:hi1`` (lower bin ``k - 1``; ``hi1 == lo0``). Integer pixels and the ``mvsec`` mode go corner
-    by corner in the torch path's order, so every voxel gets its additions in the same order (bit for
-    bit the torch path). Rectified ``dsec`` (trilinear) goes event by event: each event's four pixel
-    corners at once (:func:`_trilinear_events`), the same float32 terms summed in event order.
+    ``lo1:lo0`` (lower bin ``k - 1``). Integer pixels and the ``mvsec`` mode go corner by corner in
+    the torch path's order, so every voxel gets its additions in the same order (bit for bit the torch
+    path). Rectified ``dsec`` (trilinear) goes event by event: each event's four pixel corners at once
+    (:func:`_trilinear_events`), the same float32 terms summed in event order.
     """
+    x, y, t, p = ev
+    num_bins, height, width, dsec, rect = geo
     hw = height * width
     base = (wi * num_bins + k) * hw
-    if zero:
-        grid[base : base + hw] = np.float32(0.0)
     cm1 = np.float32(num_bins - 1)
     kf = np.float32(k)
     if dsec and rect:
         _trilinear_events(x, y, t, p, t0, sp, grid, num_bins, height, width, base, kf, lo1, hi0)
         return _count_block(grid[base : base + hw]) if count else 0
-    for corner in range(2):
-        ti = corner & 1
+    for ti in range(2):
         a = lo0 if ti == 0 else lo1
-        b = hi0 if ti == 0 else hi1
+        b = hi0 if ti == 0 else lo0
         for e in range(a, b):
             val = np.float32(p[e])
             if dsec:
@@ -300,54 +279,19 @@ def _slab(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _slab_task(
-    x,
-    y,
-    t,
-    p,
-    off,
-    t_first,
-    span,
-    grid,
-    num_bins,
-    height,
-    width,
-    dsec,
-    rect,  # noqa: ANN001, ANN202
-    bounds,
-    i0,
-    i1,
-    q,
-    zero,
-    count,
-):
+def _slab_task(ev, win, grid, geo, bounds, q, zero, count):  # noqa: ANN001, ANN202
+    """Slab ``q`` = (window ``q // C``, time bin ``q % C``): zeroed first if ``zero``, then filled."""
+    off, t_first, span = win
+    num_bins, height, width = geo[0], geo[1], geo[2]
     wi = q // num_bins
     k = q % num_bins
+    if zero:
+        hw = height * width
+        grid[q * hw : (q + 1) * hw] = np.float32(0.0)
     bb = bounds[wi]
     lo0, hi0 = bb[k], bb[k + 1]
-    lo1, hi1 = (bb[k - 1], bb[k]) if k > 0 else (lo0, lo0)
-    return _slab(
-        x,
-        y,
-        t,
-        p,
-        t_first[wi],
-        span[wi],
-        grid,
-        num_bins,
-        height,
-        width,
-        dsec,
-        rect,
-        wi,
-        k,
-        lo0,
-        hi0,
-        lo1,
-        hi1,
-        zero,
-        count,
-    )
+    lo1 = bb[k - 1] if k > 0 else lo0
+    return _slab(ev, t_first[wi], span[wi], grid, geo, wi, k, lo0, hi0, lo1, count)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -361,102 +305,30 @@ def _all_bounds(t, off, t_first, span, num_bins, dsec, i0, i1):  # noqa: ANN001,
     return bounds
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def slabs_serial(
-    x,
-    y,
-    t,
-    p,
-    off,
-    t_first,
-    span,
-    grid,
-    num_bins,
-    height,
-    width,
-    dsec,
-    rect,  # noqa: ANN001, ANN201
-    i0,
-    i1,
-    zero,
-    count,
-):
-    """Events ``i0:i1`` (keys sorted) bin by bin; returns the ``(B * C,)`` non-zero counts if ``count``."""
-    bounds = _all_bounds(t, off, t_first, span, num_bins, dsec, i0, i1)
-    nq = (off.shape[0] - 1) * num_bins
-    counts = np.zeros(nq, dtype=np.int64)
-    for q in range(nq):
-        counts[q] = _slab_task(
-            x,
-            y,
-            t,
-            p,
-            off,
-            t_first,
-            span,
-            grid,
-            num_bins,
-            height,
-            width,
-            dsec,
-            rect,
-            bounds,
-            i0,
-            i1,
-            q,
-            zero,
-            count,
-        )
-    return counts
+def _slabs_driver(parallel: bool):  # noqa: ANN202
+    """The compiled ``slabs_serial`` / ``slabs_parallel``: one body, ``prange`` is ``range`` when serial."""
+
+    def slabs(ev, win, grid, geo, i0, i1, zero, count):  # noqa: ANN001, ANN202
+        """Events ``i0:i1`` (keys sorted) bin by bin; the ``(B * C,)`` non-zero counts if ``count``.
+
+        ``ev = (x, y, t, p)``, ``win = (offsets, t_first, span)``, ``geo = (C, H, W, dsec, rect)``;
+        ``zero`` clears each slab before it is filled (a single chunk into ``np.empty``). In parallel,
+        the (window, bin) slabs go to the threads: they share no voxel.
+        """
+        off, t_first, span = win
+        num_bins, dsec = geo[0], geo[3]
+        bounds = _all_bounds(ev[2], off, t_first, span, num_bins, dsec, i0, i1)
+        counts = np.zeros((off.shape[0] - 1) * num_bins, dtype=np.int64)
+        for q in prange(counts.shape[0]):
+            counts[q] = _slab_task(ev, win, grid, geo, bounds, q, zero, count)
+        return counts
+
+    slabs.__qualname__ = slabs.__name__ = "slabs_parallel" if parallel else "slabs_serial"  # own disk cache
+    return njit(cache=True, nogil=True, error_model="numpy", parallel=parallel)(slabs)
 
 
-@njit(cache=True, nogil=True, error_model="numpy", parallel=True)
-def slabs_parallel(
-    x,
-    y,
-    t,
-    p,
-    off,
-    t_first,
-    span,
-    grid,
-    num_bins,
-    height,
-    width,
-    dsec,
-    rect,  # noqa: ANN001, ANN201
-    i0,
-    i1,
-    zero,
-    count,
-):
-    """As :func:`slabs_serial`, the (window, bin) slabs in parallel (they share no voxel)."""
-    bounds = _all_bounds(t, off, t_first, span, num_bins, dsec, i0, i1)
-    nq = (off.shape[0] - 1) * num_bins
-    counts = np.zeros(nq, dtype=np.int64)
-    for q in prange(nq):
-        counts[q] = _slab_task(
-            x,
-            y,
-            t,
-            p,
-            off,
-            t_first,
-            span,
-            grid,
-            num_bins,
-            height,
-            width,
-            dsec,
-            rect,
-            bounds,
-            i0,
-            i1,
-            q,
-            zero,
-            count,
-        )
-    return counts
+slabs_serial = _slabs_driver(parallel=False)
+slabs_parallel = _slabs_driver(parallel=True)
 
 
 # ------------------------------------------------------------------------------------- normalisation
