@@ -67,11 +67,11 @@ class FrameRAFT(ERAFT):
 
     Example:
         >>> net = FrameRAFT(preset="small", corr_levels=2, iters=2).eval()
-        >>> i0, i1 = torch.rand(1, 1, 32, 48), torch.rand(1, 1, 32, 48)
+        >>> frames = torch.rand(2, 1, 1, 32, 48)  # two grayscale frames, 32 x 48 (padded to 32 x 64)
         >>> with torch.no_grad():
-        ...     low, preds = net(i0, i1)
-        >>> low.shape, len(preds), preds[-1].shape
-        (torch.Size([1, 2, 4, 8]), 2, torch.Size([1, 2, 32, 48]))
+        ...     low, preds = net(*frames)
+        >>> [tuple(low.shape), len(preds), tuple(preds[-1].shape)]
+        [(1, 2, 4, 8), 2, (1, 2, 32, 48)]
     """
 
     def __init__(

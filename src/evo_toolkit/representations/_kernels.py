@@ -154,13 +154,14 @@ def voxel_grid(
     xs, ys = _coords(x), _coords(y)
     ts, ps, off, tf, sp = (_np(v) for v in (t, p, offsets, t_first, span.to(torch.float64)))
     c, h, w = int(num_bins), int(height), int(width)
+    ev, win, geo = (xs, ys, ts, ps), (off, tf, sp), (c, h, w, dsec, rect)  # the kernels' packed arguments
     if n and not keys_sorted:
         keys_sorted = bool(impl.keys_sorted(ts, off, tf, sp, c, dsec, 0, n))
     if not keys_sorted:
         grid = torch.zeros(size, dtype=torch.float32)
         g = grid.numpy()
         for i0 in range(0, n, chunk):
-            impl.splat_serial(xs, ys, ts, ps, off, tf, sp, g, c, h, w, dsec, rect, i0, min(i0 + chunk, n))
+            impl.splat_serial(ev, win, g, geo, i0, min(i0 + chunk, n))
         return grid, None
     single = n <= chunk
     grid = torch.empty(size, dtype=torch.float32) if single else torch.zeros(size, dtype=torch.float32)
@@ -169,7 +170,7 @@ def voxel_grid(
     nt = _threads(n)
     for i0 in range(0, max(n, 1), chunk):
         i1 = min(i0 + chunk, n)
-        args = ((xs, ys, ts, ps), (off, tf, sp), g, (c, h, w, dsec, rect), i0, i1, single, single)
+        args = (ev, win, g, geo, i0, i1, single, single)
         if nt > 1 and b * c > 1:
             with _LOCK:
                 impl.set_threads(nt)
@@ -241,17 +242,19 @@ def pixel_scatter(
         raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
     n = int(t.numel())
     nt = _threads(n, per_thread=1 << 22)
-    xs, ys, ps, off = _coords(x), _coords(y), _np(p), _np(offsets)
+    xs, ys, ts, ps, off = _coords(x), _coords(y), _np(t), _np(p), _np(offsets)
     h, w = int(height), int(width)
+    size = (off.shape[0] - 1) * 2 * h * w
+
+    def empty(m: int) -> np.ndarray:  # counts start at 0, latest times at INT64_MIN (no event)
+        return np.full(m, np.iinfo(np.int64).min, dtype=np.int64) if latest else np.zeros(m, np.float32)
+
+    out = empty(size)
     if nt > 1:
         with _LOCK:
             impl.set_threads(nt)
-            if latest:
-                out = impl.latest_parallel(xs, ys, _np(t), ps, off, h, w, nt)
-            else:
-                out = impl.counts_parallel(xs, ys, ps, off, h, w, nt)
-    elif latest:
-        out = impl.latest_serial(xs, ys, _np(t), ps, off, h, w)
+            layout = impl.private_layout(off, n, nt, 2 * h * w)
+            impl.pixels_parallel(xs, ys, ts, ps, off, h, w, latest, layout, empty(int(layout[3][-1])), out)
     else:
-        out = impl.counts_serial(xs, ys, ps, off, h, w)
+        impl.pixels_serial(xs, ys, ts, ps, off, h, w, latest, out)
     return torch.from_numpy(out)

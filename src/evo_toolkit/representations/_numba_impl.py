@@ -31,6 +31,18 @@ def set_threads(n: int) -> None:
     numba.set_num_threads(max(1, min(int(n), max_threads())))
 
 
+def _serial_and_parallel(fn, name: str):  # noqa: ANN001, ANN202
+    """Compile ``fn`` twice: ``<name>_serial`` (its ``prange`` runs as ``range``) and ``<name>_parallel``.
+
+    Each gets its own name, so each keeps its own on-disk cache.
+    """
+    out = []
+    for parallel in (False, True):
+        fn.__qualname__ = fn.__name__ = f"{name}_{'parallel' if parallel else 'serial'}"
+        out.append(njit(cache=True, nogil=True, error_model="numpy", parallel=parallel)(fn))
+    return tuple(out)
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _count_block(a):  # noqa: ANN001, ANN202
     # whole views and range(len): non-negative indices, so LLVM vectorises (no branch per element)
@@ -59,27 +71,16 @@ def _key(t, off, t_first, span, num_bins, dsec, e, wi):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _splat_range(
-    x,
-    y,
-    t,
-    p,
-    off,
-    t_first,
-    span,
-    grid,
-    num_bins,
-    height,
-    width,  # noqa: ANN001, ANN202
-    dsec,
-    rect,
-    a,
-    b,
-    corner,
-):
-    """Add corner ``corner`` of events ``a:b`` to ``grid`` (E-RAFT's float32 weights, in event order)."""
+def _splat_range(ev, win, grid, geo, a, b, corner):  # noqa: ANN001, ANN202
+    """Add corner ``corner`` of events ``a:b`` to ``grid`` (E-RAFT's float32 weights, in event order).
+
+    ``ev = (x, y, t, p)``, ``win = (offsets, t_first, span)``, ``geo = (C, H, W, dsec, rect)``.
+    """
     if a >= b:
         return
+    x, y, t, p = ev
+    off, t_first, span = win
+    num_bins, height, width, dsec, rect = geo
     hw = height * width
     chw = num_bins * hw
     cm1 = np.float32(num_bins - 1)
@@ -135,29 +136,10 @@ def _splat_range(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def splat_serial(
-    x,
-    y,
-    t,
-    p,
-    off,
-    t_first,
-    span,
-    grid,
-    num_bins,
-    height,
-    width,  # noqa: ANN001, ANN201
-    dsec,
-    rect,
-    i0,
-    i1,
-):
+def splat_serial(ev, win, grid, geo, i0, i1):  # noqa: ANN001, ANN201
     """All corners of events ``i0:i1``, corner-major (the torch path's ``index_add_`` order)."""
-    ncorner = 8 if (dsec and rect) else 2
-    for corner in range(ncorner):
-        _splat_range(
-            x, y, t, p, off, t_first, span, grid, num_bins, height, width, dsec, rect, i0, i1, corner
-        )
+    for corner in range(8 if (geo[3] and geo[4]) else 2):
+        _splat_range(ev, win, grid, geo, i0, i1, corner)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -305,30 +287,23 @@ def _all_bounds(t, off, t_first, span, num_bins, dsec, i0, i1):  # noqa: ANN001,
     return bounds
 
 
-def _slabs_driver(parallel: bool):  # noqa: ANN202
-    """The compiled ``slabs_serial`` / ``slabs_parallel``: one body, ``prange`` is ``range`` when serial."""
+def _slabs(ev, win, grid, geo, i0, i1, zero, count):  # noqa: ANN001, ANN202
+    """Events ``i0:i1`` (keys sorted) bin by bin; the ``(B * C,)`` non-zero counts if ``count``.
 
-    def slabs(ev, win, grid, geo, i0, i1, zero, count):  # noqa: ANN001, ANN202
-        """Events ``i0:i1`` (keys sorted) bin by bin; the ``(B * C,)`` non-zero counts if ``count``.
-
-        ``ev = (x, y, t, p)``, ``win = (offsets, t_first, span)``, ``geo = (C, H, W, dsec, rect)``;
-        ``zero`` clears each slab before it is filled (a single chunk into ``np.empty``). In parallel,
-        the (window, bin) slabs go to the threads: they share no voxel.
-        """
-        off, t_first, span = win
-        num_bins, dsec = geo[0], geo[3]
-        bounds = _all_bounds(ev[2], off, t_first, span, num_bins, dsec, i0, i1)
-        counts = np.zeros((off.shape[0] - 1) * num_bins, dtype=np.int64)
-        for q in prange(counts.shape[0]):
-            counts[q] = _slab_task(ev, win, grid, geo, bounds, q, zero, count)
-        return counts
-
-    slabs.__qualname__ = slabs.__name__ = "slabs_parallel" if parallel else "slabs_serial"  # own disk cache
-    return njit(cache=True, nogil=True, error_model="numpy", parallel=parallel)(slabs)
+    ``ev = (x, y, t, p)``, ``win = (offsets, t_first, span)``, ``geo = (C, H, W, dsec, rect)``;
+    ``zero`` clears each slab before it is filled (a single chunk into ``np.empty``). In parallel, the
+    (window, bin) slabs go to the threads: they share no voxel.
+    """
+    off, t_first, span = win
+    num_bins, dsec = geo[0], geo[3]
+    bounds = _all_bounds(ev[2], off, t_first, span, num_bins, dsec, i0, i1)
+    counts = np.zeros((off.shape[0] - 1) * num_bins, dtype=np.int64)
+    for q in prange(counts.shape[0]):
+        counts[q] = _slab_task(ev, win, grid, geo, bounds, q, zero, count)
+    return counts
 
 
-slabs_serial = _slabs_driver(parallel=False)
-slabs_parallel = _slabs_driver(parallel=True)
+slabs_serial, slabs_parallel = _serial_and_parallel(_slabs, "slabs")
 
 
 # ------------------------------------------------------------------------------------- normalisation
@@ -366,8 +341,7 @@ def _rowwise(op, a, m, mean, std, out, q, nb):  # noqa: ANN001, ANN202
     return 0
 
 
-@njit(cache=True, nogil=True, error_model="numpy", parallel=True)
-def _rows_parallel(op, a, b, mean, std, out):  # noqa: ANN001, ANN202
+def _rows_body(op, a, b, mean, std, out):  # noqa: ANN001, ANN202
     m = a.shape[0] // b
     nb = (m + _BLOCK - 1) // _BLOCK
     part = np.zeros(b * nb, dtype=np.int64)
@@ -376,14 +350,7 @@ def _rows_parallel(op, a, b, mean, std, out):  # noqa: ANN001, ANN202
     return part.reshape(b, nb).sum(axis=1)
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rows_serial(op, a, b, mean, std, out):  # noqa: ANN001, ANN202
-    m = a.shape[0] // b
-    nb = (m + _BLOCK - 1) // _BLOCK
-    part = np.zeros(b * nb, dtype=np.int64)
-    for q in range(b * nb):
-        part[q] = _rowwise(op, a, m, mean, std, out, q, nb)
-    return part.reshape(b, nb).sum(axis=1)
+_rows_serial, _rows_parallel = _serial_and_parallel(_rows_body, "_rows")
 
 
 def _rows(op, a, mean, std, out, parallel):  # noqa: ANN001, ANN202
@@ -420,8 +387,11 @@ def _pixel(x, y, height, width, e):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _count_range(x, y, p, off, height, width, a, b, w0, cnt):  # noqa: ANN001, ANN202
-    """Count events ``a:b`` per (window - ``w0``, polarity, pixel) into ``cnt`` (float32)."""
+def _pixel_range(x, y, t, p, off, height, width, a, b, w0, out, latest):  # noqa: ANN001, ANN202
+    """Events ``a:b`` per (window - ``w0``, polarity, pixel) into ``out``.
+
+    Adds 1 (float32 counts), or keeps the latest time when ``latest`` (int64).
+    """
     if a >= b:
         return
     hw = height * width
@@ -432,47 +402,23 @@ def _count_range(x, y, p, off, height, width, a, b, w0, cnt):  # noqa: ANN001, A
             wi += 1
             nxt = off[wi + 1]
         pix = _pixel(x, y, height, width, e)
-        if pix >= 0:
-            cnt[(wi - w0) * 2 * hw + (hw if p[e] < 0 else 0) + pix] += np.float32(1.0)
+        if pix < 0:
+            continue
+        idx = (wi - w0) * 2 * hw + (hw if p[e] < 0 else 0) + pix
+        if not latest:
+            out[idx] += 1
+        elif t[e] > out[idx]:
+            out[idx] = t[e]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _latest_range(x, y, t, p, off, height, width, a, b, w0, lat):  # noqa: ANN001, ANN202
-    """Latest time of events ``a:b`` per (window - ``w0``, polarity, pixel) into ``lat`` (int64)."""
-    if a >= b:
-        return
-    hw = height * width
-    wi = _window_of(off, a)
-    nxt = off[wi + 1]
-    for e in range(a, b):
-        while e >= nxt:
-            wi += 1
-            nxt = off[wi + 1]
-        pix = _pixel(x, y, height, width, e)
-        if pix >= 0:
-            idx = (wi - w0) * 2 * hw + (hw if p[e] < 0 else 0) + pix
-            if t[e] > lat[idx]:
-                lat[idx] = t[e]
+def pixels_serial(x, y, t, p, off, height, width, latest, out):  # noqa: ANN001, ANN201
+    """Fill ``out`` (``(B * 2 * H * W,)``: float32 zeros for counts, int64 ``INT64_MIN`` for latest times)."""
+    _pixel_range(x, y, t, p, off, height, width, 0, x.shape[0], 0, out, latest)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def counts_serial(x, y, p, off, height, width):  # noqa: ANN001, ANN201
-    """``(B * 2 * H * W,)`` float32 per-polarity counts."""
-    cnt = np.zeros((off.shape[0] - 1) * 2 * height * width, dtype=np.float32)
-    _count_range(x, y, p, off, height, width, 0, x.shape[0], 0, cnt)
-    return cnt
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def latest_serial(x, y, t, p, off, height, width):  # noqa: ANN001, ANN201
-    """``(B * 2 * H * W,)`` int64 latest event times, INT64_MIN where a pixel saw none."""
-    lat = np.full((off.shape[0] - 1) * 2 * height * width, _I64_MIN, dtype=np.int64)
-    _latest_range(x, y, t, p, off, height, width, 0, x.shape[0], 0, lat)
-    return lat
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _private_layout(off, n, nt, hw2):  # noqa: ANN001, ANN202
+def private_layout(off, n, nt, hw2):  # noqa: ANN001, ANN201
     """Event ranges of ``nt`` threads, the windows each touches and its private buffer's place."""
     bounds = np.empty(nt + 1, dtype=np.int64)
     for j in range(nt + 1):
@@ -492,41 +438,19 @@ _RBLOCK = 1 << 15
 
 
 @njit(cache=True, nogil=True, error_model="numpy", parallel=True)
-def counts_parallel(x, y, p, off, height, width, nt):  # noqa: ANN001, ANN201
-    """As :func:`counts_serial` with ``nt`` threads (private counts, then a sum: exact integers)."""
+def pixels_parallel(x, y, t, p, off, height, width, latest, layout, buf, out):  # noqa: ANN001, ANN201
+    """As :func:`pixels_serial` with the threads of ``layout`` (:func:`private_layout`).
+
+    Each thread fills its part of the private buffers ``buf`` (initialised like ``out``); then a sum or a
+    max into ``out`` (exact either way).
+    """
+    bounds, wa, wb, start = layout
+    nt = wa.shape[0]
     hw2 = 2 * height * width
     nwin = off.shape[0] - 1
-    bounds, wa, wb, start = _private_layout(off, x.shape[0], nt, hw2)
-    buf = np.zeros(start[nt], dtype=np.float32)
     for j in prange(nt):
-        _count_range(
-            x, y, p, off, height, width, bounds[j], bounds[j + 1], wa[j], buf[start[j] : start[j + 1]]
-        )
-    out = np.zeros(nwin * hw2, dtype=np.float32)
-    nblk = (hw2 + _RBLOCK - 1) // _RBLOCK
-    for q in prange(nwin * nblk):
-        r, s = q // nblk, q % nblk
-        lo, hi = s * _RBLOCK, min(hw2, (s + 1) * _RBLOCK)
-        for j in range(nt):
-            if wa[j] <= r <= wb[j]:
-                src = start[j] + (r - wa[j]) * hw2
-                for k in range(lo, hi):
-                    out[r * hw2 + k] += buf[src + k]
-    return out
-
-
-@njit(cache=True, nogil=True, error_model="numpy", parallel=True)
-def latest_parallel(x, y, t, p, off, height, width, nt):  # noqa: ANN001, ANN201
-    """As :func:`latest_serial` with ``nt`` threads (private maxima, then a max)."""
-    hw2 = 2 * height * width
-    nwin = off.shape[0] - 1
-    bounds, wa, wb, start = _private_layout(off, x.shape[0], nt, hw2)
-    buf = np.full(start[nt], _I64_MIN, dtype=np.int64)
-    for j in prange(nt):
-        _latest_range(
-            x, y, t, p, off, height, width, bounds[j], bounds[j + 1], wa[j], buf[start[j] : start[j + 1]]
-        )
-    out = np.full(nwin * hw2, _I64_MIN, dtype=np.int64)
+        part = buf[start[j] : start[j + 1]]
+        _pixel_range(x, y, t, p, off, height, width, bounds[j], bounds[j + 1], wa[j], part, latest)
     nblk = (hw2 + _RBLOCK - 1) // _RBLOCK
     for q in prange(nwin * nblk):
         r, s = q // nblk, q % nblk
@@ -536,6 +460,7 @@ def latest_parallel(x, y, t, p, off, height, width, nt):  # noqa: ANN001, ANN201
                 src = start[j] + (r - wa[j]) * hw2
                 for k in range(lo, hi):
                     v = buf[src + k]
-                    if v > out[r * hw2 + k]:
+                    if not latest:
+                        out[r * hw2 + k] += v
+                    elif v > out[r * hw2 + k]:
                         out[r * hw2 + k] = v
-    return out
