@@ -37,9 +37,20 @@ class TestTextures:
         assert a.std() > 0.02  # textured, not flat
         assert tex.to_dict()["kind"] == kind
 
+    def test_feature_to_dict_order(self) -> None:
+        # scene meta.json holds these dicts: "kind" first, then the fields in their declared order
+        noise = ["kind", "seed", "scale_m", "octaves", "persistence", "lacunarity", "low", "high"]
+        assert list(GradientNoise(3).to_dict()) == noise
+        blobs = ["kind", "seed", "scale_m", "threshold", "softness", "low", "high", "detail"]
+        assert list(Blobs(3).to_dict()) == blobs
+        stripes = {"kind": "stripes", "period_m": 0.3, "angle_rad": 0.0, "low": 0.15, "high": 0.85}
+        assert Stripes().to_dict() == stripes
+        assert Checkers().to_dict() == {"kind": "checkers", "period_m": 0.4, "low": 0.1, "high": 0.9}
+
     def test_exception(self) -> None:
-        with pytest.raises(ShapeError):
-            GradientNoise(0)(torch.zeros(4, 3))
+        for tex in (GradientNoise(0), Blobs(0), Stripes(), Checkers()):
+            with pytest.raises(ShapeError):
+                tex(torch.zeros(4, 3))
         with pytest.raises(ValueError, match="footprint"):
             Stripes()(torch.zeros(4, 2), torch.zeros(3))
         with pytest.raises(ValueError, match="kind"):

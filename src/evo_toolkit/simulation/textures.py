@@ -27,7 +27,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import asdict, dataclass
-from typing import Literal, Protocol, runtime_checkable
+from typing import ClassVar, Literal, Protocol, runtime_checkable
 
 import torch
 
@@ -194,8 +194,30 @@ class Texture(Protocol):
         ...
 
 
+class _BuiltinTexture:
+    """What the built-in single textures share: the input checks of ``__call__``, and ``to_dict``.
+
+    A subclass is a frozen dataclass that names its ``kind`` (the :data:`TextureKind` that
+    :func:`random_texture` takes and ``to_dict`` writes) and computes its albedo in ``_albedo``.
+    """
+
+    kind: ClassVar[TextureKind]
+
+    def __call__(self, uv: torch.Tensor, footprint: torch.Tensor | None = None) -> torch.Tensor:
+        """Evaluate the albedo at ``uv`` ``(N, 2)`` metres -> ``(N,)``."""
+        _check_uv(uv, footprint)
+        return self._albedo(uv, footprint)
+
+    def _albedo(self, uv: torch.Tensor, footprint: torch.Tensor | None) -> torch.Tensor:
+        raise NotImplementedError
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-friendly description: ``kind``, then the dataclass fields in their order."""
+        return {"kind": self.kind, **asdict(self)}  # type: ignore[call-overload]
+
+
 @dataclass(frozen=True)
-class GradientNoise:
+class GradientNoise(_BuiltinTexture):
     """Multi-octave gradient noise (fBm), mapped to ``[low, high]``.
 
     Args:
@@ -208,6 +230,8 @@ class GradientNoise:
         high: albedo at +2.5 std.
     """
 
+    kind: ClassVar[TextureKind] = "noise"
+
     seed: int
     scale_m: float = 0.5
     octaves: int = 5
@@ -215,11 +239,6 @@ class GradientNoise:
     lacunarity: float = 2.0
     low: float = 0.1
     high: float = 0.9
-
-    def __call__(self, uv: torch.Tensor, footprint: torch.Tensor | None = None) -> torch.Tensor:
-        """Evaluate the albedo at ``uv`` ``(N, 2)`` metres -> ``(N,)``."""
-        _check_uv(uv, footprint)
-        return self._albedo(uv, footprint)
 
     def _albedo(self, uv: torch.Tensor, footprint: torch.Tensor | float | None) -> torch.Tensor:
         n = _fbm(uv, footprint, self.seed, self.scale_m, self.octaves, self.persistence, self.lacunarity)
@@ -235,13 +254,9 @@ class GradientNoise:
         """``(finest, coarsest)`` octave wavelength, metres."""
         return self.scale_m / self.lacunarity ** (self.octaves - 1), self.scale_m
 
-    def to_dict(self) -> dict[str, object]:
-        """JSON-friendly description."""
-        return {"kind": "noise", **asdict(self)}
-
 
 @dataclass(frozen=True)
-class Blobs:
+class Blobs(_BuiltinTexture):
     """Soft-edged patches: thresholded fBm noise, plus fine detail noise.
 
     Args:
@@ -254,6 +269,8 @@ class Blobs:
         detail: amplitude of fine noise added on top (albedo units).
     """
 
+    kind: ClassVar[TextureKind] = "blobs"
+
     seed: int
     scale_m: float = 0.6
     threshold: float = 0.0
@@ -261,11 +278,6 @@ class Blobs:
     low: float = 0.15
     high: float = 0.85
     detail: float = 0.06
-
-    def __call__(self, uv: torch.Tensor, footprint: torch.Tensor | None = None) -> torch.Tensor:
-        """Evaluate the albedo at ``uv`` ``(N, 2)`` metres -> ``(N,)``."""
-        _check_uv(uv, footprint)
-        return self._albedo(uv, footprint)
 
     def _channels(self, uv: torch.Tensor, footprint: float) -> torch.Tensor:
         """``(N, 2)`` the linear parts that :class:`TextureAtlas` bakes: (coarse fBm, detail fBm)."""
@@ -284,10 +296,6 @@ class Blobs:
         """``(finest, coarsest)`` octave wavelength, metres (the detail noise goes to ``scale_m / 16``)."""
         return self.scale_m / 16.0, self.scale_m
 
-    def to_dict(self) -> dict[str, object]:
-        """JSON-friendly description."""
-        return {"kind": "blobs", **asdict(self)}
-
 
 def _box_square_wave(x: torch.Tensor, width: torch.Tensor | None) -> torch.Tensor:
     """Square wave of period 1 (1 on ``[0, 0.5)``), box-filtered over ``width`` (in periods)."""
@@ -303,7 +311,7 @@ def _box_square_wave(x: torch.Tensor, width: torch.Tensor | None) -> torch.Tenso
 
 
 @dataclass(frozen=True)
-class Stripes:
+class Stripes(_BuiltinTexture):
     """Parallel stripes of period ``period_m`` at angle ``angle_rad`` in the ``uv`` plane.
 
     Args:
@@ -313,25 +321,21 @@ class Stripes:
         high: albedo of the bright bands.
     """
 
+    kind: ClassVar[TextureKind] = "stripes"
+
     period_m: float = 0.3
     angle_rad: float = 0.0
     low: float = 0.15
     high: float = 0.85
 
-    def __call__(self, uv: torch.Tensor, footprint: torch.Tensor | None = None) -> torch.Tensor:
-        """Evaluate the albedo at ``uv`` ``(N, 2)`` metres -> ``(N,)``."""
-        _check_uv(uv, footprint)
+    def _albedo(self, uv: torch.Tensor, footprint: torch.Tensor | None) -> torch.Tensor:
         x = (uv[:, 0] * math.cos(self.angle_rad) + uv[:, 1] * math.sin(self.angle_rad)) / self.period_m
         w = None if footprint is None else footprint / self.period_m
         return self.low + (self.high - self.low) * _box_square_wave(x, w)
 
-    def to_dict(self) -> dict[str, object]:
-        """JSON-friendly description."""
-        return {"kind": "stripes", **asdict(self)}
-
 
 @dataclass(frozen=True)
-class Checkers:
+class Checkers(_BuiltinTexture):
     """A checkerboard of square size ``period_m / 2``.
 
     Args:
@@ -340,22 +344,18 @@ class Checkers:
         high: albedo of the bright squares.
     """
 
+    kind: ClassVar[TextureKind] = "checkers"
+
     period_m: float = 0.4
     low: float = 0.1
     high: float = 0.9
 
-    def __call__(self, uv: torch.Tensor, footprint: torch.Tensor | None = None) -> torch.Tensor:
-        """Evaluate the albedo at ``uv`` ``(N, 2)`` metres -> ``(N,)``."""
-        _check_uv(uv, footprint)
+    def _albedo(self, uv: torch.Tensor, footprint: torch.Tensor | None) -> torch.Tensor:
         w = None if footprint is None else footprint / self.period_m
         a = _box_square_wave(uv[:, 0] / self.period_m, w)
         b = _box_square_wave(uv[:, 1] / self.period_m, w)
         xor = a * (1.0 - b) + b * (1.0 - a)  # exact for a separable box filter
         return self.low + (self.high - self.low) * xor
-
-    def to_dict(self) -> dict[str, object]:
-        """JSON-friendly description."""
-        return {"kind": "checkers", **asdict(self)}
 
 
 @dataclass(frozen=True)
