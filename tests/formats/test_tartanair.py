@@ -43,6 +43,17 @@ class TestNames:
             ta.flow_name(0, True)
         with pytest.raises(ValueError, match="camera"):
             ta.image_dir("../x")
+        with pytest.raises(ValueError, match="camera entry"):
+            ta.camera_entry("calib_dir")  # type: ignore[arg-type]
+
+    def test_camera_entries(self):
+        # each per-camera name function is camera_entry with its kind, and documented from the table
+        for kind, (pattern, what) in ta.CAMERA_ENTRIES.items():
+            f = getattr(ta, kind)
+            assert kind in ta.__all__
+            assert f("rcam_fish") == f(cam="rcam_fish") == pattern.format(cam="rcam_fish")
+            assert ta.camera_entry(kind) == f() == pattern.format(cam="lcam_front")
+            assert f.__doc__.startswith(what) and f() in f.__doc__
 
 
 class TestFlowPng:

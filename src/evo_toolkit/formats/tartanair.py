@@ -36,6 +36,7 @@ integer µs per frame), ``events_<cam>/events.h5`` (DSEC layout) and ``meta.json
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from collections.abc import Mapping
@@ -65,6 +66,7 @@ from evo_toolkit.utils.io import save_npz_atomic, write_json_atomic, write_text_
 
 __all__ = [
     "CAMERAS",
+    "CAMERA_ENTRIES",
     "FLOW_SCALE",
     "FLOW_OFFSET",
     "META_FORMAT",
@@ -72,6 +74,8 @@ __all__ = [
     "TARTANAIR_V1_INTRINSICS",
     "TARTANAIR_V2_INTRINSICS",
     "TARTANAIR_V2_SIZE",
+    "CameraEntry",
+    "camera_entry",
     "depth_dir",
     "depth_name",
     "event_npz_name",
@@ -157,34 +161,57 @@ def event_npz_name(i: int, j: int) -> str:
     return f"{_check_index(i, 'i'):06d}_{_check_index(j, 'j'):06d}_event_cam.npz"
 
 
-def image_dir(cam: str = "lcam_front") -> str:
-    """Folder of a camera's images: ``"image_lcam_front"``."""
-    return f"image_{_check_cam(cam)}"
+CameraEntry = Literal["image_dir", "depth_dir", "flow_dir", "events_dir", "pose_name", "timestamps_name"]
+
+#: A camera's folders and files in a trajectory folder: kind -> (name, what it holds), ``{cam}`` standing
+#: for the camera. The timestamp file is our addition; the others are TartanAir-v2's. Each kind is also a
+#: function of the camera of the same name (``image_dir(cam)``, ...).
+CAMERA_ENTRIES: dict[CameraEntry, tuple[str, str]] = {
+    "image_dir": ("image_{cam}", "Folder of a camera's images"),
+    "depth_dir": ("depth_{cam}", "Folder of a camera's depth maps"),
+    "flow_dir": ("flow_{cam}", "Folder of a camera's flow PNGs"),
+    "events_dir": ("events_{cam}", "Folder of a camera's events"),
+    "pose_name": ("pose_{cam}.txt", "Pose file of a camera"),
+    "timestamps_name": ("timestamps_{cam}.txt", "Timestamp file of a camera (our addition, µs per frame)"),
+}
 
 
-def depth_dir(cam: str = "lcam_front") -> str:
-    """Folder of a camera's depth maps: ``"depth_lcam_front"``."""
-    return f"depth_{_check_cam(cam)}"
+def camera_entry(kind: CameraEntry, cam: str = "lcam_front") -> str:
+    """Name of one of a camera's folders or files (:data:`CAMERA_ENTRIES`).
+
+    Args:
+        kind: which entry, e.g. ``"image_dir"`` or ``"pose_name"``.
+        cam: the camera, e.g. ``"lcam_front"`` (no path separators).
+
+    Returns:
+        The folder or file name, relative to the trajectory folder.
+
+    Raises:
+        ValueError: for an unknown ``kind`` or a camera name that is empty or holds a path separator.
+
+    Example:
+        >>> camera_entry("pose_name", "rcam_left")
+        'pose_rcam_left.txt'
+    """
+    if kind not in CAMERA_ENTRIES:
+        raise ValueError(f"camera entry must be one of {sorted(CAMERA_ENTRIES)}, got {kind!r}")
+    return CAMERA_ENTRIES[kind][0].format(cam=_check_cam(cam))
 
 
-def flow_dir(cam: str = "lcam_front") -> str:
-    """Folder of a camera's flow PNGs: ``"flow_lcam_front"``."""
-    return f"flow_{_check_cam(cam)}"
+def _camera_entry_function(kind: CameraEntry) -> functools.partial[str]:
+    """``camera_entry`` with ``kind`` bound, documented from :data:`CAMERA_ENTRIES` (``help`` shows it)."""
+    f = functools.partial(camera_entry, kind)
+    pattern, what = CAMERA_ENTRIES[kind]
+    f.__doc__ = f'{what}: ``"{pattern.format(cam="lcam_front")}"`` for the default camera ``"lcam_front"``.'
+    return f
 
 
-def events_dir(cam: str = "lcam_front") -> str:
-    """Folder of a camera's events: ``"events_lcam_front"``."""
-    return f"events_{_check_cam(cam)}"
-
-
-def pose_name(cam: str = "lcam_front") -> str:
-    """Pose file of a camera: ``"pose_lcam_front.txt"``."""
-    return f"pose_{_check_cam(cam)}.txt"
-
-
-def timestamps_name(cam: str = "lcam_front") -> str:
-    """Timestamp file of a camera (our addition): ``"timestamps_lcam_front.txt"``."""
-    return f"timestamps_{_check_cam(cam)}.txt"
+image_dir = _camera_entry_function("image_dir")
+depth_dir = _camera_entry_function("depth_dir")
+flow_dir = _camera_entry_function("flow_dir")
+events_dir = _camera_entry_function("events_dir")
+pose_name = _camera_entry_function("pose_name")
+timestamps_name = _camera_entry_function("timestamps_name")
 
 
 # ------------------------------------------------------------------------------------------------ flow
