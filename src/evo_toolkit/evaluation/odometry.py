@@ -25,14 +25,14 @@ def evaluate_odometry(
     datasets: Sequence[Dataset],
     protocol: EvalProtocol,
     output_dir: Path,
-    device: torch.device | str = "cpu",
-    progress: bool = True,
-    mpe_delta: int = 1,
     flow_source: str = "network",
     pose_head: str = "auto",
+    **options: Any,
 ) -> dict[str, dict[str, float]]:
     """TartanEVO trajectory metrics per sequence under ``protocol``; writes TUM files and plots.
 
+    Loads the checkpoint (``None``: the shipped one), checks its voxel bins against the datasets and
+    runs :func:`score_odometry`, which takes ``options`` (``device``, ``progress``, ``mpe_delta``).
     ``flow_source="ground_truth"`` feeds the datasets' ground-truth flow to the pose head (with
     ``pose_head="auto"``: the checkpoint's stage-1 head when it has one); metrics.json records both.
     """
@@ -45,7 +45,7 @@ def evaluate_odometry(
 
         check_num_bins(datasets, model.flow_net, f"checkpoint {path}")
     return score_odometry(
-        model, datasets, protocol, output_dir, device, progress, mpe_delta, flow_source, head
+        model, datasets, protocol, output_dir, flow_source=flow_source, pose_head=head, **options
     )
 
 

@@ -192,15 +192,8 @@ def trajectory_metrics_report(
     }
     ape = absolute_translation_errors(est_a, ref_a, mode)
     report["ape"] = {"translation_m": _stats(ape)}
-    trans, rot, pairs = relative_pose_errors(
-        est_a,
-        ref_a,
-        delta,
-        unit,
-        all_pairs,
-        mode,
-        pairs_from_reference=pairs_from_reference,  # type: ignore[arg-type]
-    )
+    selection = {"all_pairs": all_pairs, "alignment": mode, "pairs_from_reference": pairs_from_reference}
+    trans, rot, pairs = relative_pose_errors(est_a, ref_a, delta, unit, **selection)
     rpe: dict[str, Any] = {
         "delta": float(delta) if unit == "meters" else int(delta),
         "delta_unit": "m" if unit == "meters" else "frames",

@@ -160,6 +160,8 @@ class TestRPE:
         P, Q = pair
         a = relative_pose_errors(P, Q, 1.0, "meters", pairs_from_reference=True)[2]
         assert torch.equal(a, rpe_pairs(Q, 1.0, "meters"))
+        with pytest.raises(TypeError, match="pairs_from_ref"):
+            relative_pose_errors(P, Q, 1.0, "meters", pairs_from_ref=True)  # a misspelt option is named
 
     def test_feature_rigid_invariance(self, pair):
         P, Q = pair

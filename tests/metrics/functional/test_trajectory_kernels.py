@@ -56,7 +56,7 @@ def test_pair_errors_equal_the_4x4_reference(pair, numba, delta, unit, all_pairs
     elif not _trajectory_kernels.available():
         pytest.skip("numba not installed")
     P, Q = pair
-    trans, rot, pairs = relative_pose_errors(P, Q, delta, unit, all_pairs)
+    trans, rot, pairs = relative_pose_errors(P, Q, delta, unit, all_pairs=all_pairs)
     ref_t, ref_r, _ = _reference_pair_errors(P, Q, pairs)
     torch.testing.assert_close(trans, ref_t, rtol=0, atol=1e-9)
     torch.testing.assert_close(rot, ref_r, rtol=0, atol=1e-9)

@@ -11,6 +11,7 @@ the reference first; pass them by keyword when in doubt).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -310,21 +311,34 @@ def _rpe_pairs(
     return torch.from_numpy(np.stack((i[keep], j[keep]), axis=1).astype(np.int64))
 
 
+@dataclass(frozen=True)
+class _RpeOptions:
+    """The pair-selection options of :func:`relative_pose_error` (documented there)."""
+
+    all_pairs: bool = False
+    alignment: AlignmentMode = "none"
+    rel_delta_tol: float = 0.1
+    pairs_from_reference: bool = False
+
+
 def relative_pose_errors(
     estimate: PoseInput,
     reference: PoseInput,
     delta: float = 1,
     unit: Literal["frames", "meters"] = "frames",
-    all_pairs: bool = False,
-    alignment: AlignmentMode = "none",
-    rel_delta_tol: float = 0.1,
-    pairs_from_reference: bool = False,
+    **options: Any,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-pair RPE: translation (P,) m, rotation (P,) deg, pairs (P, 2); see :func:`relative_pose_error`."""
+    """Per-pair RPE: translation (P,) m, rotation (P,) deg, pairs (P, 2).
+
+    The values behind :func:`relative_pose_error`, with its arguments; ``options`` are its
+    ``all_pairs``, ``alignment``, ``rel_delta_tol`` and ``pairs_from_reference`` (by name; another name
+    raises ``TypeError``).
+    """
+    opts = _RpeOptions(**options)
     P, Q = _pair(estimate, reference)
-    if alignment != "none":
-        P, _ = align_poses(P, Q, alignment)
-    pairs = _rpe_pairs(Q if pairs_from_reference else P, delta, unit, all_pairs, rel_delta_tol)
+    if opts.alignment != "none":
+        P, _ = align_poses(P, Q, opts.alignment)
+    pairs = _rpe_pairs(Q if opts.pairs_from_reference else P, delta, unit, opts.all_pairs, opts.rel_delta_tol)
     if pairs.shape[0] == 0:
         z = torch.zeros(0, dtype=torch.float64, device=P.device)
         return z, z.clone(), pairs
@@ -426,7 +440,14 @@ def relative_pose_error(
         ValueError: if no pair satisfies ``delta`` (for example ``delta`` longer than the trajectory).
     """
     trans, rot, pairs = relative_pose_errors(
-        estimate, reference, delta, unit, all_pairs, alignment, rel_delta_tol, pairs_from_reference
+        estimate,
+        reference,
+        delta,
+        unit,
+        all_pairs=all_pairs,
+        alignment=alignment,
+        rel_delta_tol=rel_delta_tol,
+        pairs_from_reference=pairs_from_reference,
     )
     if pairs.shape[0] == 0:
         raise ValueError(
