@@ -161,6 +161,7 @@ def event_npz_name(i: int, j: int) -> str:
     return f"{_check_index(i, 'i'):06d}_{_check_index(j, 'j'):06d}_event_cam.npz"
 
 
+#: The kinds of :data:`CAMERA_ENTRIES` (the names of the per-camera functions).
 CameraEntry = Literal["image_dir", "depth_dir", "flow_dir", "events_dir", "pose_name", "timestamps_name"]
 
 #: A camera's folders and files in a trajectory folder: kind -> (name, what it holds), ``{cam}`` standing
