@@ -29,7 +29,7 @@ odometry runner. It runs on any device; the solve is in float64.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import torch
 from kornia.geometry.conversions import axis_angle_to_rotation_matrix
@@ -40,7 +40,7 @@ from evo_toolkit.pose.head import PoseHeadOutput
 from evo_toolkit.pose.postprocessing import matrix_to_motion
 from evo_toolkit.utils.checks import check_shape
 
-__all__ = ["GeometricPoseHead", "GeometricSolveInfo", "relative_pose_from_flow"]
+__all__ = ["GeometricPoseHead", "GeometricSolveInfo", "SolverOptions", "relative_pose_from_flow"]
 
 
 @dataclass
@@ -229,20 +229,31 @@ def _refine(
     return R, t
 
 
+@dataclass(frozen=True)
+class SolverOptions:
+    """Settings of the robust two-view solve (:func:`relative_pose_from_flow`, :class:`GeometricPoseHead`)."""
+
+    max_points: int = 4096
+    """At most this many pixels per flow field (a regular sub-grid)."""
+    irls_iterations: int = 5
+    """Re-weighted 8-point solves after the initialisation."""
+    refine_iterations: int = 10
+    """Gauss-Newton steps on rotation x unit translation (0: no refinement)."""
+    min_sigma_px: float = 0.05
+    """Floor of the robust residual scale, pixels."""
+    min_parallax_px: float = 0.05
+    """Below this median parallax (pixels) the rotation-only model is used."""
+    ransac_hypotheses: int = 256
+    """Random 8-point samples of the MSAC initialisation (0: the weighted 8-point solve of all points)."""
+    ransac_threshold_px: float = 1.0
+    """MSAC truncation of the Sampson distance, pixels."""
+
+
 def _solve_one(
-    p0: torch.Tensor,
-    p1: torch.Tensor,
-    w: torch.Tensor,
-    f_px: float,
-    irls_iterations: int,
-    refine_iterations: int,
-    min_sigma_px: float,
-    min_parallax_px: float,
-    ransac_hypotheses: int,
-    ransac_threshold_px: float,
+    p0: torch.Tensor, p1: torch.Tensor, w: torch.Tensor, f_px: float, opts: SolverOptions
 ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
     """``(R, t)`` with ``X1 = R X0 + t`` (unit ``t``) from homogeneous normalised points ``(N, 3)``."""
-    min_sigma = min_sigma_px / f_px
+    min_sigma = opts.min_sigma_px / f_px
     n = p0.shape[0]
     if n < 8:
         raise ValueError(f"geometric pose: {n} usable flow vectors, need at least 8")
@@ -250,18 +261,18 @@ def _solve_one(
     b1 = p1 / p1.norm(dim=-1, keepdim=True)
     R_rot = _kabsch(b0, b1, w)
     parallax = torch.linalg.cross(b1, b0 @ R_rot.T).norm(dim=-1) * f_px
-    pure_rotation = bool(torch.quantile(parallax[w > 0], 0.5) < min_parallax_px)
+    pure_rotation = bool(torch.quantile(parallax[w > 0], 0.5) < opts.min_parallax_px)
     if pure_rotation:
         R, t = R_rot, _translation_given_rotation(R_rot, p0, p1, w)
         r = _sampson(_skew(t) @ R, p0, p1)
         _, sigma = _cauchy_weights(r, min_sigma)
     else:
-        if ransac_hypotheses > 0:
+        if opts.ransac_hypotheses > 0:
             gen = torch.Generator().manual_seed(0)
-            E = _ransac_init(p0, p1, w, ransac_hypotheses, ransac_threshold_px / f_px, gen)
+            E = _ransac_init(p0, p1, w, opts.ransac_hypotheses, opts.ransac_threshold_px / f_px, gen)
         else:
             E = _eight_point(p0, p1, w)
-        for _ in range(irls_iterations):
+        for _ in range(opts.irls_iterations):
             rw, sigma = _cauchy_weights(_sampson(E, p0, p1), min_sigma)
             E = _eight_point(p0, p1, w * rw)
         eye = torch.eye(3, dtype=p0.dtype, device=p0.device)[None]
@@ -271,8 +282,8 @@ def _solve_one(
         )
         R, t = R[0], t[0, :, 0]
         t = t / t.norm().clamp_min(1e-30)
-        if refine_iterations:
-            R, t = _refine(R, t, p0, p1, w, min_sigma, refine_iterations)
+        if opts.refine_iterations:
+            R, t = _refine(R, t, p0, p1, w, min_sigma, opts.refine_iterations)
         r = _sampson(_skew(t) @ R, p0, p1)
         _, sigma = _cauchy_weights(r, min_sigma)
     info = {
@@ -288,14 +299,7 @@ def relative_pose_from_flow(
     flow: torch.Tensor,
     intrinsics: torch.Tensor,
     weights: torch.Tensor | None = None,
-    *,
-    max_points: int = 4096,
-    irls_iterations: int = 5,
-    refine_iterations: int = 10,
-    min_sigma_px: float = 0.05,
-    min_parallax_px: float = 0.05,
-    ransac_hypotheses: int = 256,
-    ransac_threshold_px: float = 1.0,
+    options: SolverOptions | None = None,
 ) -> tuple[torch.Tensor, GeometricSolveInfo]:
     """Relative pose ``T_prev_curr`` (unit translation) of each flow field by robust two-view geometry.
 
@@ -306,14 +310,7 @@ def relative_pose_from_flow(
         intrinsics: ``(B, 4)`` ``[fx, fy, cx, cy]`` at the flow's resolution, pixels.
         weights: ``(B, H, W)`` non-negative per-pixel weights (a validity mask, a confidence, an event
             mask; zero excludes a pixel), or ``None`` for all pixels with finite flow.
-        max_points: at most this many pixels per field (a regular sub-grid).
-        irls_iterations: re-weighted 8-point solves.
-        refine_iterations: Gauss-Newton steps on the manifold (0 = off).
-        min_sigma_px: floor of the robust residual scale (pixels).
-        min_parallax_px: below this median parallax (pixels) the rotation-only model is used.
-        ransac_hypotheses: random 8-point samples of the MSAC initialisation (0 = the weighted
-            8-point solve of all points instead).
-        ransac_threshold_px: MSAC truncation of the Sampson distance, pixels.
+        options: the solver settings (``None``: the defaults of :class:`SolverOptions`).
 
     Returns:
         ``T_prev_curr`` ``(B, 4, 4)`` (maps points of the current camera into the previous one; unit
@@ -334,7 +331,8 @@ def relative_pose_from_flow(
             raise ValueError(f"geometric pose: weights {tuple(weights.shape)}, expected {(b, h, w_px)}")
         if bool((weights < 0).any()):
             raise ValueError("geometric pose: weights must be non-negative")
-    stride = max(1, int(((h * w_px) / max(max_points, 8)) ** 0.5 + 0.999))
+    opts = options if options is not None else SolverOptions()
+    stride = max(1, int(((h * w_px) / max(opts.max_points, 8)) ** 0.5 + 0.999))
     dev = flow.device
     v, u = torch.meshgrid(
         torch.arange(0, h, stride, device=dev, dtype=torch.float64),
@@ -350,18 +348,7 @@ def relative_pose_from_flow(
         keep = (wt[i] > 0) & torch.isfinite(u1) & torch.isfinite(v1)
         p0 = torch.stack([(u[keep] - cx) / fx, (v[keep] - cy) / fy, torch.ones_like(u[keep])], -1)
         p1 = torch.stack([(u1[keep] - cx) / fx, (v1[keep] - cy) / fy, torch.ones_like(u1[keep])], -1)
-        R, t, info = _solve_one(
-            p0,
-            p1,
-            wt[i][keep],
-            float(0.5 * (fx + fy)),
-            irls_iterations,
-            refine_iterations,
-            min_sigma_px,
-            min_parallax_px,
-            ransac_hypotheses,
-            ransac_threshold_px,
-        )
+        R, t, info = _solve_one(p0, p1, wt[i][keep], float(0.5 * (fx + fy)), opts)
         T = torch.eye(4, dtype=torch.float64, device=dev)
         # X_curr = R X_prev + t  ->  T_prev_curr = [R^T, -R^T t]; report a unit translation
         T[:3, :3] = R.T
@@ -381,8 +368,8 @@ class GeometricPoseHead(nn.Module):
     (unit length, or ``scale`` metres).
 
     Args:
-        max_points, irls_iterations, refine_iterations, min_sigma_px, min_parallax_px,
-            ransac_hypotheses, ransac_threshold_px: see :func:`relative_pose_from_flow`.
+        options: the solver settings (``None``: the defaults of :class:`SolverOptions`; in a recipe,
+            ``init_args: {options: {ransac_threshold_px: 0.5}}``).
         magnitude_head: optional learned head (e.g. the checkpoint's TartanVO head) whose translation
             length is used when no ``scale`` is given (geometry alone gives the direction, not the
             length: without it, translations have unit length).
@@ -401,28 +388,10 @@ class GeometricPoseHead(nn.Module):
         torch.Size([1, 4, 4])
     """
 
-    def __init__(
-        self,
-        max_points: int = 4096,
-        irls_iterations: int = 5,
-        refine_iterations: int = 10,
-        min_sigma_px: float = 0.05,
-        min_parallax_px: float = 0.05,
-        ransac_hypotheses: int = 256,
-        ransac_threshold_px: float = 1.0,
-        magnitude_head: nn.Module | None = None,
-    ) -> None:
+    def __init__(self, options: SolverOptions | None = None, magnitude_head: nn.Module | None = None) -> None:
         super().__init__()
         self.magnitude_head = magnitude_head
-        self.options = {
-            "max_points": int(max_points),
-            "irls_iterations": int(irls_iterations),
-            "refine_iterations": int(refine_iterations),
-            "min_sigma_px": float(min_sigma_px),
-            "min_parallax_px": float(min_parallax_px),
-            "ransac_hypotheses": int(ransac_hypotheses),
-            "ransac_threshold_px": float(ransac_threshold_px),
-        }
+        self.options = options if options is not None else SolverOptions()
         self.last_info: GeometricSolveInfo | None = None
 
     #: the odometry runner passes per-pixel weights (e.g. the ground-truth validity mask)
@@ -447,7 +416,7 @@ class GeometricPoseHead(nn.Module):
         Returns:
             :class:`~evo_toolkit.pose.PoseHeadOutput`.
         """
-        T, info = relative_pose_from_flow(flow, intrinsics, weights, **self.options)
+        T, info = relative_pose_from_flow(flow, intrinsics, weights, self.options)
         self.last_info = info
         if scale is None and self.magnitude_head is not None:
             learned = self.magnitude_head(flow, intrinsics).T_prev_curr
@@ -461,4 +430,4 @@ class GeometricPoseHead(nn.Module):
 
     def extra_repr(self) -> str:
         """Summarise the options."""
-        return ", ".join(f"{k}={v}" for k, v in self.options.items())
+        return ", ".join(f"{k}={v}" for k, v in asdict(self.options).items())
