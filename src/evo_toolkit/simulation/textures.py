@@ -197,11 +197,16 @@ class Texture(Protocol):
 class _BuiltinTexture:
     """What the built-in single textures share: the input checks of ``__call__``, and ``to_dict``.
 
-    A subclass is a frozen dataclass that names its ``kind`` (the :data:`TextureKind` that
+    A subclass is a frozen dataclass that names its ``kind`` in its class statement
+    (``class Stripes(_BuiltinTexture, kind="stripes")``: the :data:`TextureKind` that
     :func:`random_texture` takes and ``to_dict`` writes) and computes its albedo in ``_albedo``.
     """
 
     kind: ClassVar[TextureKind]
+
+    def __init_subclass__(cls, kind: TextureKind, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.kind = kind
 
     def __call__(self, uv: torch.Tensor, footprint: torch.Tensor | None = None) -> torch.Tensor:
         """Evaluate the albedo at ``uv`` ``(N, 2)`` metres -> ``(N,)``."""
@@ -217,7 +222,7 @@ class _BuiltinTexture:
 
 
 @dataclass(frozen=True)
-class GradientNoise(_BuiltinTexture):
+class GradientNoise(_BuiltinTexture, kind="noise"):
     """Multi-octave gradient noise (fBm), mapped to ``[low, high]``.
 
     Args:
@@ -229,8 +234,6 @@ class GradientNoise(_BuiltinTexture):
         low: albedo at -2.5 std.
         high: albedo at +2.5 std.
     """
-
-    kind: ClassVar[TextureKind] = "noise"
 
     seed: int
     scale_m: float = 0.5
@@ -256,7 +259,7 @@ class GradientNoise(_BuiltinTexture):
 
 
 @dataclass(frozen=True)
-class Blobs(_BuiltinTexture):
+class Blobs(_BuiltinTexture, kind="blobs"):
     """Soft-edged patches: thresholded fBm noise, plus fine detail noise.
 
     Args:
@@ -268,8 +271,6 @@ class Blobs(_BuiltinTexture):
         high: albedo inside the patches.
         detail: amplitude of fine noise added on top (albedo units).
     """
-
-    kind: ClassVar[TextureKind] = "blobs"
 
     seed: int
     scale_m: float = 0.6
@@ -311,7 +312,7 @@ def _box_square_wave(x: torch.Tensor, width: torch.Tensor | None) -> torch.Tenso
 
 
 @dataclass(frozen=True)
-class Stripes(_BuiltinTexture):
+class Stripes(_BuiltinTexture, kind="stripes"):
     """Parallel stripes of period ``period_m`` at angle ``angle_rad`` in the ``uv`` plane.
 
     Args:
@@ -320,8 +321,6 @@ class Stripes(_BuiltinTexture):
         low: albedo of the dark bands.
         high: albedo of the bright bands.
     """
-
-    kind: ClassVar[TextureKind] = "stripes"
 
     period_m: float = 0.3
     angle_rad: float = 0.0
@@ -335,7 +334,7 @@ class Stripes(_BuiltinTexture):
 
 
 @dataclass(frozen=True)
-class Checkers(_BuiltinTexture):
+class Checkers(_BuiltinTexture, kind="checkers"):
     """A checkerboard of square size ``period_m / 2``.
 
     Args:
@@ -343,8 +342,6 @@ class Checkers(_BuiltinTexture):
         low: albedo of the dark squares.
         high: albedo of the bright squares.
     """
-
-    kind: ClassVar[TextureKind] = "checkers"
 
     period_m: float = 0.4
     low: float = 0.1
