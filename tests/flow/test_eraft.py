@@ -346,6 +346,10 @@ class TestInferencePaths:
             memo.clear()
             model(b, a, iters=1, memo=memo)
             assert memo.hits == 2
+        other = ERAFT.small().eval()  # another network (fresh weights: the same version counters)
+        with torch.no_grad():
+            other(a, b, iters=1, memo=memo)  # voxel_old a is the remembered grid, but from `model`
+            assert memo.hits == 2
         _, preds = model(a, b, iters=1, memo=memo)  # autograd on: no reuse, gradients flow
         preds[-1].sum().backward()
         assert memo.hits == 2 and model.fnet.conv1.weight.grad is not None

@@ -29,6 +29,7 @@ Differences from the authors' code, none of which changes outputs for the offici
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from typing import Literal
 
@@ -85,16 +86,25 @@ class FeatureMemo:
     """
 
     def __init__(self) -> None:
+        self._encoder: weakref.ref[nn.Module] | None = None
         self._key: tuple | None = None
         self._grid: torch.Tensor | None = None
         self._fmap: torch.Tensor | None = None
         self.hits = 0
         """How many feature maps were reused so far."""
 
-    @staticmethod
-    def _model_key(encoder: nn.Module, grid: torch.Tensor) -> tuple:
+    def _model_key(self, encoder: nn.Module, grid: torch.Tensor) -> tuple:
+        """What the remembered features depend on besides the grid.
+
+        That is the encoder (by identity, held weakly), its weights' versions, the dtype, the device
+        and the autocast state.
+        """
+        owner = self._encoder() if self._encoder is not None else None
+        if owner is not encoder:
+            self._encoder = weakref.ref(encoder)
+            self._key = None  # another encoder: nothing remembered applies
         versions = tuple(t._version for t in [*encoder.parameters(), *encoder.buffers()])
-        return id(encoder), versions, grid.dtype, grid.device, torch.is_autocast_enabled(grid.device.type)
+        return versions, grid.dtype, grid.device, torch.is_autocast_enabled(grid.device.type)
 
     def features(self, encoder: nn.Module, grid: torch.Tensor, remember: bool) -> torch.Tensor:
         """``encoder(grid)``, reused if ``grid`` is the remembered one; remember it if ``remember``.
