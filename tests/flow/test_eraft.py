@@ -346,8 +346,9 @@ class TestInferencePaths:
             memo.clear()
             model(b, a, iters=1, memo=memo)
             assert memo.hits == 2
-        other = ERAFT.small().eval()  # another network (fresh weights: the same version counters)
+        other = ERAFT.small().eval()  # another network whose weights have the same version counters
         with torch.no_grad():
+            other.fnet.conv1.weight.add_(0.01)
             other(a, b, iters=1, memo=memo)  # voxel_old a is the remembered grid, but from `model`
             assert memo.hits == 2
         _, preds = model(a, b, iters=1, memo=memo)  # autograd on: no reuse, gradients flow
