@@ -99,6 +99,7 @@ def held_out_flow_error(data: Path, sequences: Sequence[str], checkpoint: str | 
     import torch
 
     from evo_toolkit.data.datasets.tartanair import TartanAirV2
+    from evo_toolkit.flow.eraft import FeatureMemo
     from evo_toolkit.flow.predict import predict_flow
     from evo_toolkit.metrics.flow import EndPointError
     from evo_toolkit.odometry import load_tartanevo
@@ -110,13 +111,13 @@ def held_out_flow_error(data: Path, sequences: Sequence[str], checkpoint: str | 
         for name in sequences:
             ds = TartanAirV2(data / name)
             aee, zero = EndPointError(), EndPointError()
+            memo = FeatureMemo()  # consecutive samples share a window: each is encoded once
             for i in range(len(ds)):
                 s = ds[i]
                 gt = torch.as_tensor(s["flow"])[None]
                 valid = torch.as_tensor(s["flow_valid"])[None]
-                preds, _ = predict_flow(
-                    model.flow_net, {k: s[k][None] for k in ("voxel_t0", "voxel_t1")}, iters=model.flow_iters
-                )
+                grids = {k: s[k][None] for k in ("voxel_t0", "voxel_t1")}
+                preds, _ = predict_flow(model.flow_net, grids, model.flow_iters, upsample="last", memo=memo)
                 aee.update(preds[-1], gt, valid)
                 zero.update(torch.zeros_like(gt), gt, valid)
             out[name] = {
