@@ -140,3 +140,16 @@ def test_normalize_voxel_grid_kernel_equals_torch(rng):
     ours = _kernels.normalize_(grids.clone())
     ref = voxel_mod._normalize_torch_(grids.clone())
     assert torch.equal(ours, ref)
+
+
+def test_normalize_reuses_one_scratch_buffer_per_thread(rng):
+    grids = torch.randn(2, 3, 8, 9, generator=rng)
+    grids[grids.abs() < 0.5] = 0
+    first = _kernels.normalize_(grids.clone())
+    ptr = _kernels._scratch(grids.numel()).data_ptr()
+    again = _kernels.normalize_(grids.clone())  # a second call: same buffer, same values
+    assert _kernels._scratch(grids.numel()).data_ptr() == ptr
+    assert torch.equal(first, again) and torch.equal(again, voxel_mod._normalize_torch_(grids.clone()))
+    bigger = torch.randn(1, 4, 16, 16, generator=rng)  # a larger grid grows the buffer
+    assert torch.equal(_kernels.normalize_(bigger.clone()), voxel_mod._normalize_torch_(bigger.clone()))
+    assert _kernels._scratch(1).numel() == 1 and _kernels._SCRATCH.buf.numel() >= bigger.numel()

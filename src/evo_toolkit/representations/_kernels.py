@@ -48,6 +48,20 @@ __all__ = ["available", "num_threads"]
 
 _STATE: dict[str, Any] = {}
 _LOCK = threading.Lock()  # numba's workqueue threading layer must not be entered by two threads at once
+_SCRATCH = threading.local()  # per thread: the float32 buffer of the squared deviations (normalize_)
+
+
+def _scratch(numel: int) -> torch.Tensor:
+    """A float32 CPU buffer of ``numel`` elements, reused across calls in this thread.
+
+    The normalisation needs a grid-sized temporary. A fresh 18 MB allocation per call costs about 4500
+    first-touch page faults (several ms for a 15x480x640 grid). So each thread keeps its largest buffer
+    so far and hands out views of it (one buffer per thread, held until the thread ends).
+    """
+    buf = getattr(_SCRATCH, "buf", None)
+    if buf is None or buf.numel() < numel:
+        buf = _SCRATCH.buf = torch.empty(numel, dtype=torch.float32)
+    return buf[:numel]
 
 
 def available() -> bool:
@@ -203,7 +217,7 @@ def normalize_(grids: torch.Tensor, counts: torch.Tensor | None = None) -> torch
             counts = torch.from_numpy(impl.count_nonzero(a, nt > 1))
         count = counts.to(v.dtype).view(b, 1)
         mean = v.sum(dim=1, keepdim=True) / count  # torch's reduction, as in the torch path
-        sq = torch.empty_like(v)
+        sq = _scratch(v.numel()).view_as(v)
         impl.squared_deviation(a, mean.numpy().reshape(-1), sq.numpy(), nt > 1)
         std = (sq.sum(dim=1, keepdim=True) / (count - 1)).sqrt()
         std = torch.where(std > 0, std, torch.ones((), dtype=v.dtype))
