@@ -153,3 +153,6 @@ def test_normalize_reuses_one_scratch_buffer_per_thread(rng):
     bigger = torch.randn(1, 4, 16, 16, generator=rng)  # a larger grid grows the buffer
     assert torch.equal(_kernels.normalize_(bigger.clone()), voxel_mod._normalize_torch_(bigger.clone()))
     assert _kernels._scratch(1).numel() == 1 and _kernels._SCRATCH.buf.numel() >= bigger.numel()
+    kept = _kernels._SCRATCH.buf
+    huge = _kernels._scratch(_kernels.SCRATCH_MAX_ELEMENTS + 1)  # not kept: no large buffer is pinned
+    assert huge.numel() == _kernels.SCRATCH_MAX_ELEMENTS + 1 and _kernels._SCRATCH.buf is kept

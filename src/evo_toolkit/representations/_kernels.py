@@ -49,6 +49,8 @@ __all__ = ["available", "num_threads"]
 _STATE: dict[str, Any] = {}
 _LOCK = threading.Lock()  # numba's workqueue threading layer must not be entered by two threads at once
 _SCRATCH = threading.local()  # per thread: the float32 buffer of the squared deviations (normalize_)
+SCRATCH_MAX_ELEMENTS = 1 << 24
+"""Largest temporary kept for reuse: 16M float32 (64 MB), e.g. three 15x480x640 grids."""
 
 
 def _scratch(numel: int) -> torch.Tensor:
@@ -56,8 +58,12 @@ def _scratch(numel: int) -> torch.Tensor:
 
     The normalisation needs a grid-sized temporary. A fresh 18 MB allocation per call costs about 4500
     first-touch page faults (several ms for a 15x480x640 grid). So each thread keeps its largest buffer
-    so far and hands out views of it (one buffer per thread, held until the thread ends).
+    so far and hands out views of it (one buffer per thread, held until the thread ends). Requests above
+    :data:`SCRATCH_MAX_ELEMENTS` get a fresh buffer that is not kept (a one-off large batch does not
+    pin its memory).
     """
+    if numel > SCRATCH_MAX_ELEMENTS:
+        return torch.empty(numel, dtype=torch.float32)
     buf = getattr(_SCRATCH, "buf", None)
     if buf is None or buf.numel() < numel:
         buf = _SCRATCH.buf = torch.empty(numel, dtype=torch.float32)
