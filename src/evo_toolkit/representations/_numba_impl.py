@@ -8,6 +8,7 @@ blocks; both call the same per-range function, so they compute the same values.
 from __future__ import annotations
 
 import os
+import types
 
 import numba
 import numpy as np
@@ -34,12 +35,15 @@ def set_threads(n: int) -> None:
 def _serial_and_parallel(fn, name: str):  # noqa: ANN001, ANN202
     """Compile ``fn`` twice: ``<name>_serial`` (its ``prange`` runs as ``range``) and ``<name>_parallel``.
 
-    Each gets its own name, so each keeps its own on-disk cache.
+    Each compiles its own copy of the Python function under its own name, so each keeps its own
+    on-disk cache.
     """
     out = []
     for parallel in (False, True):
-        fn.__qualname__ = fn.__name__ = f"{name}_{'parallel' if parallel else 'serial'}"
-        out.append(njit(cache=True, nogil=True, error_model="numpy", parallel=parallel)(fn))
+        label = f"{name}_{'parallel' if parallel else 'serial'}"
+        copy = types.FunctionType(fn.__code__, fn.__globals__, label, fn.__defaults__, fn.__closure__)
+        copy.__qualname__, copy.__doc__, copy.__module__ = label, fn.__doc__, fn.__module__
+        out.append(njit(cache=True, nogil=True, error_model="numpy", parallel=parallel)(copy))
     return tuple(out)
 
 
