@@ -1,16 +1,13 @@
 from __future__ import annotations
 
 import evo_toolkit.geometry as geometry
+from helpers_packages import assert_reexports_modules
 
 
 def test_package_offers_every_module_name() -> None:
     # evo_toolkit.geometry re-exports each module's __all__ (the one list of its public names)
     modules = (geometry.flow, geometry.frames, geometry.pinhole, geometry.se3, geometry.warp)
-    for module in modules:
-        for name in module.__all__:
-            assert getattr(geometry, name) is getattr(module, name), f"{module.__name__}.{name}"
-    assert sorted(geometry.__all__) == sorted({n for m in modules for n in m.__all__})
-    assert len(set(geometry.__all__)) == len(geometry.__all__)
+    assert_reexports_modules(geometry, modules)
 
 
 def test_names_users_import() -> None:

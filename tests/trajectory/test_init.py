@@ -4,6 +4,7 @@ import importlib
 import inspect
 
 import evo_toolkit.trajectory as trajectory_pkg
+from helpers_packages import assert_reexports_modules
 
 MODULES = ("align", "associate", "baselines", "integrate", "io", "trajectory")
 
@@ -11,11 +12,7 @@ MODULES = ("align", "associate", "baselines", "integrate", "io", "trajectory")
 def test_package_offers_every_module_name() -> None:
     # evo_toolkit.trajectory re-exports each module's __all__ (the one list of its public names)
     modules = [importlib.import_module(f"evo_toolkit.trajectory.{m}") for m in MODULES]
-    for module in modules:
-        for name in module.__all__:
-            assert getattr(trajectory_pkg, name) is getattr(module, name), f"{module.__name__}.{name}"
-    assert sorted(trajectory_pkg.__all__) == sorted({n for m in modules for n in m.__all__})
-    assert len(set(trajectory_pkg.__all__)) == len(trajectory_pkg.__all__)
+    assert_reexports_modules(trajectory_pkg, modules)
 
 
 def test_names_users_import() -> None:
