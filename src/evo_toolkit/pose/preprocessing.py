@@ -1,7 +1,7 @@
 """TartanVO input preparation: intrinsics layer, CropCenter + DownscaleFlow, flow normalisation.
 
-The official pipeline (castacks/tartanvo ``vo_trajectory_from_folder.py`` and ``Datasets/utils.py``)
-is, per image pair of size ``H x W``:
+The authors' test pipeline (Wang et al., CoRL 2020; ``docs/models.md`` §4) is, per image pair of size
+``H x W``:
 
 1. ``make_intrinsics_layer(W, H, fx, fy, cx, cy)``: an ``H x W x 2`` map of
    ``((u - cx + 0.5) / fx, (v - cy + 0.5) / fy)`` at the **original** size;

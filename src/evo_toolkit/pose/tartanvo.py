@@ -1,10 +1,10 @@
 """TartanVO's flow-to-pose network (``VOFlowRes``), rebuilt with the official state_dict layout.
 
 TartanVO (Wang, Hu, Scherer, "TartanVO: A Generalizable Learning-based VO", CoRL 2020) regresses the
-relative camera motion from optical flow plus an "intrinsics layer". The official ``VONet`` holds a
-PWC-Net (``flowNet``) and this pose network (``flowPoseNet``, class ``VOFlowRes`` in
-``Network/VOFlowNet.py`` of castacks/tartanvo). Only the pose network is rebuilt here; evo_toolkit feeds
-it flow from an event-based backbone instead of PWC-Net.
+relative camera motion from optical flow plus an "intrinsics layer". The authors' network holds a
+PWC-Net (``flowNet``) and this pose network (``flowPoseNet``, ``VOFlowRes``; ``docs/models.md`` §4).
+Only the pose network is rebuilt here; evo_toolkit feeds it flow from an event-based backbone instead of
+PWC-Net.
 
 Layout (all convolutions 3x3 with padding 1 unless stated, no batch norm, ReLU activations):
 

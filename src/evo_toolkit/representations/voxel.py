@@ -4,8 +4,7 @@ E-RAFT (Gehrig et al., "E-RAFT: Dense Optical Flow from Event Cameras", 3DV 2021
 grids of ``num_bins = 15`` channels to a RAFT-style network. This module reproduces its two
 constructions to float rounding, batched over many windows with one scatter per chunk of events:
 
-``mode="dsec"`` (uzh-rpg/E-RAFT ``utils/dsec_utils.py VoxelGrid.convert`` fed by
-``loader/loader_dsec.py Sequence.events_to_voxel_grid``):
+``mode="dsec"`` (E-RAFT's DSEC grids; ``docs/models.md`` §1):
 
 * time normalised by the first and the last *event* of the window (not the window bounds):
   ``t_norm = (C - 1) * float32(t - t_first) / float32(t_last - t_first)``, in float32;
@@ -19,7 +18,7 @@ constructions to float rounding, batched over many windows with one scatter per 
   puts a *negative* weight ``x`` on pixel 1 (and one in ``(-2, -1)`` a negative weight on pixel 0);
 * optional normalisation over the non-zero voxels (:func:`normalize_voxel_grid`).
 
-``mode="mvsec"`` (E-RAFT ``utils/transformers.py EventSequenceToVoxelGrid_Pytorch``, from rpg_e2vid):
+``mode="mvsec"`` (E-RAFT's MVSEC grids, the construction of E2VID, Rebecq et al., CVPR 2019):
 ``ts = (C - 1) * (t - t_first) / (t_last - t_first)`` in float64, no spatial interpolation (pixel
 ``trunc(x), trunc(y)``), value split ``p * (1 - frac)`` to bin ``floor(ts)`` and ``p * frac`` to bin
 ``floor(ts) + 1``, same normalisation.
