@@ -205,7 +205,7 @@ def pixel_index(fb: FlatBatch, i0: int, i1: int) -> tuple[torch.Tensor, torch.Te
     """Flat pixel index ``y * W + x`` (int64) of events ``i0:i1`` and their in-sensor mask.
 
     Integer coordinates are used as they are (the mask is ``None``: all inside, checked upstream).
-    Float coordinates are truncated toward zero (``Tensor.long()``, as event_flow and rpg_e2vid do)
+    Float coordinates are truncated toward zero (``Tensor.long()``, as event_flow and E2VID do)
     and pixels outside the sensor are flagged ``False`` (their index is clamped to a valid one).
     """
     x, y = fb.x[i0:i1], fb.y[i0:i1]

@@ -37,10 +37,10 @@ Deviations from E-RAFT (only where E-RAFT's output is undefined or crashes):
 
 * A window whose events all share one timestamp (in particular a single event): E-RAFT's DSEC code
   divides 0 by 0 and casts NaN to int (a zero grid on CPU, NaN on CUDA). We put every event at
-  ``t_norm = 0`` (rpg_e2vid's ``deltaT = 1`` rule, which E-RAFT's MVSEC path uses). After
+  ``t_norm = 0`` (E2VID's ``deltaT = 1`` rule, which E-RAFT's MVSEC path uses). After
   normalisation one event at an integer pixel still gives a zero grid, as in E-RAFT: a single non-zero
   voxel has no unbiased std, so only the mean is subtracted.
-* ``mode="mvsec"`` with pixels outside the sensor: rpg_e2vid indexes out of range; we drop them.
+* ``mode="mvsec"`` with pixels outside the sensor: E2VID indexes out of range; we drop them.
 * An empty window gives a zero grid (E-RAFT crashes on ``t[-1]``).
 """
 
@@ -187,7 +187,7 @@ def _scatter_dsec(fb: FlatBatch, grid: torch.Tensor, num_bins: int, i0: int, i1:
 
 def _scatter_mvsec(fb: FlatBatch, grid: torch.Tensor, num_bins: int, i0: int, i1: int,
                    t_first: torch.Tensor, span: torch.Tensor, index_dtype: torch.dtype) -> None:
-    """Splat events ``i0:i1`` with rpg_e2vid's temporal-linear weights (float64 time, integer pixels)."""
+    """Splat events ``i0:i1`` with E2VID's temporal-linear weights (float64 time, integer pixels)."""
     h, w, c = fb.height, fb.width, num_bins
     hw = h * w
     dt, span_e, grid_off = _window_terms(fb, i0, i1, t_first, span, c * hw, index_dtype)
@@ -264,7 +264,7 @@ def events_to_voxel_grid(
             (float coordinates outside the sensor are dropped corner by corner, as in E-RAFT).
         num_bins: number of temporal bins ``C`` (E-RAFT: 15).
         normalize: normalise the non-zero voxels to zero mean and unit (unbiased) std.
-        mode: ``"dsec"`` (E-RAFT's DSEC loader) or ``"mvsec"`` (E-RAFT's MVSEC loader / rpg_e2vid).
+        mode: ``"dsec"`` (E-RAFT's DSEC loader) or ``"mvsec"`` (E-RAFT's MVSEC loader / E2VID).
 
     Returns:
         ``(C, H, W)`` float32 on the events' device; all zeros for an empty window.
