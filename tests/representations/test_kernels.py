@@ -11,7 +11,12 @@ import pytest
 import torch
 
 from evo_toolkit.events import Events
-from evo_toolkit.representations import _kernels, events_to_histogram_batch, events_to_time_surface_batch
+from evo_toolkit.representations import (
+    _kernels,
+    _normstats,
+    events_to_histogram_batch,
+    events_to_time_surface_batch,
+)
 from evo_toolkit.representations import histogram as hist_mod
 from evo_toolkit.representations import time_surface as ts_mod
 from evo_toolkit.representations import voxel as voxel_mod
@@ -142,17 +147,54 @@ def test_normalize_voxel_grid_kernel_equals_torch(rng):
     assert torch.equal(ours, ref)
 
 
-def test_normalize_reuses_one_scratch_buffer_per_thread(rng):
-    grids = torch.randn(2, 3, 8, 9, generator=rng)
-    grids[grids.abs() < 0.5] = 0
-    first = _kernels.normalize_(grids.clone())
-    ptr = _kernels._scratch(grids.numel()).data_ptr()
-    again = _kernels.normalize_(grids.clone())  # a second call: same buffer, same values
-    assert _kernels._scratch(grids.numel()).data_ptr() == ptr
-    assert torch.equal(first, again) and torch.equal(again, voxel_mod._normalize_torch_(grids.clone()))
-    bigger = torch.randn(1, 4, 16, 16, generator=rng)  # a larger grid grows the buffer
-    assert torch.equal(_kernels.normalize_(bigger.clone()), voxel_mod._normalize_torch_(bigger.clone()))
-    assert _kernels._scratch(1).numel() == 1 and _kernels._SCRATCH.buf.numel() >= bigger.numel()
-    kept = _kernels._SCRATCH.buf
-    huge = _kernels._scratch(_kernels.SCRATCH_MAX_ELEMENTS + 1)  # not kept: no large buffer is pinned
-    assert huge.numel() == _kernels.SCRATCH_MAX_ELEMENTS + 1 and _kernels._SCRATCH.buf is kept
+def test_normalisation_statistics_follow_the_documented_order(rng):
+    # 21 voxels per slab: two full rounds of the 8 lanes and a tail of 5
+    slabs = torch.randn(4, 21, generator=rng) * 1e3
+    slabs[slabs.abs() < 300] = 0
+    slabs[3] = 0  # an empty slab
+    counts, sums, squares = _normstats.slab_sums_torch(slabs)
+    for r in range(slabs.shape[0]):
+        lane_s, lane_q = [0.0] * 8, [0.0] * 8
+        for i, v in enumerate(slabs[r].double().tolist()):  # Python floats: float64, in index order
+            lane_s[i % 8] += v
+            lane_q[i % 8] += v * v
+        s = q = 0.0
+        for j in range(8):
+            s += lane_s[j]
+            q += lane_q[j]
+        assert (sums[r].item(), squares[r].item(), int(counts[r])) == (s, q, int((slabs[r] != 0).sum()))
+    impl = _kernels._impl()
+    for parallel in (False, True):
+        k_counts, k_sums, k_squares = impl.slab_stats(slabs.numpy().reshape(-1), 21, parallel)
+        assert torch.equal(torch.from_numpy(k_counts), counts)
+        assert torch.equal(torch.from_numpy(k_sums), sums)
+        assert torch.equal(torch.from_numpy(k_squares), squares)
+    mean, std = _normstats.finish(counts, sums, squares, 2, torch.float32)  # two grids of two slabs
+    flat = slabs.view(2, -1).double()
+    for g in range(2):
+        nz = flat[g][flat[g] != 0]
+        torch.testing.assert_close(mean[g, 0], nz.mean().float(), rtol=1e-7, atol=0)
+        torch.testing.assert_close(std[g, 0], nz.std().float(), rtol=1e-7, atol=0)
+
+
+@pytest.mark.parametrize("rectified", [False, True])
+def test_input_checks_find_the_same_events_as_the_torch_checks(rectified, rng):
+    from evo_toolkit.representations._batch import FlatBatch, _first_invalid_torch
+
+    ev = random_events(400, 9, 11, rng, rectified=rectified)
+    off = torch.tensor([0, 150, 150, 400])
+    cases = {"clean": {}, "x": {"x": (37, 11)}, "y": {"y": (5, -1)}, "xy": {"x": (90, -3), "y": (12, 9)}}
+    for name, bad in cases.items():
+        x, y, t = ev.x.clone(), ev.y.clone(), ev.t.clone()
+        for field, (i, v) in bad.items():
+            (x if field == "x" else y)[i] = v
+        t[150] = t[149] - 5  # a decrease across a window boundary: allowed
+        if name != "clean":
+            t[300] = t[299] - 1  # a decrease inside the last window
+        fb = FlatBatch(x, y, t, ev.p, off, [150, 0, 250], ev.height, ev.width)
+        got = dict(zip(("x", "y", "t"), _kernels.first_invalid(x, y, t, off, ev.height, ev.width)))
+        assert got == _first_invalid_torch(fb)
+        expected_t = 300 if name != "clean" else -1
+        assert got["t"] == expected_t
+        if not rectified:
+            assert got["x"] == bad.get("x", (-1,))[0] and got["y"] == bad.get("y", (-1,))[0]

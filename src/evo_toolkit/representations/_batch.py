@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import torch
 
 from evo_toolkit.events import Events
+from evo_toolkit.representations import _kernels
 from evo_toolkit.utils.checks import checks_enabled
 from evo_toolkit.utils.errors import EventFormatError, ShapeError
 
@@ -178,15 +179,33 @@ def _check_data(fb: FlatBatch, name: str) -> None:
     n = fb.num_events
     if n == 0:
         return
+    if fb.device.type == "cpu" and _kernels.available():
+        bad = dict(zip(("x", "y", "t"), _kernels.first_invalid(fb.x, fb.y, fb.t, fb.offsets, fb.height,
+                                                                fb.width)))
+    else:
+        bad = _first_invalid_torch(fb)
+    for field, v, size in (("x", fb.x, fb.width), ("y", fb.y, fb.height)):
+        i = bad[field]
+        if i >= 0:
+            dim = "width" if field == "x" else "height"
+            raise EventFormatError(f"{name}.{field}[{i}] = {int(v[i])} outside the sensor: expected "
+                                   f"0 <= {field} < {dim} = {size}")
+    i = bad["t"]
+    if i >= 0:
+        raise EventFormatError(f"{name}.t[{i}] = {int(fb.t[i])} < {name}.t[{i - 1}] = "
+                               f"{int(fb.t[i - 1])}: timestamps must be sorted non-decreasing inside "
+                               "each window")
+
+
+def _first_invalid_torch(fb: FlatBatch) -> dict[str, int]:
+    """The torch version of ``_kernels.first_invalid`` (any device): first bad ``x``, ``y``, ``t`` or -1."""
+    n = fb.num_events
+    bad = {"x": -1, "y": -1, "t": -1}
     if not fb.is_rectified:
         for field, v, size in (("x", fb.x, fb.width), ("y", fb.y, fb.height)):
             lo, hi = torch.aminmax(v)
             if int(lo) < 0 or int(hi) >= size:
-                bad = (v < 0) | (v >= size)
-                i = int(torch.nonzero(bad)[0])
-                dim = "width" if field == "x" else "height"
-                raise EventFormatError(f"{name}.{field}[{i}] = {int(v[i])} outside the sensor: expected "
-                                       f"0 <= {field} < {dim} = {size}")
+                bad[field] = int(torch.nonzero((v < 0) | (v >= size))[0])
     if n > 1:
         dec = fb.t[1:] < fb.t[:-1]
         if fb.num_windows > 1:
@@ -195,10 +214,8 @@ def _check_data(fb: FlatBatch, name: str) -> None:
             starts = starts[(starts > 0) & (starts < n)] - 1
             dec[starts] = False
         if bool(dec.any()):
-            i = int(torch.nonzero(dec)[0]) + 1
-            raise EventFormatError(f"{name}.t[{i}] = {int(fb.t[i])} < {name}.t[{i - 1}] = "
-                                   f"{int(fb.t[i - 1])}: timestamps must be sorted non-decreasing inside "
-                                   "each window")
+            bad["t"] = int(torch.nonzero(dec)[0]) + 1
+    return bad
 
 
 def pixel_index(fb: FlatBatch, i0: int, i1: int) -> tuple[torch.Tensor, torch.Tensor | None]:

@@ -14,16 +14,19 @@ results in one pass over the events, without the per-corner index/weight tempora
   order. The values then agree to float32 rounding, within 1e-6 of the grid's largest magnitude, and
   a test pins this. As on CUDA, a voxel whose terms cancel to exactly 0 in one order but not in the
   other would change the non-zero set of the normalisation.
-* **Threads** split a chunk into contiguous event ranges whose (window, time bin) keys do not
-  overlap (the events are sorted by time inside each window, so the key is non-decreasing); in one
-  corner pass every thread then writes its own time bins only, and each voxel still receives its
-  additions in event order. When the keys are not known to be sorted (``EVO_TOOLKIT_DISABLE_CHECKS``)
-  they are checked first and a single thread is used if they overlap. The result does not depend
-  on the number of threads.
-* **Normalisation** keeps torch's float32 reductions (``Tensor.sum`` of the grid and of the squared
-  deviations, the same tensors as the torch path sums) and does the element-wise passes here, so
-  the normalised grid is also bit for bit the torch path's where the un-normalised one is (given the
-  same torch thread count).
+* **Work** comes in two steps per chunk: each event's terms (pixel index and float32 weights) are
+  computed once, in blocks of events; then each (window, time bin) slab is filled from the terms of
+  the events whose lower or upper temporal corner falls in it (a contiguous range: the events are
+  sorted by time inside each window). Threads take whole blocks, then whole slabs, so no two threads
+  write one voxel and each voxel still receives its additions in the same order: the result does not
+  depend on the number of threads. When the times are not known to be sorted
+  (``EVO_TOOLKIT_DISABLE_CHECKS``) they are checked first, and an unsorted stream takes one serial
+  corner-major pass.
+* **Normalisation** statistics follow :mod:`~evo_toolkit.representations._normstats` (float64, one
+  fixed order: eight lanes per time bin, then the bins), taken slab by slab right after the slab is
+  filled (it is still in cache); the torch path computes the same sums in the same order, so the
+  normalised grid is bit for bit the torch path's where the un-normalised one is. The kernel path runs
+  no multi-threaded torch op (those leave OpenMP threads spinning on the cores numba's threads need).
 * **Histograms / time surfaces**: per-thread private counts (or latest timestamps) over contiguous
   event ranges, then a reduction. Counts are exact integers in float32 (below 2**24 events per
   pixel), latest timestamps are a max: both independent of the order. The time surface's
@@ -44,30 +47,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from evo_toolkit.representations import _normstats
+
 __all__ = ["available", "num_threads"]
 
 _STATE: dict[str, Any] = {}
 _LOCK = threading.Lock()  # numba's workqueue threading layer must not be entered by two threads at once
-_SCRATCH = threading.local()  # per thread: the float32 buffer of the squared deviations (normalize_)
-SCRATCH_MAX_ELEMENTS = 1 << 24
-"""Largest temporary kept for reuse: 16M float32 (64 MB), e.g. three 15x480x640 grids."""
-
-
-def _scratch(numel: int) -> torch.Tensor:
-    """A float32 CPU buffer of ``numel`` elements, reused across calls in this thread.
-
-    The normalisation needs a grid-sized temporary. A fresh 18 MB allocation per call costs about 4500
-    first-touch page faults (several ms for a 15x480x640 grid). So each thread keeps its largest buffer
-    so far and hands out views of it (one buffer per thread, held until the thread ends). Requests above
-    :data:`SCRATCH_MAX_ELEMENTS` get a fresh buffer that is not kept (a one-off large batch does not
-    pin its memory).
-    """
-    if numel > SCRATCH_MAX_ELEMENTS:
-        return torch.empty(numel, dtype=torch.float32)
-    buf = getattr(_SCRATCH, "buf", None)
-    if buf is None or buf.numel() < numel:
-        buf = _SCRATCH.buf = torch.empty(numel, dtype=torch.float32)
-    return buf[:numel]
 
 
 def available() -> bool:
@@ -115,8 +100,29 @@ def _np(x: torch.Tensor) -> np.ndarray:
 
 
 def _coords(c: torch.Tensor) -> np.ndarray:
-    """Coordinates as float32 (rectified) or int32 (integer pixels): one kernel signature each."""
-    return _np(c.to(torch.float32 if c.is_floating_point() else torch.int32))
+    """Coordinates as float32 (rectified) or int32 (integer pixels): one kernel signature each.
+
+    The cast is numpy's (single-threaded): a multi-threaded torch op just before a numba parallel
+    region leaves torch's OpenMP threads spinning on the cores numba's threads need.
+    """
+    return _np(c).astype(np.float32 if c.is_floating_point() else np.int32, copy=False)
+
+
+def first_invalid(
+    x: torch.Tensor, y: torch.Tensor, t: torch.Tensor, offsets: torch.Tensor, height: int, width: int
+) -> tuple[int, int, int]:
+    """Index of the first event failing each check, -1 where none does: ``(x, y, t)``.
+
+    ``x`` / ``y``: an integer coordinate outside the sensor (not checked for float coordinates); ``t``: a
+    time below the previous event's inside one window. One serial pass, no torch op (see the module
+    notes on OpenMP threads).
+    """
+    impl = _impl()
+    if impl is None:  # callers check available() first
+        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
+    rect = bool(x.is_floating_point())
+    bx, by, bt = impl.first_invalid(_np(x), _np(y), _np(t), _np(offsets), int(height), int(width), not rect)
+    return int(bx), int(by), int(bt)
 
 
 def voxel_grid(
@@ -133,8 +139,9 @@ def voxel_grid(
     mode: str,
     chunk: int,
     keys_sorted: bool,
-) -> tuple[torch.Tensor, torch.Tensor | None]:
-    """Un-normalised voxel grids and their non-zero counts when known.
+    stats: bool = True,
+) -> tuple[torch.Tensor, tuple[np.ndarray, np.ndarray, np.ndarray] | None]:
+    """Un-normalised voxel grids and their normalisation statistics when known.
 
     Bit for bit the torch path's, except rectified ``dsec`` grids (equal to float32 rounding, see the
     module notes).
@@ -157,9 +164,11 @@ def voxel_grid(
         mode: ``"dsec"`` or ``"mvsec"``.
         chunk: events per chunk (the torch path's ``CHUNK_EVENTS``: its summation order).
         keys_sorted: the times are known to be sorted inside each window (checked upstream).
+        stats: take the normalisation statistics of the sorted path's slabs while they are in cache.
 
     Returns:
-        ``(B * C * H * W,)`` float32 grid and ``(B,)`` int64 non-zero counts (``None`` if not computed).
+        ``(B * C * H * W,)`` float32 grid and its per-slab statistics (``(B * C,)`` non-zero counts,
+        float64 sums and sums of squares, see ``_normstats``), ``None`` when not computed.
     """
     impl = _impl()
     if impl is None:  # callers check available() first
@@ -178,56 +187,48 @@ def voxel_grid(
     if n and not keys_sorted:
         keys_sorted = bool(impl.keys_sorted(ts, off, tf, sp, c, dsec, 0, n))
     if not keys_sorted:
-        grid = torch.zeros(size, dtype=torch.float32)
-        g = grid.numpy()
+        g = np.zeros(size, dtype=np.float32)
         for i0 in range(0, n, chunk):
             impl.splat_serial(ev, win, g, geo, i0, min(i0 + chunk, n))
-        return grid, None
-    single = n <= chunk
-    grid = torch.empty(size, dtype=torch.float32) if single else torch.zeros(size, dtype=torch.float32)
-    g = grid.numpy()
-    counts = None
+        return torch.from_numpy(g), None
+    g = np.empty(size, dtype=np.float32)  # every slab is zeroed by the first chunk's task
     nt = _threads(n)
+    out = None
     for i0 in range(0, max(n, 1), chunk):
         i1 = min(i0 + chunk, n)
-        args = (ev, win, g, geo, i0, i1, single, single)
+        args = (ev, win, g, geo, i0, i1, i0 == 0, stats and i1 == n)  # statistics of the final grid
         if nt > 1 and b * c > 1:
             with _LOCK:
                 impl.set_threads(nt)
-                counts = impl.slabs_parallel(*args)
+                out = impl.slabs_parallel(*args)
         else:
-            counts = impl.slabs_serial(*args)
-    if single and counts is not None:
-        return grid, torch.from_numpy(counts.reshape(b, c).sum(axis=1))
-    return grid, None
+            out = impl.slabs_serial(*args)
+    return torch.from_numpy(g), (out if stats else None)
 
 
-def normalize_(grids: torch.Tensor, counts: torch.Tensor | None = None) -> torch.Tensor:
+def normalize_(
+    grids: torch.Tensor, stats: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+) -> torch.Tensor:
     """In-place non-zero normalisation of ``(B, C, H, W)`` float32 CPU grids, bit for bit the torch path's.
 
     Args:
         grids: contiguous float32 CPU grids (modified).
-        counts: ``(B,)`` non-zero voxels of each grid when already known (from :func:`voxel_grid`).
+        stats: the per-slab statistics when already known (from :func:`voxel_grid`).
     """
     impl = _impl()
     if impl is None:  # callers check available() first
         raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
-    b = grids.shape[0]
-    v = grids.view(b, -1)
-    a = v.numpy()
+    b, c = grids.shape[0], grids.shape[1]
+    a = grids.view(-1).numpy()
     nt = max(1, min(num_threads(), impl.max_threads(), a.size // (1 << 18)))
     lock = _LOCK if nt > 1 else _NoLock()
     with lock:
         impl.set_threads(nt)
-        if counts is None:
-            counts = torch.from_numpy(impl.count_nonzero(a, nt > 1))
-        count = counts.to(v.dtype).view(b, 1)
-        mean = v.sum(dim=1, keepdim=True) / count  # torch's reduction, as in the torch path
-        sq = _scratch(v.numel()).view_as(v)
-        impl.squared_deviation(a, mean.numpy().reshape(-1), sq.numpy(), nt > 1)
-        std = (sq.sum(dim=1, keepdim=True) / (count - 1)).sqrt()
-        std = torch.where(std > 0, std, torch.ones((), dtype=v.dtype))
-        impl.standardize(a, mean.numpy().reshape(-1), std.numpy().reshape(-1), nt > 1)
+        if stats is None:
+            stats = impl.slab_stats(a, a.size // max(b * c, 1), nt > 1)
+        counts, sums, squares = (torch.from_numpy(v) for v in stats)
+        mean, std = _normstats.finish(counts, sums, squares, b, torch.float32)  # B * C elements: one thread
+        impl.standardize(a.reshape(b, -1), mean.numpy().reshape(-1), std.numpy().reshape(-1), nt > 1)
     return grids
 
 

@@ -19,6 +19,7 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"
 
 _F1 = np.float32(1.0)
+_f8 = np.float64
 _I64_MIN = np.iinfo(np.int64).min
 
 
@@ -47,13 +48,50 @@ def _serial_and_parallel(fn, name: str):  # noqa: ANN001, ANN202
     return tuple(out)
 
 
+# ------------------------------------------------------------------------------------------- checks
 @njit(cache=True, nogil=True, error_model="numpy")
-def _count_block(a):  # noqa: ANN001, ANN202
-    # whole views and range(len): non-negative indices, so LLVM vectorises (no branch per element)
-    c = 0
-    for k in range(a.shape[0]):
-        c += a[k] != 0
-    return c
+def _first_outside(v, size):  # noqa: ANN001, ANN202
+    """First index with ``v`` outside ``[0, size)``, -1 if none (min/max first: a vectorised pass)."""
+    if v.shape[0] == 0:
+        return -1
+    lo = v[0]
+    hi = v[0]
+    for i in range(v.shape[0]):
+        lo = min(lo, v[i])
+        hi = max(hi, v[i])
+    if lo >= 0 and hi < size:
+        return -1
+    for i in range(v.shape[0]):
+        if v[i] < 0 or v[i] >= size:
+            return i
+    return -1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def first_invalid(x, y, t, off, height, width, check_pixels):  # noqa: ANN001, ANN201
+    """First offending event of each check, -1 where there is none: ``(x, y, t)``.
+
+    ``x`` / ``y``: first integer coordinate outside ``[0, W)`` / ``[0, H)`` (when ``check_pixels``);
+    ``t``: first event whose time is below the previous event's in the same window.
+    """
+    bad_x = _first_outside(x, width) if check_pixels else -1
+    bad_y = _first_outside(y, height) if check_pixels else -1
+    bad_t = -1
+    for wi in range(off.shape[0] - 1):
+        a, b = off[wi], off[wi + 1]
+        if b - a < 2:
+            continue
+        tw = t[a:b]
+        drops = 0
+        for i in range(1, tw.shape[0]):  # a count first: a loop without exits, which LLVM vectorises
+            drops += tw[i] < tw[i - 1]
+        if drops:
+            for i in range(1, tw.shape[0]):
+                if tw[i] < tw[i - 1]:
+                    bad_t = a + i
+                    break
+            break
+    return bad_x, bad_y, bad_t
 
 
 # ----------------------------------------------------------------------------------------- voxel grids
@@ -189,83 +227,217 @@ def _bin_bounds(t, t0, sp, num_bins, dsec, a, b, out):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _trilinear_events(x, y, t, p, t0, sp, grid, num_bins, height, width, base, kf, a, b):  # noqa: ANN001, ANN202
-    """Add events ``a:b`` to the time bin at ``grid[base:]``, whose index is ``kf``, with trilinear weights.
+def _terms_dsec(t, p, x, y, t0, sp, cm1, width, pix, w0, w1):  # noqa: ANN001, ANN202
+    """Integer-pixel ``dsec`` terms of one window's events (contiguous views, one loop LLVM vectorises).
 
-    Each term is E-RAFT's float32 ``((p * wx) * wy) * wt`` with ``wt = 1 - |kf - t_norm|``, as in the
-    torch path; the events come one after the other (their four pixel corners together), so a voxel's
-    terms are summed in event order, not corner by corner.
+    ``w0`` / ``w1`` = ``p * (1 - |tc - t_norm|)`` for the lower / upper time corner ``tc``, in float32 as
+    the torch path computes them; ``pix = y * W + x``.
     """
-    cm1 = np.float32(num_bins - 1)
-    for e in range(a, b):
-        xf = np.float32(x[e])
-        yf = np.float32(y[e])
-        if not (xf > -2.0 and xf < width + 1.0 and yf > -2.0 and yf < height + 1.0):
-            continue  # also drops NaN before the integer casts
-        tn = np.float32(np.float32(t[e] - t0) / np.float32(sp)) * cm1
-        wt = _F1 - abs(kf - tn)
-        val = np.float32(p[e])
-        x0 = np.int64(xf)  # trunc toward zero, as Tensor.int()
-        y0 = np.int64(yf)
-        for yi in range(2):
-            yc = y0 + yi
-            if yc < 0 or yc >= height:
-                continue
-            wy = _F1 - abs(np.float32(yc) - yf)
-            row = base + yc * width
-            for xi in range(2):
-                xc = x0 + xi
-                if xc < 0 or xc >= width:
-                    continue
-                wx = _F1 - abs(np.float32(xc) - xf)
-                grid[row + xc] += ((val * wx) * wy) * wt
+    for k in range(t.shape[0]):
+        val = np.float32(p[k])
+        tn = np.float32(np.float32(t[k] - t0) / sp) * cm1
+        tc = np.trunc(tn)
+        w0[k] = val * (_F1 - abs(tc - tn))
+        w1[k] = val * (_F1 - abs((tc + _F1) - tn))
+        pix[k] = y[k] * width + x[k]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _slab(ev, t0, sp, grid, geo, wi, k, lo0, hi0, lo1, count):  # noqa: ANN001, ANN202
-    """Fill time bin ``k`` of window ``wi``; returns its non-zero count when ``count``.
+def _terms_mvsec(t, p, x, y, t0, sp, num_bins, height, width, rect, pix, w0, w1):  # noqa: ANN001, ANN202
+    """``mvsec`` terms of one window's events: ``p * (1 - frac)`` / ``p * frac`` (float64 time).
 
-    ``ev = (x, y, t, p)`` are the event columns and ``geo = (num_bins, height, width, dsec, rect)``.
-    Corners with t-offset 0 of events ``lo0:hi0`` (lower bin ``k``) and t-offset 1 of events
-    ``lo1:lo0`` (lower bin ``k - 1``). Integer pixels and the ``mvsec`` mode go corner by corner in
-    the torch path's order, so every voxel gets its additions in the same order (bit for bit the torch
-    path). Rectified ``dsec`` (trilinear) goes event by event: each event's four pixel corners at once
-    (:func:`_trilinear_events`), the same float32 terms summed in event order.
+    ``pix``: the pixel ``(trunc(y), trunc(x))``, -1 for a rectified one outside the sensor.
+    """
+    for k in range(t.shape[0]):
+        val = np.float32(p[k])
+        ts = np.float64((t[k] - t0) * (num_bins - 1)) / sp
+        frac = np.float32(ts - np.floor(ts))
+        w0[k] = val * (_F1 - frac)
+        w1[k] = val * frac
+        if rect:
+            xf = np.float32(x[k])
+            yf = np.float32(y[k])
+            inside = xf > -1.0 and xf < width and yf > -1.0 and yf < height
+            pix[k] = np.int32(yf) * width + np.int32(xf) if inside else -1
+        else:
+            pix[k] = y[k] * width + x[k]
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _terms_trilinear(t, p, x, y, t0, sp, cm1, height, width, pix, tnorm, sw):  # noqa: ANN001, ANN202
+    """Rectified ``dsec`` terms of one window's events.
+
+    ``tnorm``: float32 ``t_norm``. ``pix``: the flat index of the corner ``(trunc(y), trunc(x))``
+    when all four pixel corners are on the sensor (then ``sw[k, 2 * yi + xi]`` holds the float32
+    ``(p * wx) * wy`` of corner ``(yi, xi)``), -2 for an event with corners off the sensor (the slab
+    pass weighs those one by one), -1 for one without a corner on it (also NaN coordinates).
+    """
+    for k in range(t.shape[0]):
+        tnorm[k] = np.float32(np.float32(t[k] - t0) / sp) * cm1
+        xf = np.float32(x[k])
+        yf = np.float32(y[k])
+        near = xf > -2.0 and xf < width + 1.0 and yf > -2.0 and yf < height + 1.0
+        x0 = np.int32(xf) if near else np.int32(0)  # trunc toward zero, as Tensor.int()
+        y0 = np.int32(yf) if near else np.int32(0)
+        val = np.float32(p[k])
+        wx0 = _F1 - abs(np.float32(x0) - xf)
+        wx1 = _F1 - abs(np.float32(x0 + 1) - xf)
+        wy0 = _F1 - abs(np.float32(y0) - yf)
+        wy1 = _F1 - abs(np.float32(y0 + 1) - yf)
+        sw[k, 0] = (val * wx0) * wy0
+        sw[k, 1] = (val * wx1) * wy0
+        sw[k, 2] = (val * wx0) * wy1
+        sw[k, 3] = (val * wx1) * wy1
+        interior = x0 >= 0 and x0 + 1 < width and y0 >= 0 and y0 + 1 < height
+        pix[k] = (y0 * width + x0) if (near and interior) else (-2 if near else -1)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _prep(ev, win, geo, a, b, i0, pix, wa, wb):  # noqa: ANN001, ANN202
+    """Terms of events ``a:b`` at ``e - i0``, window by window (see ``_terms_*``).
+
+    Two-corner modes (integer-pixel ``dsec``, ``mvsec``): ``wa`` / ``wb[:, 0]`` are the lower / upper
+    time corner's terms. Rectified ``dsec``: ``wa`` is ``t_norm``, ``wb`` the four spatial terms.
+    """
+    if a >= b:
+        return
+    x, y, t, p = ev
+    off, t_first, span = win
+    num_bins, height, width, dsec, rect = geo
+    cm1 = np.float32(num_bins - 1)
+    wi = _window_of(off, a)
+    while a < b:
+        hi = min(b, off[wi + 1])
+        if hi > a:
+            t0 = t_first[wi]
+            j0, j1 = a - i0, hi - i0
+            tv, pv, xv, yv = t[a:hi], p[a:hi], x[a:hi], y[a:hi]
+            if dsec and rect:
+                _terms_trilinear(tv, pv, xv, yv, t0, np.float32(span[wi]), cm1, height, width,
+                                 pix[j0:j1], wa[j0:j1], wb[j0:j1])
+            elif dsec:
+                _terms_dsec(tv, pv, xv, yv, t0, np.float32(span[wi]), cm1, width,
+                            pix[j0:j1], wa[j0:j1], wb[j0:j1, 0])
+            else:
+                _terms_mvsec(tv, pv, xv, yv, t0, span[wi], num_bins, height, width, rect,
+                             pix[j0:j1], wa[j0:j1], wb[j0:j1, 0])
+        a = hi
+        wi += 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _trilinear_edge(x, y, p, e, grid, base, height, width, wt):  # noqa: ANN001, ANN202
+    """Add event ``e``'s on-sensor pixel corners (some are off it) with time weight ``wt``."""
+    xf = np.float32(x[e])
+    yf = np.float32(y[e])
+    val = np.float32(p[e])
+    x0 = np.int64(xf)
+    y0 = np.int64(yf)
+    for yi in range(2):
+        yc = y0 + yi
+        if yc < 0 or yc >= height:
+            continue
+        wy = _F1 - abs(np.float32(yc) - yf)
+        row = base + yc * width
+        for xi in range(2):
+            xc = x0 + xi
+            if xc < 0 or xc >= width:
+                continue
+            wx = _F1 - abs(np.float32(xc) - xf)
+            grid[row + xc] += ((val * wx) * wy) * wt
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _slab_stats(a, lo, hi):  # noqa: ANN001, ANN202
+    """(non-zero count, float64 sum, float64 sum of squares) of ``a[lo:hi]`` in ``_normstats``' order.
+
+    Eight interleaved lanes (voxel ``i`` to lane ``(i - lo) % 8``), each summed in index order, then
+    the lanes in lane order. The squares of float32 values are exact in float64.
+    """
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+    q0 = q1 = q2 = q3 = q4 = q5 = q6 = q7 = 0.0
+    m = lo + ((hi - lo) // 8) * 8
+    for i in range(lo, m, 8):  # only float64 work in this loop: LLVM then packs the lanes into vectors
+        v0, v1, v2, v3 = _f8(a[i]), _f8(a[i + 1]), _f8(a[i + 2]), _f8(a[i + 3])
+        v4, v5, v6, v7 = _f8(a[i + 4]), _f8(a[i + 5]), _f8(a[i + 6]), _f8(a[i + 7])
+        s0 += v0
+        s1 += v1
+        s2 += v2
+        s3 += v3
+        s4 += v4
+        s5 += v5
+        s6 += v6
+        s7 += v7
+        q0 += v0 * v0
+        q1 += v1 * v1
+        q2 += v2 * v2
+        q3 += v3 * v3
+        q4 += v4 * v4
+        q5 += v5 * v5
+        q6 += v6 * v6
+        q7 += v7 * v7
+    c = 0
+    block = a[lo:hi]
+    for i in range(block.shape[0]):  # the count in a loop of its own (vectorised too)
+        c += block[i] != 0
+    s = np.array((s0, s1, s2, s3, s4, s5, s6, s7))
+    q = np.array((q0, q1, q2, q3, q4, q5, q6, q7))
+    for i in range(m, hi):  # the tail: lanes 0, 1, ... in order
+        v = np.float64(a[i])
+        s[i - m] += v
+        q[i - m] += v * v
+    ts = 0.0
+    tq = 0.0
+    for j in range(8):
+        ts += s[j]
+        tq += q[j]
+    return c, ts, tq
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _slab(ev, i0, t0, sp, grid, geo, wi, k, lo0, hi0, lo1, terms):  # noqa: ANN001, ANN202
+    """Fill time bin ``k`` of window ``wi`` from the precomputed ``terms`` (``_prep_two`` / ``_prep_tri``).
+
+    ``ev = (x, y, t, p)``, ``geo = (num_bins, height, width, dsec, rect)``; ``terms[.][e - i0]`` belong to
+    event ``e``. The lower-corner terms of events ``lo0:hi0`` (lower bin ``k``) and the upper-corner
+    terms of events ``lo1:lo0`` (lower bin ``k - 1``). The two-corner modes go corner by corner in the
+    torch path's order (bit for bit the torch path). Rectified ``dsec`` (trilinear) goes event by
+    event: each event's four pixel corners at once, the same float32 terms summed in event order.
     """
     x, y, t, p = ev
     num_bins, height, width, dsec, rect = geo
     hw = height * width
     base = (wi * num_bins + k) * hw
-    cm1 = np.float32(num_bins - 1)
-    kf = np.float32(k)
+    pix, wa, wb = terms
     if dsec and rect:
-        _trilinear_events(x, y, t, p, t0, sp, grid, num_bins, height, width, base, kf, lo1, hi0)
-        return _count_block(grid[base : base + hw]) if count else 0
-    for ti in range(2):
-        a = lo0 if ti == 0 else lo1
-        b = hi0 if ti == 0 else lo0
-        for e in range(a, b):
-            val = np.float32(p[e])
-            if dsec:
-                tn = np.float32(np.float32(t[e] - t0) / np.float32(sp)) * cm1
-                grid[base + np.int64(y[e]) * width + np.int64(x[e])] += val * (_F1 - abs(kf - tn))
+        kf = np.float32(k)
+        for e in range(lo1, hi0):
+            j = e - i0
+            q = pix[j]
+            if q == -1:
+                continue
+            wt = _F1 - abs(kf - wa[j])
+            if q >= 0:
+                g = base + q
+                grid[g] += wb[j, 0] * wt
+                grid[g + 1] += wb[j, 1] * wt
+                grid[g + width] += wb[j, 2] * wt
+                grid[g + width + 1] += wb[j, 3] * wt
             else:
-                ts = np.float64((t[e] - t0) * (num_bins - 1)) / sp
-                frac = np.float32(ts - np.floor(ts))
-                if rect:
-                    xf = np.float32(x[e])
-                    yf = np.float32(y[e])
-                    if not (xf > -1.0 and xf < width and yf > -1.0 and yf < height):
-                        continue
-                    pix = np.int64(yf) * width + np.int64(xf)
-                else:
-                    pix = np.int64(y[e]) * width + np.int64(x[e])
-                grid[base + pix] += val * (_F1 - frac) if ti == 0 else val * frac
-    return _count_block(grid[base : base + hw]) if count else 0
+                _trilinear_edge(x, y, p, e, grid, base, height, width, wt)
+        return
+    for e in range(lo0 - i0, hi0 - i0):
+        q = pix[e]
+        if q >= 0:
+            grid[base + q] += wa[e]
+    for e in range(lo1 - i0, lo0 - i0):
+        q = pix[e]
+        if q >= 0:
+            grid[base + q] += wb[e, 0]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _slab_task(ev, win, grid, geo, bounds, q, zero, count):  # noqa: ANN001, ANN202
+def _slab_task(ev, win, grid, geo, bounds, i0, terms, q, zero):  # noqa: ANN001, ANN202
     """Slab ``q`` = (window ``q // C``, time bin ``q % C``): zeroed first if ``zero``, then filled."""
     off, t_first, span = win
     num_bins, height, width = geo[0], geo[1], geo[2]
@@ -277,7 +449,7 @@ def _slab_task(ev, win, grid, geo, bounds, q, zero, count):  # noqa: ANN001, ANN
     bb = bounds[wi]
     lo0, hi0 = bb[k], bb[k + 1]
     lo1 = bb[k - 1] if k > 0 else lo0
-    return _slab(ev, t_first[wi], span[wi], grid, geo, wi, k, lo0, hi0, lo1, count)
+    _slab(ev, i0, t_first[wi], span[wi], grid, geo, wi, k, lo0, hi0, lo1, terms)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -291,36 +463,72 @@ def _all_bounds(t, off, t_first, span, num_bins, dsec, i0, i1):  # noqa: ANN001,
     return bounds
 
 
-def _slabs(ev, win, grid, geo, i0, i1, zero, count):  # noqa: ANN001, ANN202
-    """Events ``i0:i1`` (keys sorted) bin by bin; the ``(B * C,)`` non-zero counts if ``count``.
+_PREP_BLOCK = 1 << 15
 
-    ``ev = (x, y, t, p)``, ``win = (offsets, t_first, span)``, ``geo = (C, H, W, dsec, rect)``;
-    ``zero`` clears each slab before it is filled (a single chunk into ``np.empty``). In parallel, the
-    (window, bin) slabs go to the threads: they share no voxel.
+
+def _slabs(ev, win, grid, geo, i0, i1, zero, stats):  # noqa: ANN001, ANN202
+    """Events ``i0:i1`` (keys sorted) bin by bin; ``(B * C,)`` slab statistics if ``stats``.
+
+    ``ev = (x, y, t, p)``, ``win = (offsets, t_first, span)``, ``geo = (C, H, W, dsec, rect)``.
+    First each event's terms are computed once (in blocks of events); then each (window, bin) slab is
+    filled (``zero`` clears it first: the first chunk, into ``np.empty``) and, with ``stats``, its
+    count / sum / sum of squares taken while it is in cache. In parallel, both the event blocks and
+    the slabs go to the threads: slabs share no voxel.
     """
     off, t_first, span = win
-    num_bins, dsec = geo[0], geo[3]
+    num_bins, height, width, dsec, rect = geo
+    n = i1 - i0
+    pix = np.empty(n, dtype=np.int32)
+    tri = dsec and rect
+    wa = np.empty(n, dtype=np.float32)
+    wb = np.empty((n, 4 if tri else 1), dtype=np.float32)
+    nblk = (n + _PREP_BLOCK - 1) // _PREP_BLOCK
+    for blk in prange(nblk):
+        a = i0 + blk * _PREP_BLOCK
+        b = min(i1, a + _PREP_BLOCK)
+        _prep(ev, win, geo, a, b, i0, pix, wa, wb)
     bounds = _all_bounds(ev[2], off, t_first, span, num_bins, dsec, i0, i1)
-    counts = np.zeros((off.shape[0] - 1) * num_bins, dtype=np.int64)
-    for q in prange(counts.shape[0]):
-        counts[q] = _slab_task(ev, win, grid, geo, bounds, q, zero, count)
-    return counts
+    nslab = (off.shape[0] - 1) * num_bins
+    hw = height * width
+    counts = np.zeros(nslab if stats else 0, dtype=np.int64)
+    sums = np.zeros(nslab if stats else 0, dtype=np.float64)
+    squares = np.zeros(nslab if stats else 0, dtype=np.float64)
+    for q in prange(nslab):
+        _slab_task(ev, win, grid, geo, bounds, i0, (pix, wa, wb), q, zero)
+        if stats:
+            c, s, sq = _slab_stats(grid, q * hw, (q + 1) * hw)
+            counts[q] = c
+            sums[q] = s
+            squares[q] = sq
+    return counts, sums, squares
 
 
 slabs_serial, slabs_parallel = _serial_and_parallel(_slabs, "slabs")
 
 
 # ------------------------------------------------------------------------------------- normalisation
+def _slab_stats_body(a, p):  # noqa: ANN001, ANN202
+    nslab = a.shape[0] // p
+    counts = np.zeros(nslab, dtype=np.int64)
+    sums = np.zeros(nslab, dtype=np.float64)
+    squares = np.zeros(nslab, dtype=np.float64)
+    for q in prange(nslab):
+        c, s, sq = _slab_stats(a, q * p, (q + 1) * p)
+        counts[q] = c
+        sums[q] = s
+        squares[q] = sq
+    return counts, sums, squares
+
+
+_stats_serial, _stats_parallel = _serial_and_parallel(_slab_stats_body, "_stats")
+
+
+def slab_stats(a, p, parallel):  # noqa: ANN001, ANN201
+    """Per-slab (``p`` voxels each) non-zero counts, float64 sums and sums of squares of flat ``a``."""
+    return (_stats_parallel if parallel else _stats_serial)(a, p)
+
+
 _BLOCK = 1 << 16
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
-def _sqdev_block(a, mu, out):  # noqa: ANN001, ANN202
-    z = np.float32(0.0)
-    for k in range(a.shape[0]):
-        v = a[k]
-        d = v - mu
-        out[k] = d * d if v != 0 else z
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -331,52 +539,21 @@ def _std_block(a, mu, sd):  # noqa: ANN001, ANN202
         a[k] = (v - mu) / sd if v != 0 else z
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def _rowwise(op, a, m, mean, std, out, q, nb):  # noqa: ANN001, ANN202
-    """Block ``q`` of the ``(B, M)`` grid ``a`` (flat), ``nb`` blocks per row: op 0 count, 1 sq, 2 std."""
-    r, s = q // nb, q % nb
-    lo, hi = r * m + s * _BLOCK, r * m + min(m, (s + 1) * _BLOCK)
-    if op == 0:
-        return _count_block(a[lo:hi])
-    if op == 1:
-        _sqdev_block(a[lo:hi], mean[r], out[lo:hi])
-    else:
-        _std_block(a[lo:hi], mean[r], std[r])
-    return 0
-
-
-def _rows_body(op, a, b, mean, std, out):  # noqa: ANN001, ANN202
+def _standardize_body(a, b, mean, std):  # noqa: ANN001, ANN202
     m = a.shape[0] // b
     nb = (m + _BLOCK - 1) // _BLOCK
-    part = np.zeros(b * nb, dtype=np.int64)
     for q in prange(b * nb):
-        part[q] = _rowwise(op, a, m, mean, std, out, q, nb)
-    return part.reshape(b, nb).sum(axis=1)
+        r, s = q // nb, q % nb
+        lo, hi = r * m + s * _BLOCK, r * m + min(m, (s + 1) * _BLOCK)
+        _std_block(a[lo:hi], mean[r], std[r])
 
 
-_rows_serial, _rows_parallel = _serial_and_parallel(_rows_body, "_rows")
-
-
-def _rows(op, a, mean, std, out, parallel):  # noqa: ANN001, ANN202
-    b = a.shape[0]
-    flat = a.reshape(-1)
-    return (_rows_parallel if parallel else _rows_serial)(op, flat, b, mean, std, out.reshape(-1))
-
-
-def count_nonzero(a, parallel):  # noqa: ANN001, ANN201
-    """``(B,)`` int64 non-zero count of each row of the float32 ``(B, M)`` array ``a``."""
-    z = np.zeros(a.shape[0], dtype=np.float32)
-    return _rows(0, a, z, z, a, parallel)
-
-
-def squared_deviation(a, mean, out, parallel):  # noqa: ANN001, ANN201
-    """``out = (a - mean)**2`` where ``a != 0``, else 0 (float32, row ``r`` uses ``mean[r]``)."""
-    _rows(1, a, mean, mean, out, parallel)
+_standardize_serial, _standardize_parallel = _serial_and_parallel(_standardize_body, "_standardize")
 
 
 def standardize(a, mean, std, parallel):  # noqa: ANN001, ANN201
-    """In place: ``a = (a - mean) / std`` where ``a != 0``, 0 elsewhere (float32, per row)."""
-    _rows(2, a, mean, std, a, parallel)
+    """In place: ``a = (a - mean) / std`` where ``a != 0``, 0 elsewhere (float32, row ``r`` of ``(B, M)``)."""
+    (_standardize_parallel if parallel else _standardize_serial)(a.reshape(-1), a.shape[0], mean, std)
 
 
 # ------------------------------------------------------------------------- histograms / time surfaces

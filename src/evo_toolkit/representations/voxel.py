@@ -30,8 +30,9 @@ and sums rectified pixels' identical terms in event order, equal to float32 roun
 windows, and CUDA (atomic adds in any order), sum in another order: values differ by float32
 rounding, and a voxel whose contributions cancel to exactly 0 in one order but not in the other
 enters or leaves the non-zero set of the normalisation (it then reads ``-mean/std``, ~1e-3, instead
-of 0). The normalisation statistics are
-float32 sums over the whole grid (agree with float64 to ~1e-7 relative).
+of 0). The normalisation statistics are float64 sums in one fixed order, the same on the CPU kernel
+and the torch path (:mod:`~evo_toolkit.representations._normstats`); E-RAFT's float32 ``mean()`` and
+float64-accumulated ``std()`` of the non-zero voxels agree with them to float32 rounding.
 
 Deviations from E-RAFT (only where E-RAFT's output is undefined or crashes):
 
@@ -53,7 +54,7 @@ import torch
 from torch import nn
 
 from evo_toolkit.events import Events
-from evo_toolkit.representations import _kernels
+from evo_toolkit.representations import _kernels, _normstats
 from evo_toolkit.representations._batch import CHUNK_EVENTS, FlatBatch, flatten_windows, pixel_index
 from evo_toolkit.utils.checks import check_shape, checks_enabled
 
@@ -119,14 +120,16 @@ def _normalize_(grids: torch.Tensor) -> torch.Tensor:
 
 
 def _normalize_torch_(grids: torch.Tensor) -> torch.Tensor:
-    """The torch reference of :func:`_normalize_` (any device and floating dtype)."""
-    v = grids.view(grids.shape[0], -1)
+    """The torch reference of :func:`_normalize_` (any device and floating dtype).
+
+    The statistics are those of :mod:`~evo_toolkit.representations._normstats` (float64, one fixed
+    summation order), the standardisation ``(v - mean) / std`` is in the grids' dtype.
+    """
+    b = grids.shape[0]
+    v = grids.view(b, -1)
+    stats = _normstats.slab_sums_torch(grids.view(b * grids.shape[1], -1))
+    mean, std = _normstats.finish(*stats, b, v.dtype)
     nz = v != 0
-    count = nz.sum(dim=1, keepdim=True).to(v.dtype)
-    mean = v.sum(dim=1, keepdim=True) / count  # zeros add nothing to the sum; NaN for empty grids
-    dev = torch.where(nz, v - mean, torch.zeros((), dtype=v.dtype, device=v.device))
-    std = ((dev * dev).sum(dim=1, keepdim=True) / (count - 1)).sqrt()
-    std = torch.where(std > 0, std, torch.ones((), dtype=v.dtype, device=v.device))  # NaN > 0 is False
     v.sub_(mean).div_(std).masked_fill_(~nz, 0.0)
     return grids
 
@@ -226,11 +229,11 @@ def _voxel_from_flat_numba(fb: FlatBatch, num_bins: int, normalize: bool, mode: 
     """Single-pass CPU kernel: the torch path's terms, in its order but for rectified ``dsec``."""
     b, c, h, w = fb.num_windows, num_bins, fb.height, fb.width
     t_first, span = _time_terms(fb, mode)
-    grid, counts = _kernels.voxel_grid(fb.x, fb.y, fb.t, fb.p, fb.offsets, t_first, span, c, h, w, mode,
-                                       CHUNK_EVENTS, keys_sorted=checks_enabled())
+    grid, stats = _kernels.voxel_grid(fb.x, fb.y, fb.t, fb.p, fb.offsets, t_first, span, c, h, w, mode,
+                                      CHUNK_EVENTS, keys_sorted=checks_enabled(), stats=normalize)
     grid = grid.view(b, c, h, w)
     if normalize:
-        _kernels.normalize_(grid, counts)
+        _kernels.normalize_(grid, stats)
     return grid
 
 
