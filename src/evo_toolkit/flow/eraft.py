@@ -388,8 +388,13 @@ class ERAFT(nn.Module):
         amp = self.mixed_precision
 
         with torch.autocast(device_type=device_type, enabled=amp):
-            if memo is None:
+            if memo is None and device_type != "cpu":
                 fmap1, fmap2 = self.fnet(torch.cat([x1, x2], dim=0)).split([b, b], dim=0)
+            elif memo is None:
+                # on CPU one grid at a time (instance norm: the same maths): the batched call's activations
+                # are twice as large, and fresh allocations of that size cost more page faults than the
+                # larger batch saves (measured ~1.2x faster at 480x640)
+                fmap1, fmap2 = self.fnet(x1), self.fnet(x2)
             else:
                 fmap1 = memo.features(self.fnet, x1, remember=False)
                 fmap2 = memo.features(self.fnet, x2, remember=True)

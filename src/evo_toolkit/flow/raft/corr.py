@@ -92,8 +92,15 @@ def all_pairs_correlation(fmap1: torch.Tensor, fmap2: torch.Tensor) -> torch.Ten
     if fmap1.shape != fmap2.shape:
         raise ShapeError(f"fmap2 must have the shape of fmap1 {tuple(fmap1.shape)}, got {tuple(fmap2.shape)}")
     b, d, h, w = fmap1.shape
-    corr = torch.matmul(fmap1.reshape(b, d, h * w).transpose(1, 2), fmap2.reshape(b, d, h * w))
-    return (corr / math.sqrt(d)).reshape(b * h * w, 1, h, w)
+    root = math.sqrt(d)
+    left = fmap1.reshape(b, d, h * w).transpose(1, 2)
+    if root.is_integer() and math.log2(root).is_integer():
+        # a power-of-two divisor (D = 256: 16) is exact on either side of the product: scaling the
+        # (B, HW, D) features gives the same bits as scaling the (B, HW, HW) volume, at a fraction of the
+        # memory traffic
+        return torch.matmul(left / root, fmap2.reshape(b, d, h * w)).reshape(b * h * w, 1, h, w)
+    corr = torch.matmul(left, fmap2.reshape(b, d, h * w))
+    return corr.div_(root).reshape(b * h * w, 1, h, w)
 
 
 def build_corr_pyramid(fmap1: torch.Tensor, fmap2: torch.Tensor, num_levels: int = 4) -> list[torch.Tensor]:
