@@ -3,9 +3,12 @@
 E-RAFT, for each case (the ``eraft-small`` CPU preset at 120x160, E-RAFT at 240x320 and at 480x640):
 
 * ``pair``: one pair of voxel grids. Ours is ``ERAFT.forward(upsample="last")``: the context's share of
-  the GRU gates is convolved once per forward, and only the final iteration is upsampled. The reference
-  is the forward before those changes (``update_impl="reference"``: every gate convolves
-  ``cat(h, context, motion)`` at every iteration, every iteration upsampled), with the same weights.
+  the GRU gates is convolved once per forward, only the final iteration is upsampled, the correlation is
+  scaled on the feature side and, on CPU, the feature encoder takes one grid at a time. The reference
+  is the forward before those changes, written out below from the same modules and weights
+  (:func:`reference_forward`: the two grids encoded as one batch, the volume divided by ``sqrt(D)``
+  after the product, every gate convolving ``cat(h, context, motion)`` at every iteration, every
+  iteration upsampled).
 * ``sequence``: ``--pairs`` consecutive windows of one sequence, time per pair. Ours adds a
   :class:`~evo_toolkit.flow.eraft.FeatureMemo`, so each window is encoded once, as
   :func:`~evo_toolkit.odometry.run_odometry` does. The reference runs the reference forward per pair.
@@ -23,22 +26,55 @@ Every call runs under ``torch.inference_mode``. Ours and the reference are timed
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import time
 
 import torch
+import torch.nn.functional as F
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from _common import interleaved_best, machine, print_rows, row, sync, write_json  # noqa: E402
 
 from evo_toolkit.flow import ERAFT, EVFlowNet  # noqa: E402
-from evo_toolkit.flow.eraft import FeatureMemo  # noqa: E402
+from evo_toolkit.flow.eraft import FeatureMemo, pad_to_multiple  # noqa: E402
 from evo_toolkit.flow.predict import FrozenFlow  # noqa: E402
+from evo_toolkit.flow.raft.corr import coords_grid, corr_lookup  # noqa: E402
+from evo_toolkit.flow.raft.upsample import convex_upsample  # noqa: E402
 
 GOAL = 1.5
 """The issue's goal: >= 1.5x today's forward at equal outputs."""
+
+
+def reference_forward(
+    model: ERAFT, voxel_old: torch.Tensor, voxel_new: torch.Tensor, iters: int
+) -> torch.Tensor:
+    """The E-RAFT forward as it was before the speed work, from ``model``'s modules: the final upsampled flow.
+
+    Float32, no autocast, context from the newer grid (E-RAFT's defaults, which the benchmark uses).
+    """
+    x1, (pad_h, pad_w) = pad_to_multiple(voxel_old.contiguous())
+    x2, _ = pad_to_multiple(voxel_new.contiguous())
+    b = x1.shape[0]
+    fmap1, fmap2 = model.fnet(torch.cat([x1, x2], dim=0)).split([b, b], dim=0)
+    _, d, h8, w8 = fmap1.shape
+    volume = torch.matmul(fmap1.reshape(b, d, h8 * w8).transpose(1, 2), fmap2.reshape(b, d, h8 * w8))
+    pyramid = [(volume / math.sqrt(d)).reshape(b * h8 * w8, 1, h8, w8)]
+    for _ in range(model.corr_levels - 1):
+        pyramid.append(F.avg_pool2d(pyramid[-1], 2, stride=2))
+    net, inp = torch.split(model.cnet(x2), [model.hidden_dim, model.context_dim], dim=1)
+    net, inp = torch.tanh(net), torch.relu(inp)
+    coords0 = coords_grid(b, h8, w8, device=x1.device)
+    coords1 = coords0
+    flow_up = coords0
+    for _ in range(iters):
+        corr = corr_lookup(pyramid, coords1, model.corr_radius, model.corr_impl)
+        net, mask, delta = model.update_block(net, inp, corr, coords1 - coords0)
+        coords1 = coords1 + delta
+        flow_up = convex_upsample(coords1 - coords0, mask, factor=8)
+    return flow_up[..., pad_h:, pad_w:]
 
 
 def _max_diff(a: list[torch.Tensor], b: list[torch.Tensor]) -> float:
@@ -50,15 +86,13 @@ def _eraft_rows(
 ) -> list[dict]:
     torch.manual_seed(0)
     ours = ERAFT(preset=preset).to(device).eval()  # type: ignore[arg-type]
-    reference = ERAFT(preset=preset, update_impl="reference").to(device).eval()  # type: ignore[arg-type]
-    reference.load_state_dict(ours.state_dict())
     gen = torch.Generator().manual_seed(0)
     grids = [torch.randn(1, 15, *size, generator=gen).to(device) for _ in range(pairs + 1)]
     v0, v1 = grids[0], grids[1]
 
     def ref_pair() -> list[torch.Tensor]:
         with torch.inference_mode():
-            return [reference(v0, v1, iters=iters)[1][-1]]
+            return [reference_forward(ours, v0, v1, iters)]
 
     def our_pair() -> list[torch.Tensor]:
         with torch.inference_mode():
@@ -66,7 +100,7 @@ def _eraft_rows(
 
     def ref_sequence() -> list[torch.Tensor]:
         with torch.inference_mode():
-            return [reference(a, b, iters=iters)[1][-1] for a, b in zip(grids, grids[1:])]
+            return [reference_forward(ours, a, b, iters) for a, b in zip(grids, grids[1:])]
 
     def our_sequence() -> list[torch.Tensor]:
         memo = FeatureMemo()
@@ -89,7 +123,7 @@ def _eraft_rows(
                 "flow",
                 f"{case}: {kind}",
                 "prepared GRU, last upsampled" + (" + feature memo" if per > 1 else ""),
-                "forward before (reference GRU, all upsampled)",
+                "forward before (batched encoder, reference GRU, all upsampled)",
                 best["ours"] / per,
                 best["reference"] / per,
                 goal=GOAL,
