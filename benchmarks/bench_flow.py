@@ -4,11 +4,11 @@ E-RAFT, for each case (the ``eraft-small`` CPU preset at 120x160, E-RAFT at 240x
 
 * ``pair``: one pair of voxel grids. Ours is ``ERAFT.forward(upsample="last")``: the context's share of
   the GRU gates is convolved once per forward, only the final iteration is upsampled, the correlation is
-  scaled on the feature side and, on CPU, the feature encoder takes one grid at a time. The reference
-  is the forward before those changes, written out below from the same modules and weights
-  (:func:`reference_forward`: the two grids encoded as one batch, the volume divided by ``sqrt(D)``
-  after the product, every gate convolving ``cat(h, context, motion)`` at every iteration, every
-  iteration upsampled).
+  scaled on the feature side and, on CPU, the encoders run channels-last and the feature encoder takes
+  one grid at a time. The reference is the forward before those changes, written out below from the
+  same modules and weights (:func:`reference_forward`: NCHW encoders, the two grids encoded as one
+  batch, the volume divided by ``sqrt(D)`` after the product, every gate convolving
+  ``cat(h, context, motion)`` at every iteration, every iteration upsampled).
 * ``sequence``: ``--pairs`` consecutive windows of one sequence, time per pair. Ours adds a
   :class:`~evo_toolkit.flow.eraft.FeatureMemo`, so each window is encoded once, as
   :func:`~evo_toolkit.odometry.run_odometry` does. The reference runs the reference forward per pair.
@@ -53,8 +53,20 @@ def reference_forward(
 ) -> torch.Tensor:
     """The E-RAFT forward as it was before the speed work, from ``model``'s modules: the final upsampled flow.
 
-    Float32, no autocast, context from the newer grid (E-RAFT's defaults, which the benchmark uses).
+    Float32, no autocast, context from the newer grid (E-RAFT's defaults, which the benchmark uses);
+    the encoders run in NCHW.
     """
+    layouts = model.fnet.channels_last, model.cnet.channels_last
+    model.fnet.channels_last = model.cnet.channels_last = False  # the encoders in NCHW, as before
+    try:
+        return _reference_forward(model, voxel_old, voxel_new, iters)
+    finally:
+        model.fnet.channels_last, model.cnet.channels_last = layouts
+
+
+def _reference_forward(
+    model: ERAFT, voxel_old: torch.Tensor, voxel_new: torch.Tensor, iters: int
+) -> torch.Tensor:
     x1, (pad_h, pad_w) = pad_to_multiple(voxel_old.contiguous())
     x2, _ = pad_to_multiple(voxel_new.contiguous())
     b = x1.shape[0]

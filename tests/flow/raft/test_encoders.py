@@ -3,7 +3,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from evo_toolkit.flow.raft.encoders import BasicEncoder, ResidualBlock
+from evo_toolkit.flow.raft.encoders import BasicEncoder, InstanceNorm2d, ResidualBlock
 from evo_toolkit.flow.raft.update import SepConvGRU, UpdateBlock
 
 
@@ -41,3 +41,34 @@ class TestUpdateBlock:
         h = torch.tanh(torch.randn(1, 4, 6, 6, generator=rng))
         out = gru(h, torch.randn(1, 3, 6, 6, generator=rng))
         assert out.abs().max() <= 1.0  # convex combination of tanh-bounded states
+
+
+def test_instance_norm_keeps_channels_last_and_its_values():
+    gen = torch.Generator().manual_seed(0)
+    x = (torch.randn(3, 8, 10, 12, generator=gen) * 3 + 1).requires_grad_()
+    xc = x.detach().contiguous(memory_format=torch.channels_last).requires_grad_()
+    norm = InstanceNorm2d(8)
+    ref, out = torch.nn.InstanceNorm2d(8)(x), norm(xc)
+    assert out.is_contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-5)
+    g = torch.randn(ref.shape, generator=gen)
+    (ref * g).sum().backward()
+    (out * g).sum().backward()
+    torch.testing.assert_close(xc.grad, x.grad, rtol=1e-4, atol=1e-5)
+    assert torch.equal(norm(x.detach()), torch.nn.InstanceNorm2d(8)(x.detach()))  # NCHW: the plain path
+    assert norm.state_dict() == {}
+
+
+@pytest.mark.parametrize("norm_fn", ["instance", "batch"])
+def test_encoder_channels_last_gives_the_nchw_features(norm_fn):
+    torch.manual_seed(0)
+    enc = BasicEncoder(15, 32, norm_fn=norm_fn, dims=(16, 24, 32)).eval()
+    x = torch.randn(2, 15, 64, 96)
+    with torch.no_grad():
+        enc.channels_last = False
+        ref = enc(x)
+        enc.channels_last = True
+        out = enc(x)
+    assert out.is_contiguous() and out.shape == ref.shape
+    torch.testing.assert_close(out, ref, rtol=1e-4, atol=1e-4)
+    assert BasicEncoder(15, 32, norm_fn=norm_fn, dims=(16, 24, 32)).channels_last is None  # default: on CPU

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from typing import Literal
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from evo_toolkit.utils.checks import check_shape
@@ -19,12 +20,33 @@ from evo_toolkit.utils.checks import check_shape
 NormKind = Literal["instance", "batch", "none"]
 
 
+class InstanceNorm2d(nn.InstanceNorm2d):
+    """``nn.InstanceNorm2d`` (affine=False, no running stats) that keeps channels-last inputs channels-last.
+
+    ``F.instance_norm`` views its input as one batch of ``B * C`` channels, which a channels-last tensor
+    cannot do without a copy to NCHW (about 3x slower than the norm itself at 240x320x64). Per sample
+    the instance norm *is* a batch norm with batch statistics, which torch computes on channels-last
+    input directly; so a channels-last input is normalised sample by sample that way. Same maths, float
+    summation order aside (~1e-7 relative). Other inputs take ``nn.InstanceNorm2d``'s path.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalise each (sample, channel) plane of ``x`` (B, C, H, W) to zero mean, unit variance."""
+        channels_last = (
+            x.dim() == 4 and x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous()
+        )
+        if not channels_last or self.affine or self.track_running_stats:
+            return super().forward(x)
+        parts = [F.batch_norm(xi, None, None, training=True, eps=self.eps) for xi in x.split(1)]
+        return parts[0] if len(parts) == 1 else torch.cat(parts, dim=0)
+
+
 def _make_norm(kind: NormKind, channels: int) -> nn.Module:
     if kind == "batch":
         return nn.BatchNorm2d(channels)
     if kind == "instance":
         # affine=False, no running stats (PyTorch defaults): no state_dict entries, as in the reference.
-        return nn.InstanceNorm2d(channels)
+        return InstanceNorm2d(channels)
     if kind == "none":
         return nn.Sequential()
     raise ValueError(f"norm_fn must be 'instance', 'batch' or 'none', got {kind!r}")
@@ -82,6 +104,8 @@ class BasicEncoder(nn.Module):
         output_dim: channels of the output feature map (256 for both E-RAFT encoders).
         norm_fn: ``"instance"`` (feature net), ``"batch"`` (context net) or ``"none"``.
         dims: widths of the stem / three stages ``(stem=stage1, stage2, stage3)``; ``(64, 96, 128)`` is RAFT.
+        channels_last: run the layers on channels-last tensors (``None``: on CPU only; see :meth:`forward`).
+            The output is NCHW either way and the state_dict does not change.
 
     Shape:
         - Input: :math:`(B, C_{in}, H, W)` with H, W multiples of 8 for an exact 1/8 output
@@ -94,6 +118,7 @@ class BasicEncoder(nn.Module):
         output_dim: int = 256,
         norm_fn: NormKind = "instance",
         dims: Sequence[int] = (64, 96, 128),
+        channels_last: bool | None = None,
     ) -> None:
         super().__init__()
         dims = tuple(int(d) for d in dims)
@@ -103,6 +128,7 @@ class BasicEncoder(nn.Module):
             raise ValueError(f"in_channels and output_dim must be positive, got {in_channels}, {output_dim}")
         self.in_channels = int(in_channels)
         self.norm_fn = norm_fn
+        self.channels_last = channels_last
         self.conv1 = nn.Conv2d(in_channels, dims[0], kernel_size=7, stride=2, padding=3)
         self.norm1 = _make_norm(norm_fn, dims[0])
         self.relu1 = nn.ReLU(inplace=True)
@@ -125,8 +151,18 @@ class BasicEncoder(nn.Module):
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Encode ``x`` (B, C, H, W) into a (B, D, H/8, W/8) feature map."""
+        """Encode ``x`` (B, C, H, W) into a (B, D, H/8, W/8) feature map (contiguous NCHW).
+
+        With :attr:`channels_last` (``None``: on CPU) the layers run on channels-last tensors: oneDNN's
+        NHWC convolutions are 1.3-1.7x faster than NCHW ones on CPU at these sizes, and the norms keep
+        the layout (:class:`InstanceNorm2d`, ``nn.BatchNorm2d``). Same maths; the summation order
+        differs (features agree to ~1e-5 relative).
+        """
         check_shape(x, "B C H W", "x")
+        nhwc = self.channels_last if self.channels_last is not None else x.device.type == "cpu"
+        if nhwc:
+            x = x.contiguous(memory_format=torch.channels_last)
         x = self.relu1(self.norm1(self.conv1(x)))
         x = self.layer3(self.layer2(self.layer1(x)))
-        return self.conv2(x)
+        x = self.conv2(x)
+        return x.contiguous() if nhwc else x
