@@ -198,3 +198,40 @@ def test_input_checks_find_the_same_events_as_the_torch_checks(rectified, rng):
         assert got["t"] == expected_t
         if not rectified:
             assert got["x"] == bad.get("x", (-1,))[0] and got["y"] == bad.get("y", (-1,))[0]
+
+
+@pytest.mark.parametrize("mode", ["dsec", "mvsec"])
+def test_rectified_coordinates_at_and_beyond_the_sensor_edges(mode):
+    # every corner case of the truncation and the bounds: (-2, -1.5), (-1, 0), -0.0, W - 0.01, W, W + 1, ...
+    h, w = 7, 9
+    xs = [-2.5, -2.0, -1.99, -1.5, -1.2, -1.0, -0.5, -0.0, 0.0, 0.3, w - 1.0, w - 0.5, w - 0.01, w, w + 0.5,
+          w + 0.99, w + 1.0, w + 2.0]
+    ys = [-2.5, -2.0, -1.99, -1.6, -1.0, -0.3, 0.0, 2.5, h - 1.0, h - 0.5, h, h + 0.7, h + 1.0, h + 3.0]
+    pairs = [(a, b) for a in xs for b in ys]
+    n = len(pairs)
+    x = torch.tensor([a for a, _ in pairs], dtype=torch.float32)
+    y = torch.tensor([b for _, b in pairs], dtype=torch.float32)
+    p = (torch.arange(n) % 2 * 2 - 1).to(torch.int8)
+    ev = Events.from_torch(x, y, torch.arange(n, dtype=torch.int64) * 7, p, h, w)
+    for normalize in (False, True):
+        ours, ref = _both(flatten_windows(ev), 4, normalize, mode)
+        _assert_same(ours, ref, mode == "dsec")
+
+
+def test_input_checks_across_thread_blocks(threads):
+    from evo_toolkit.representations._batch import FlatBatch, _first_invalid_torch
+
+    n, block = 200_000, 1 << 16  # four blocks of the parallel check
+    t = torch.arange(n, dtype=torch.int64)
+    x = torch.zeros(n, dtype=torch.int64)
+    y = torch.zeros(n, dtype=torch.int64)
+    off = torch.tensor([0, block, n])  # the second window starts at a block boundary
+    t[block:] -= 10  # a decrease across that window boundary: allowed
+    t[2 * block] = t[2 * block - 1] - 1  # a decrease at the next block boundary, inside the window
+    x[150_000] = 2**32 + 1  # int64 beyond int32: must not wrap into the sensor
+    y[3] = -1
+    fb = FlatBatch(x, y, t, torch.ones(n, dtype=torch.int8), off, [block, n - block], 4, 5)
+    for nt in (1, 2):
+        torch.set_num_threads(nt)
+        got = dict(zip(("x", "y", "t"), _kernels.first_invalid(x, y, t, off, 4, 5)))
+        assert got == _first_invalid_torch(fb) == {"x": 150_000, "y": 3, "t": 2 * block}

@@ -100,12 +100,16 @@ def _np(x: torch.Tensor) -> np.ndarray:
 
 
 def _coords(c: torch.Tensor) -> np.ndarray:
-    """Coordinates as float32 (rectified) or int32 (integer pixels): one kernel signature each.
+    """Coordinates as float32 (rectified), int16 or int32 (integer pixels): one kernel signature each.
 
-    The cast is numpy's (single-threaded): a multi-threaded torch op just before a numba parallel
-    region leaves torch's OpenMP threads spinning on the cores numba's threads need.
+    int16 (the usual event dtype) and int32 are taken as they are, other integer dtypes become int32.
+    A cast is numpy's (single-threaded): a multi-threaded torch op just before a numba parallel region
+    leaves torch's OpenMP threads spinning on the cores numba's threads need.
     """
-    return _np(c).astype(np.float32 if c.is_floating_point() else np.int32, copy=False)
+    a = _np(c)
+    if c.is_floating_point():
+        return a.astype(np.float32, copy=False)
+    return a if a.dtype in (np.int16, np.int32) else a.astype(np.int32)
 
 
 def first_invalid(
@@ -114,14 +118,21 @@ def first_invalid(
     """Index of the first event failing each check, -1 where none does: ``(x, y, t)``.
 
     ``x`` / ``y``: an integer coordinate outside the sensor (not checked for float coordinates); ``t``: a
-    time below the previous event's inside one window. One serial pass, no torch op (see the module
-    notes on OpenMP threads).
+    time below the previous event's inside one window. One pass (blocks of events per thread), no torch
+    op (see the module notes on OpenMP threads).
     """
     impl = _impl()
     if impl is None:  # callers check available() first
         raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
     rect = bool(x.is_floating_point())
-    bx, by, bt = impl.first_invalid(_np(x), _np(y), _np(t), _np(offsets), int(height), int(width), not rect)
+    args = (_np(x), _np(y), _np(t), _np(offsets), int(height), int(width), not rect)  # native dtypes: exact
+    nt = _threads(int(t.numel()))
+    if nt > 1:
+        with _LOCK:
+            impl.set_threads(nt)
+            bx, by, bt = impl.first_invalid(*args, True)
+    else:
+        bx, by, bt = impl.first_invalid(*args, False)
     return int(bx), int(by), int(bt)
 
 

@@ -68,30 +68,62 @@ def _first_outside(v, size):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def first_invalid(x, y, t, off, height, width, check_pixels):  # noqa: ANN001, ANN201
+def _is_window_start(off, i):  # noqa: ANN001, ANN202
+    k = np.searchsorted(off, i, side="left")
+    return k < off.shape[0] and off[k] == i
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _first_drop(t, off, a, b):  # noqa: ANN001, ANN202
+    """First ``i`` in ``a:b`` (``a >= 1``) with ``t[i] < t[i - 1]`` that does not start a window, else -1."""
+    drops = 0
+    for i in range(a, b):  # a count first: a loop without exits, which LLVM vectorises
+        drops += t[i] < t[i - 1]
+    if drops:
+        for i in range(a, b):
+            if t[i] < t[i - 1] and not _is_window_start(off, i):
+                return i
+    return -1
+
+
+_CHECK_BLOCK = 1 << 16
+
+
+def _first_invalid_body(x, y, t, off, height, width, check_pixels):  # noqa: ANN001, ANN202
+    n = t.shape[0]
+    nblk = (n + _CHECK_BLOCK - 1) // _CHECK_BLOCK
+    found = np.full((nblk, 3), -1, dtype=np.int64)
+    for q in prange(nblk):
+        a = q * _CHECK_BLOCK
+        b = min(n, a + _CHECK_BLOCK)
+        if check_pixels:
+            bx = _first_outside(x[a:b], width)
+            by = _first_outside(y[a:b], height)
+            found[q, 0] = a + bx if bx >= 0 else -1
+            found[q, 1] = a + by if by >= 0 else -1
+        found[q, 2] = _first_drop(t, off, max(a, 1), b)
+    out = np.full(3, -1, dtype=np.int64)
+    for c in range(3):
+        for q in range(nblk):
+            if found[q, c] >= 0:
+                out[c] = found[q, c]
+                break
+    return out
+
+
+_invalid_serial, _invalid_parallel = _serial_and_parallel(_first_invalid_body, "_invalid")
+
+
+def first_invalid(x, y, t, off, height, width, check_pixels, parallel):  # noqa: ANN001, ANN201
     """First offending event of each check, -1 where there is none: ``(x, y, t)``.
 
     ``x`` / ``y``: first integer coordinate outside ``[0, W)`` / ``[0, H)`` (when ``check_pixels``);
-    ``t``: first event whose time is below the previous event's in the same window.
+    ``t``: first event whose time is below the previous event's in the same window. Blocks of events
+    go to the threads; the first offender of the first block that has one is reported.
     """
-    bad_x = _first_outside(x, width) if check_pixels else -1
-    bad_y = _first_outside(y, height) if check_pixels else -1
-    bad_t = -1
-    for wi in range(off.shape[0] - 1):
-        a, b = off[wi], off[wi + 1]
-        if b - a < 2:
-            continue
-        tw = t[a:b]
-        drops = 0
-        for i in range(1, tw.shape[0]):  # a count first: a loop without exits, which LLVM vectorises
-            drops += tw[i] < tw[i - 1]
-        if drops:
-            for i in range(1, tw.shape[0]):
-                if tw[i] < tw[i - 1]:
-                    bad_t = a + i
-                    break
-            break
-    return bad_x, bad_y, bad_t
+    fn = _invalid_parallel if parallel else _invalid_serial
+    bx, by, bt = fn(x, y, t, off, height, width, check_pixels)
+    return bx, by, bt
 
 
 # ----------------------------------------------------------------------------------------- voxel grids
@@ -264,30 +296,38 @@ def _terms_mvsec(t, p, x, y, t0, sp, num_bins, height, width, rect, pix, w0, w1)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _terms_trilinear(t, p, x, y, t0, sp, cm1, height, width, pix, tnorm, sw):  # noqa: ANN001, ANN202
-    """Rectified ``dsec`` terms of one window's events.
+def _terms_trilinear(t, p, x, y, t0, sp, cm1, height, width, pix, tnorm, s0, s1, s2, s3):  # noqa: ANN001, ANN202
+    """Rectified ``dsec`` terms of one window's events (one branch-free loop: LLVM vectorises it).
 
     ``tnorm``: float32 ``t_norm``. ``pix``: the flat index of the corner ``(trunc(y), trunc(x))``
-    when all four pixel corners are on the sensor (then ``sw[k, 2 * yi + xi]`` holds the float32
-    ``(p * wx) * wy`` of corner ``(yi, xi)``), -2 for an event with corners off the sensor (the slab
-    pass weighs those one by one), -1 for one without a corner on it (also NaN coordinates).
+    when all four pixel corners are on the sensor (then ``s0 .. s3`` hold the float32 ``(p * wx) * wy``
+    of the corners ``(y0, x0), (y0, x0 + 1), (y0 + 1, x0), (y0 + 1, x0 + 1)``), -2 for an event with
+    corners off the sensor (the slab pass weighs those one by one), -1 for one without a corner on it
+    (also NaN coordinates).
     """
+    lo = np.float32(-1.5)
     for k in range(t.shape[0]):
         tnorm[k] = np.float32(np.float32(t[k] - t0) / sp) * cm1
         xf = np.float32(x[k])
         yf = np.float32(y[k])
         near = xf > -2.0 and xf < width + 1.0 and yf > -2.0 and yf < height + 1.0
-        x0 = np.int32(xf) if near else np.int32(0)  # trunc toward zero, as Tensor.int()
-        y0 = np.int32(yf) if near else np.int32(0)
+        # clamped into a range whose truncation equals that of every ``near`` value, so the casts
+        # are defined for all inputs (the others are discarded by ``pix = -1``)
+        x0 = np.int32(min(max(xf, lo), np.float32(width)))  # trunc toward zero, as Tensor.int()
+        y0 = np.int32(min(max(yf, lo), np.float32(height)))
         val = np.float32(p[k])
-        wx0 = _F1 - abs(np.float32(x0) - xf)
-        wx1 = _F1 - abs(np.float32(x0 + 1) - xf)
-        wy0 = _F1 - abs(np.float32(y0) - yf)
-        wy1 = _F1 - abs(np.float32(y0 + 1) - yf)
-        sw[k, 0] = (val * wx0) * wy0
-        sw[k, 1] = (val * wx1) * wy0
-        sw[k, 2] = (val * wx0) * wy1
-        sw[k, 3] = (val * wx1) * wy1
+        fx0 = np.float32(x0)
+        fy0 = np.float32(y0)
+        wx0 = _F1 - abs(fx0 - xf)
+        wx1 = _F1 - abs((fx0 + _F1) - xf)
+        wy0 = _F1 - abs(fy0 - yf)
+        wy1 = _F1 - abs((fy0 + _F1) - yf)
+        a = val * wx0
+        b = val * wx1
+        s0[k] = a * wy0
+        s1[k] = b * wy0
+        s2[k] = a * wy1
+        s3[k] = b * wy1
         interior = x0 >= 0 and x0 + 1 < width and y0 >= 0 and y0 + 1 < height
         pix[k] = (y0 * width + x0) if (near and interior) else (-2 if near else -1)
 
@@ -296,8 +336,8 @@ def _terms_trilinear(t, p, x, y, t0, sp, cm1, height, width, pix, tnorm, sw):  #
 def _prep(ev, win, geo, a, b, i0, pix, wa, wb):  # noqa: ANN001, ANN202
     """Terms of events ``a:b`` at ``e - i0``, window by window (see ``_terms_*``).
 
-    Two-corner modes (integer-pixel ``dsec``, ``mvsec``): ``wa`` / ``wb[:, 0]`` are the lower / upper
-    time corner's terms. Rectified ``dsec``: ``wa`` is ``t_norm``, ``wb`` the four spatial terms.
+    Two-corner modes (integer-pixel ``dsec``, ``mvsec``): ``wa`` / ``wb[0]`` are the lower / upper
+    time corner's terms. Rectified ``dsec``: ``wa`` is ``t_norm``, ``wb[0 .. 3]`` the four spatial terms.
     """
     if a >= b:
         return
@@ -313,14 +353,14 @@ def _prep(ev, win, geo, a, b, i0, pix, wa, wb):  # noqa: ANN001, ANN202
             j0, j1 = a - i0, hi - i0
             tv, pv, xv, yv = t[a:hi], p[a:hi], x[a:hi], y[a:hi]
             if dsec and rect:
-                _terms_trilinear(tv, pv, xv, yv, t0, np.float32(span[wi]), cm1, height, width,
-                                 pix[j0:j1], wa[j0:j1], wb[j0:j1])
+                _terms_trilinear(tv, pv, xv, yv, t0, np.float32(span[wi]), cm1, height, width, pix[j0:j1],
+                                 wa[j0:j1], wb[0, j0:j1], wb[1, j0:j1], wb[2, j0:j1], wb[3, j0:j1])
             elif dsec:
                 _terms_dsec(tv, pv, xv, yv, t0, np.float32(span[wi]), cm1, width,
-                            pix[j0:j1], wa[j0:j1], wb[j0:j1, 0])
+                            pix[j0:j1], wa[j0:j1], wb[0, j0:j1])
             else:
                 _terms_mvsec(tv, pv, xv, yv, t0, span[wi], num_bins, height, width, rect,
-                             pix[j0:j1], wa[j0:j1], wb[j0:j1, 0])
+                             pix[j0:j1], wa[j0:j1], wb[0, j0:j1])
         a = hi
         wi += 1
 
@@ -419,10 +459,10 @@ def _slab(ev, i0, t0, sp, grid, geo, wi, k, lo0, hi0, lo1, terms):  # noqa: ANN0
             wt = _F1 - abs(kf - wa[j])
             if q >= 0:
                 g = base + q
-                grid[g] += wb[j, 0] * wt
-                grid[g + 1] += wb[j, 1] * wt
-                grid[g + width] += wb[j, 2] * wt
-                grid[g + width + 1] += wb[j, 3] * wt
+                grid[g] += wb[0, j] * wt
+                grid[g + 1] += wb[1, j] * wt
+                grid[g + width] += wb[2, j] * wt
+                grid[g + width + 1] += wb[3, j] * wt
             else:
                 _trilinear_edge(x, y, p, e, grid, base, height, width, wt)
         return
@@ -433,7 +473,7 @@ def _slab(ev, i0, t0, sp, grid, geo, wi, k, lo0, hi0, lo1, terms):  # noqa: ANN0
     for e in range(lo1 - i0, lo0 - i0):
         q = pix[e]
         if q >= 0:
-            grid[base + q] += wb[e, 0]
+            grid[base + q] += wb[0, e]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -481,7 +521,7 @@ def _slabs(ev, win, grid, geo, i0, i1, zero, stats):  # noqa: ANN001, ANN202
     pix = np.empty(n, dtype=np.int32)
     tri = dsec and rect
     wa = np.empty(n, dtype=np.float32)
-    wb = np.empty((n, 4 if tri else 1), dtype=np.float32)
+    wb = np.empty((4 if tri else 1, n), dtype=np.float32)
     nblk = (n + _PREP_BLOCK - 1) // _PREP_BLOCK
     for blk in prange(nblk):
         a = i0 + blk * _PREP_BLOCK
