@@ -4,6 +4,12 @@ Every benchmark times *ours* and its *reference* alternately in one process (thi
 and noisy: alternating exposes both to the same load; the best of the repeats is the least disturbed
 run; the garbage collector runs between the timed calls, not inside them) and reports
 ``ratio = reference time / our time`` (> 1: ours is faster).
+
+Each timed call starts after a short untimed pause (:data:`SETTLE_S`). After a multi-threaded torch
+op, torch's OpenMP worker threads keep spinning for a few milliseconds before they sleep; a call timed
+right after one would share its cores with them (we measured up to 2x on a 2-core machine for a numba
+kernel timed after a torch reference). The pause lets every call start on idle cores, whichever
+contender ran before it.
 """
 
 from __future__ import annotations
@@ -19,6 +25,9 @@ from typing import Any
 
 import numpy as np
 import torch
+
+SETTLE_S = 0.03
+"""Untimed pause before each timed call (s): longer than OpenMP's spin-wait after a parallel region."""
 
 
 def sync(device: torch.device) -> None:
@@ -55,6 +64,7 @@ def interleaved_best(
             for _ in range((inner or {}).get(name, 1)):
                 sync(device)
                 gc.collect()  # untimed; then no collection inside the timed call (as timeit does)
+                time.sleep(SETTLE_S)  # untimed: the previous call's thread pools go idle (module notes)
                 gc.disable()
                 try:
                     c0, t0 = time.process_time(), time.perf_counter()
