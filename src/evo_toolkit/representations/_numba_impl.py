@@ -510,7 +510,8 @@ def _slabs(ev, win, grid, geo, i0, i1, zero, stats):  # noqa: ANN001, ANN202
     """Events ``i0:i1`` (keys sorted) bin by bin; ``(B * C,)`` slab statistics if ``stats``.
 
     ``ev = (x, y, t, p)``, ``win = (offsets, t_first, span)``, ``geo = (C, H, W, dsec, rect)``.
-    First each event's terms are computed once (in blocks of events); then each (window, bin) slab is
+    First each event's terms are computed once (in blocks of events; temporaries of 24 bytes per event
+    of the chunk for rectified ``dsec``, 12 otherwise); then each (window, bin) slab is
     filled (``zero`` clears it first: the first chunk, into ``np.empty``) and, with ``stats``, its
     count / sum / sum of squares taken while it is in cache. In parallel, both the event blocks and
     the slabs go to the threads: slabs share no voxel.
