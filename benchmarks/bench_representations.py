@@ -8,8 +8,8 @@ Cases (DSEC-size grids, 15 x 480 x 640, random sorted events in a 100 ms window)
   **E-RAFT's construction** (8 masked ``put_`` passes + normalisation, written from its semantics).
 * ``voxel rect``: rectified (float) pixels, trilinear, normalised. References: an **eight-pass
   ``index_add_`` probe** (goal >= 8x), the torch path and E-RAFT's construction.
-* thread scaling of ours (1 and 2 threads, or ``--threads``), mvsec mode, a batched CSR call
-  (``--windows`` windows), histograms and time surfaces against the torch path.
+* thread scaling of ours (1 and 2 threads, or ``--threads``, timed alternately), mvsec mode, a batched
+  CSR call (``--windows`` windows), histograms and time surfaces against the torch path.
 
 On CPU "ours" is the numba kernel; on CUDA it is the torch path (then the torch-path rows read ~1x).
 Every case checks that ours equals the torch path (``max|diff|``, 0 = bit for bit).
@@ -238,12 +238,15 @@ def run(device: torch.device, events: int, repeats: int, windows: int, threads: 
         ev = random_events(events, h, w, seed=events + rect, device=device, rectified=rect)
         rows += _voxel_case(ev, c, rect, mev, repeats, device)
         if device.type == "cpu":
-            times = {}
-            for nt in threads:
-                torch.set_num_threads(nt)
-                times[nt] = interleaved_best(
-                    {"ours": lambda e=ev: events_to_voxel_grid(e, c)}, repeats, device
-                )["ours"]
+            def at(nt: int, e: Events = ev):  # noqa: ANN202
+                def call() -> torch.Tensor:
+                    torch.set_num_threads(nt)  # the thread counts alternate like ours and a reference
+                    return events_to_voxel_grid(e, c)
+
+                return call
+
+            best = interleaved_best({str(nt): at(nt) for nt in threads}, repeats, device)
+            times = {nt: best[str(nt)] for nt in threads}
             torch.set_num_threads(base_threads)
             t1 = times[threads[0]]
             for nt in threads[1:]:
