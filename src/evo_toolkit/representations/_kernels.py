@@ -41,6 +41,8 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from types import ModuleType
 from typing import Any
 
@@ -80,6 +82,28 @@ def _impl() -> ModuleType | None:
     return _STATE["impl"]
 
 
+def _require() -> ModuleType:
+    """The kernel module; callers check :func:`available` first, so a miss here is a bug."""
+    impl = _impl()
+    if impl is None:
+        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
+    return impl
+
+
+@contextmanager
+def _pool(nt: int) -> Iterator[bool]:
+    """Enter numba's thread pool with ``nt`` threads; yields whether to run the parallel kernels.
+
+    With one thread no pool is entered (no lock, no threads started: safe in forked data-loader workers).
+    """
+    if nt <= 1:
+        yield False
+        return
+    with _LOCK:
+        _require().set_threads(nt)
+        yield True
+
+
 def _threads(n_events: int, per_thread: int = 1 << 16) -> int:
     """Threads for ``n_events``: torch's count, at most one per ``per_thread`` events.
 
@@ -87,11 +111,7 @@ def _threads(n_events: int, per_thread: int = 1 << 16) -> int:
     histogram / time-surface scatter is so cheap (~1-2 ns per event) that its private buffers and
     reduction only pay from a few million events per thread.
     """
-    t = num_threads()
-    impl = _impl()
-    if impl is None:  # callers check available() first
-        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
-    t = min(t, impl.max_threads())
+    t = min(num_threads(), _require().max_threads())
     return max(1, min(t, n_events // per_thread))
 
 
@@ -121,18 +141,11 @@ def first_invalid(
     time below the previous event's inside one window. One pass (blocks of events per thread), no torch
     op (see the module notes on OpenMP threads).
     """
-    impl = _impl()
-    if impl is None:  # callers check available() first
-        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
+    impl = _require()
     rect = bool(x.is_floating_point())
     args = (_np(x), _np(y), _np(t), _np(offsets), int(height), int(width), not rect)  # native dtypes: exact
-    nt = _threads(int(t.numel()))
-    if nt > 1:
-        with _LOCK:
-            impl.set_threads(nt)
-            bx, by, bt = impl.first_invalid(*args, True)
-    else:
-        bx, by, bt = impl.first_invalid(*args, False)
+    with _pool(_threads(int(t.numel()))) as parallel:
+        bx, by, bt = impl.first_invalid(*args, parallel)
     return int(bx), int(by), int(bt)
 
 
@@ -181,9 +194,7 @@ def voxel_grid(
         ``(B * C * H * W,)`` float32 grid and its per-slab statistics (``(B * C,)`` non-zero counts,
         float64 sums and sums of squares, see ``_normstats``), ``None`` when not computed.
     """
-    impl = _impl()
-    if impl is None:  # callers check available() first
-        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
+    impl = _require()
     n = int(t.numel())
     b = int(offsets.numel()) - 1
     size = b * num_bins * height * width
@@ -203,17 +214,12 @@ def voxel_grid(
             impl.splat_serial(ev, win, g, geo, i0, min(i0 + chunk, n))
         return torch.from_numpy(g), None
     g = np.empty(size, dtype=np.float32)  # every slab is zeroed by the first chunk's task
-    nt = _threads(n)
     out = None
-    for i0 in range(0, max(n, 1), chunk):
-        i1 = min(i0 + chunk, n)
-        args = (ev, win, g, geo, i0, i1, i0 == 0, stats and i1 == n)  # statistics of the final grid
-        if nt > 1 and b * c > 1:
-            with _LOCK:
-                impl.set_threads(nt)
-                out = impl.slabs_parallel(*args)
-        else:
-            out = impl.slabs_serial(*args)
+    with _pool(_threads(n) if b * c > 1 else 1) as parallel:
+        for i0 in range(0, max(n, 1), chunk):
+            i1 = min(i0 + chunk, n)
+            args = (ev, win, g, geo, i0, i1, i0 == 0, stats and i1 == n)  # statistics of the final grid
+            out = (impl.slabs_parallel if parallel else impl.slabs_serial)(*args)
     return torch.from_numpy(g), (out if stats else None)
 
 
@@ -226,29 +232,16 @@ def normalize_(
         grids: contiguous float32 CPU grids (modified).
         stats: the per-slab statistics when already known (from :func:`voxel_grid`).
     """
-    impl = _impl()
-    if impl is None:  # callers check available() first
-        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
+    impl = _require()
     b, c = grids.shape[0], grids.shape[1]
     a = grids.view(-1).numpy()
-    nt = max(1, min(num_threads(), impl.max_threads(), a.size // (1 << 18)))
-    lock = _LOCK if nt > 1 else _NoLock()
-    with lock:
-        impl.set_threads(nt)
+    with _pool(_threads(a.size, per_thread=1 << 18)) as parallel:
         if stats is None:
-            stats = impl.slab_stats(a, a.size // max(b * c, 1), nt > 1)
+            stats = impl.slab_stats(a, a.size // max(b * c, 1), parallel)
         counts, sums, squares = (torch.from_numpy(v) for v in stats)
         mean, std = _normstats.finish(counts, sums, squares, b, torch.float32)  # B * C elements: one thread
-        impl.standardize(a.reshape(b, -1), mean.numpy().reshape(-1), std.numpy().reshape(-1), nt > 1)
+        impl.standardize(a.reshape(b, -1), mean.numpy().reshape(-1), std.numpy().reshape(-1), parallel)
     return grids
-
-
-class _NoLock:
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, *exc: object) -> None:
-        return None
 
 
 def pixel_scatter(
@@ -269,9 +262,7 @@ def pixel_scatter(
     Returns:
         ``(B * 2 * H * W,)`` float32 counts or int64 µs.
     """
-    impl = _impl()
-    if impl is None:  # callers check available() first
-        raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
+    impl = _require()
     n = int(t.numel())
     nt = _threads(n, per_thread=1 << 22)
     xs, ys, ts, ps, off = _coords(x), _coords(y), _np(t), _np(p), _np(offsets)
@@ -282,11 +273,10 @@ def pixel_scatter(
         return np.full(m, np.iinfo(np.int64).min, dtype=np.int64) if latest else np.zeros(m, np.float32)
 
     out = empty(size)
-    if nt > 1:
-        with _LOCK:
-            impl.set_threads(nt)
+    with _pool(nt) as parallel:
+        if parallel:
             layout = impl.private_layout(off, n, nt, 2 * h * w)
             impl.pixels_parallel(xs, ys, ts, ps, off, h, w, latest, layout, empty(int(layout[3][-1])), out)
-    else:
-        impl.pixels_serial(xs, ys, ts, ps, off, h, w, latest, out)
+        else:
+            impl.pixels_serial(xs, ys, ts, ps, off, h, w, latest, out)
     return torch.from_numpy(out)

@@ -435,6 +435,19 @@ def _slab_stats(a, lo, hi):  # noqa: ANN001, ANN202
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _stats_arrays(nslab):  # noqa: ANN001, ANN202
+    """Zeroed per-slab statistics: ``(counts int64, sums float64, sums of squares float64)``."""
+    return np.zeros(nslab, np.int64), np.zeros(nslab, np.float64), np.zeros(nslab, np.float64)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _put_slab_stats(out, q, a, lo, hi):  # noqa: ANN001, ANN202
+    """Store :func:`_slab_stats` of ``a[lo:hi]`` as slab ``q`` of ``out`` (from :func:`_stats_arrays`)."""
+    counts, sums, squares = out
+    counts[q], sums[q], squares[q] = _slab_stats(a, lo, hi)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _slab(ev, i0, t0, sp, grid, geo, wi, k, lo0, hi0, lo1, terms):  # noqa: ANN001, ANN202
     """Fill time bin ``k`` of window ``wi`` from the precomputed ``terms`` (``_prep_two`` / ``_prep_tri``).
 
@@ -531,17 +544,12 @@ def _slabs(ev, win, grid, geo, i0, i1, zero, stats):  # noqa: ANN001, ANN202
     bounds = _all_bounds(ev[2], off, t_first, span, num_bins, dsec, i0, i1)
     nslab = (off.shape[0] - 1) * num_bins
     hw = height * width
-    counts = np.zeros(nslab if stats else 0, dtype=np.int64)
-    sums = np.zeros(nslab if stats else 0, dtype=np.float64)
-    squares = np.zeros(nslab if stats else 0, dtype=np.float64)
+    out = _stats_arrays(nslab if stats else 0)
     for q in prange(nslab):
         _slab_task(ev, win, grid, geo, bounds, i0, (pix, wa, wb), q, zero)
         if stats:
-            c, s, sq = _slab_stats(grid, q * hw, (q + 1) * hw)
-            counts[q] = c
-            sums[q] = s
-            squares[q] = sq
-    return counts, sums, squares
+            _put_slab_stats(out, q, grid, q * hw, (q + 1) * hw)
+    return out
 
 
 slabs_serial, slabs_parallel = _serial_and_parallel(_slabs, "slabs")
@@ -550,15 +558,10 @@ slabs_serial, slabs_parallel = _serial_and_parallel(_slabs, "slabs")
 # ------------------------------------------------------------------------------------- normalisation
 def _slab_stats_body(a, p):  # noqa: ANN001, ANN202
     nslab = a.shape[0] // p
-    counts = np.zeros(nslab, dtype=np.int64)
-    sums = np.zeros(nslab, dtype=np.float64)
-    squares = np.zeros(nslab, dtype=np.float64)
+    out = _stats_arrays(nslab)
     for q in prange(nslab):
-        c, s, sq = _slab_stats(a, q * p, (q + 1) * p)
-        counts[q] = c
-        sums[q] = s
-        squares[q] = sq
-    return counts, sums, squares
+        _put_slab_stats(out, q, a, q * p, (q + 1) * p)
+    return out
 
 
 _stats_serial, _stats_parallel = _serial_and_parallel(_slab_stats_body, "_stats")
