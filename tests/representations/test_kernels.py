@@ -147,9 +147,11 @@ def test_normalize_voxel_grid_kernel_equals_torch(rng):
     assert torch.equal(ours, ref)
 
 
-def test_normalisation_statistics_follow_the_documented_order(rng):
-    # 21 voxels per slab: two full rounds of the 8 lanes and a tail of 5
-    slabs = torch.randn(4, 21, generator=rng) * 1e3
+@pytest.mark.parametrize("length", [5, 21, 4099])
+def test_normalisation_statistics_follow_the_documented_order(rng, length):
+    # 21 voxels per slab: two full rounds of the 8 lanes and a tail of 5 (slabs start unaligned);
+    # 5: only a tail; 4099: many rounds of the kernel's 8-wide vector loop
+    slabs = torch.randn(4, length, generator=rng) * 1e3
     slabs[slabs.abs() < 300] = 0
     slabs[3] = 0  # an empty slab
     counts, sums, squares = _normstats.slab_sums_torch(slabs)
@@ -165,7 +167,7 @@ def test_normalisation_statistics_follow_the_documented_order(rng):
         assert (sums[r].item(), squares[r].item(), int(counts[r])) == (s, q, int((slabs[r] != 0).sum()))
     impl = _kernels._impl()
     for parallel in (False, True):
-        k_counts, k_sums, k_squares = impl.slab_stats(slabs.numpy().reshape(-1), 21, parallel)
+        k_counts, k_sums, k_squares = impl.slab_stats(slabs.numpy().reshape(-1), length, parallel)
         assert torch.equal(torch.from_numpy(k_counts), counts)
         assert torch.equal(torch.from_numpy(k_sums), sums)
         assert torch.equal(torch.from_numpy(k_squares), squares)

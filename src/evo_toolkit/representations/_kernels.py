@@ -215,10 +215,11 @@ def voxel_grid(
         return torch.from_numpy(g), None
     g = np.empty(size, dtype=np.float32)  # every slab is zeroed by the first chunk's task
     out = None
+    terms = impl.term_buffers(min(n, chunk), dsec and rect)  # reused by every chunk
     with _pool(_threads(n) if b * c > 1 else 1) as parallel:
         for i0 in range(0, max(n, 1), chunk):
             i1 = min(i0 + chunk, n)
-            args = (ev, win, g, geo, i0, i1, i0 == 0, stats and i1 == n)  # statistics of the final grid
+            args = (ev, win, g, geo, i0, i1, i0 == 0, stats and i1 == n, terms)  # stats of the final grid
             out = (impl.slabs_parallel if parallel else impl.slabs_serial)(*args)
     return torch.from_numpy(g), (out if stats else None)
 

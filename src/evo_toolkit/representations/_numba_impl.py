@@ -14,12 +14,13 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from evo_toolkit.representations._numba_lanes import lanes8
+
 if "NUMBA_THREADING_LAYER" not in os.environ:
     # workqueue: no second OpenMP runtime beside torch's, fork-safe (calls are serialised by a lock)
     numba.config.THREADING_LAYER = "workqueue"
 
 _F1 = np.float32(1.0)
-_f8 = np.float64
 _I64_MIN = np.iinfo(np.int64).min
 
 
@@ -77,8 +78,9 @@ def _is_window_start(off, i):  # noqa: ANN001, ANN202
 def _first_drop(t, off, a, b):  # noqa: ANN001, ANN202
     """First ``i`` in ``a:b`` (``a >= 1``) with ``t[i] < t[i - 1]`` that does not start a window, else -1."""
     drops = 0
-    for i in range(a, b):  # a count first: a loop without exits, which LLVM vectorises
-        drops += t[i] < t[i - 1]
+    before, after = t[a - 1 : b - 1], t[a:b]  # views indexed from 0: no wrap-around code, so
+    for i in range(after.shape[0]):  # this count (a loop without exits) is vectorised
+        drops += after[i] < before[i]
     if drops:
         for i in range(a, b):
             if t[i] < t[i - 1] and not _is_window_start(off, i):
@@ -391,41 +393,20 @@ def _trilinear_edge(x, y, p, e, grid, base, height, width, wt):  # noqa: ANN001,
 def _slab_stats(a, lo, hi):  # noqa: ANN001, ANN202
     """(non-zero count, float64 sum, float64 sum of squares) of ``a[lo:hi]`` in ``_normstats``' order.
 
-    Eight interleaved lanes (voxel ``i`` to lane ``(i - lo) % 8``), each summed in index order, then
-    the lanes in lane order. The squares of float32 values are exact in float64.
+    Eight interleaved lanes (voxel ``i`` to lane ``(i - lo) % 8``), each summed in index order (one
+    8-wide vector, :func:`~evo_toolkit.representations._numba_lanes.lanes8`), then the lanes in lane
+    order. The squares of float32 values are exact in float64.
     """
-    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
-    q0 = q1 = q2 = q3 = q4 = q5 = q6 = q7 = 0.0
-    m = lo + ((hi - lo) // 8) * 8
-    for i in range(lo, m, 8):  # only float64 work in this loop: LLVM then packs the lanes into vectors
-        v0, v1, v2, v3 = _f8(a[i]), _f8(a[i + 1]), _f8(a[i + 2]), _f8(a[i + 3])
-        v4, v5, v6, v7 = _f8(a[i + 4]), _f8(a[i + 5]), _f8(a[i + 6]), _f8(a[i + 7])
-        s0 += v0
-        s1 += v1
-        s2 += v2
-        s3 += v3
-        s4 += v4
-        s5 += v5
-        s6 += v6
-        s7 += v7
-        q0 += v0 * v0
-        q1 += v1 * v1
-        q2 += v2 * v2
-        q3 += v3 * v3
-        q4 += v4 * v4
-        q5 += v5 * v5
-        q6 += v6 * v6
-        q7 += v7 * v7
-    c = 0
-    block = a[lo:hi]
-    for i in range(block.shape[0]):  # the count in a loop of its own (vectorised too)
-        c += block[i] != 0
-    s = np.array((s0, s1, s2, s3, s4, s5, s6, s7))
-    q = np.array((q0, q1, q2, q3, q4, q5, q6, q7))
+    rows = (hi - lo) // 8
+    c, s8, q8 = lanes8(a, lo, rows)
+    s = np.array(s8)
+    q = np.array(q8)
+    m = lo + rows * 8
     for i in range(m, hi):  # the tail: lanes 0, 1, ... in order
         v = np.float64(a[i])
         s[i - m] += v
         q[i - m] += v * v
+        c += v != 0
     ts = 0.0
     tq = 0.0
     for j in range(8):
@@ -519,12 +500,12 @@ def _all_bounds(t, off, t_first, span, num_bins, dsec, i0, i1):  # noqa: ANN001,
 _PREP_BLOCK = 1 << 15
 
 
-def _slabs(ev, win, grid, geo, i0, i1, zero, stats):  # noqa: ANN001, ANN202
+def _slabs(ev, win, grid, geo, i0, i1, zero, stats, terms):  # noqa: ANN001, ANN202
     """Events ``i0:i1`` (keys sorted) bin by bin; ``(B * C,)`` slab statistics if ``stats``.
 
-    ``ev = (x, y, t, p)``, ``win = (offsets, t_first, span)``, ``geo = (C, H, W, dsec, rect)``.
-    First each event's terms are computed once (in blocks of events; temporaries of 24 bytes per event
-    of the chunk for rectified ``dsec``, 12 otherwise); then each (window, bin) slab is
+    ``ev = (x, y, t, p)``, ``win = (offsets, t_first, span)``, ``geo = (C, H, W, dsec, rect)``,
+    ``terms = (pix, wa, wb)``: the caller's buffers for at least ``i1 - i0`` events (:func:`term_buffers`).
+    First each event's terms are computed once (in blocks of events); then each (window, bin) slab is
     filled (``zero`` clears it first: the first chunk, into ``np.empty``) and, with ``stats``, its
     count / sum / sum of squares taken while it is in cache. In parallel, both the event blocks and
     the slabs go to the threads: slabs share no voxel.
@@ -532,10 +513,7 @@ def _slabs(ev, win, grid, geo, i0, i1, zero, stats):  # noqa: ANN001, ANN202
     off, t_first, span = win
     num_bins, height, width, dsec, rect = geo
     n = i1 - i0
-    pix = np.empty(n, dtype=np.int32)
-    tri = dsec and rect
-    wa = np.empty(n, dtype=np.float32)
-    wb = np.empty((4 if tri else 1, n), dtype=np.float32)
+    pix, wa, wb = terms
     nblk = (n + _PREP_BLOCK - 1) // _PREP_BLOCK
     for blk in prange(nblk):
         a = i0 + blk * _PREP_BLOCK
@@ -546,13 +524,28 @@ def _slabs(ev, win, grid, geo, i0, i1, zero, stats):  # noqa: ANN001, ANN202
     hw = height * width
     out = _stats_arrays(nslab if stats else 0)
     for q in prange(nslab):
-        _slab_task(ev, win, grid, geo, bounds, i0, (pix, wa, wb), q, zero)
+        _slab_task(ev, win, grid, geo, bounds, i0, terms, q, zero)
         if stats:
             _put_slab_stats(out, q, grid, q * hw, (q + 1) * hw)
     return out
 
 
 slabs_serial, slabs_parallel = _serial_and_parallel(_slabs, "slabs")
+
+
+def term_buffers(n: int, trilinear: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Buffers for ``n`` events' terms of :func:`_slabs`: ``pix (n,) int32``, ``wa (n,) float32``, ``wb``.
+
+    ``wb`` is ``(4, n)`` float32 for rectified ``dsec`` (trilinear: 24 bytes per event in all), ``(1, n)``
+    otherwise (12 bytes). Allocated by numpy, which asks the kernel for transparent huge pages on
+    large buffers: numba's own allocations do not, and after other code has returned memory to the
+    system, faulting in 4 KiB pages of fresh temporaries took about as long as the whole kernel.
+    """
+    return (
+        np.empty(n, dtype=np.int32),
+        np.empty(n, dtype=np.float32),
+        np.empty((4 if trilinear else 1, n), dtype=np.float32),
+    )
 
 
 # ------------------------------------------------------------------------------------- normalisation
