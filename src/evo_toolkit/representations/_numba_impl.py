@@ -443,31 +443,36 @@ def _slab(ev, i0, t0, sp, grid, geo, wi, k, lo0, hi0, lo1, terms):  # noqa: ANN0
     hw = height * width
     base = (wi * num_bins + k) * hw
     pix, wa, wb = terms
+    # the term arrays are read through views indexed from 0: numba then emits no wrap-around code for
+    # them (its index may be negative otherwise), which made these loops ~1.5x slower
     if dsec and rect:
         kf = np.float32(k)
-        for e in range(lo1, hi0):
-            j = e - i0
-            q = pix[j]
+        a, b = lo1 - i0, hi0 - i0
+        pv, tv, s0, s1, s2, s3 = pix[a:b], wa[a:b], wb[0, a:b], wb[1, a:b], wb[2, a:b], wb[3, a:b]
+        for j in range(pv.shape[0]):
+            q = pv[j]
             if q == -1:
                 continue
-            wt = _F1 - abs(kf - wa[j])
+            wt = _F1 - abs(kf - tv[j])
             if q >= 0:
                 g = base + q
-                grid[g] += wb[0, j] * wt
-                grid[g + 1] += wb[1, j] * wt
-                grid[g + width] += wb[2, j] * wt
-                grid[g + width + 1] += wb[3, j] * wt
+                grid[g] += s0[j] * wt
+                grid[g + 1] += s1[j] * wt
+                grid[g + width] += s2[j] * wt
+                grid[g + width + 1] += s3[j] * wt
             else:
-                _trilinear_edge(x, y, p, e, grid, base, height, width, wt)
+                _trilinear_edge(x, y, p, lo1 + j, grid, base, height, width, wt)
         return
-    for e in range(lo0 - i0, hi0 - i0):
-        q = pix[e]
+    lower_pix, lower_w = pix[lo0 - i0 : hi0 - i0], wa[lo0 - i0 : hi0 - i0]
+    for j in range(lower_pix.shape[0]):
+        q = lower_pix[j]
         if q >= 0:
-            grid[base + q] += wa[e]
-    for e in range(lo1 - i0, lo0 - i0):
-        q = pix[e]
+            grid[base + q] += lower_w[j]
+    upper_pix, upper_w = pix[lo1 - i0 : lo0 - i0], wb[0, lo1 - i0 : lo0 - i0]
+    for j in range(upper_pix.shape[0]):
+        q = upper_pix[j]
         if q >= 0:
-            grid[base + q] += wb[0, e]
+            grid[base + q] += upper_w[j]
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
