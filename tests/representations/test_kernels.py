@@ -7,6 +7,11 @@ float32 terms in event order instead of corner by corner, so the values agree to
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+import queue as queue_module
+import time
+
 import pytest
 import torch
 
@@ -237,3 +242,39 @@ def test_input_checks_across_thread_blocks(threads):
         torch.set_num_threads(nt)
         got = dict(zip(("x", "y", "t"), _kernels.first_invalid(x, y, t, off, 4, 5)))
         assert got == _first_invalid_torch(fb) == {"x": 150_000, "y": 3, "t": 2 * block}
+
+
+def _grid_in_child(ev, queue):  # noqa: ANN001
+    """Runs in a forked child: the voxel grid with the parent's (two) threads, as a numpy array.
+
+    No torch op with a parallel region here: torch's own OpenMP pool does not survive a fork either.
+    """
+    queue.put(voxel_mod._voxel_from_flat_numba(flatten_windows(ev), 6, True, "dsec").numpy())
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
+def test_kernels_work_in_a_process_forked_after_the_pool_started(rng, threads):
+    import numpy as np
+
+    torch.set_num_threads(2)
+    ev = random_events(140_000, 24, 32, rng, rectified=False)  # >= 2 * 65536 events: two threads
+    parent = voxel_mod._voxel_from_flat_numba(flatten_windows(ev), 6, True, "dsec").numpy()  # starts the pool
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_grid_in_child, args=(ev, queue))
+    child.start()
+    got = None
+    deadline = time.monotonic() + 120
+    try:  # without the guard, GNU OpenMP in the forked child aborts it (or hangs)
+        while got is None and time.monotonic() < deadline and (child.is_alive() or not queue.empty()):
+            try:
+                got = queue.get(timeout=0.5)
+            except queue_module.Empty:
+                pass
+    finally:
+        child.join(10)
+        if child.is_alive():
+            child.kill()
+    assert got is not None, f"the forked child gave no grid (exit code {child.exitcode})"
+    assert child.exitcode == 0
+    assert np.array_equal(got, parent)

@@ -54,7 +54,26 @@ from evo_toolkit.representations import _normstats
 __all__ = ["available", "num_threads"]
 
 _STATE: dict[str, Any] = {}
-_LOCK = threading.Lock()  # numba's workqueue threading layer must not be entered by two threads at once
+# one parallel region at a time: numba's thread count is per calling thread, and its workqueue layer
+# (the fallback where OpenMP does not load) must not be entered by two threads at once
+_LOCK = threading.Lock()
+
+
+def _after_fork_in_child() -> None:
+    """A child forked after numba's GNU OpenMP pool started runs the serial kernels.
+
+    GNU OpenMP's thread pool does not survive ``fork``: a parallel region in the child can hang. The
+    serial kernels compute the same values (see the module notes), and a child started with ``spawn``
+    or ``forkserver`` is a fresh process with its own pool.
+    """
+    global _LOCK
+    _LOCK = threading.Lock()  # a parent thread may have held it at the fork; the child has no such thread
+    if _STATE.pop("pool_layer", None) == "omp":
+        _STATE["serial_only"] = True
+
+
+if hasattr(os, "register_at_fork"):  # POSIX
+    os.register_at_fork(after_in_child=_after_fork_in_child)
 
 
 def available() -> bool:
@@ -94,13 +113,16 @@ def _require() -> ModuleType:
 def _pool(nt: int) -> Iterator[bool]:
     """Enter numba's thread pool with ``nt`` threads; yields whether to run the parallel kernels.
 
-    With one thread no pool is entered (no lock, no threads started: safe in forked data-loader workers).
+    With one thread no pool is entered (no lock, no threads started: safe in forked data-loader workers),
+    nor in a process forked after the pool started with GNU OpenMP (see :func:`_after_fork_in_child`).
     """
-    if nt <= 1:
+    if nt <= 1 or _STATE.get("serial_only", False):
         yield False
         return
     with _LOCK:
-        _require().set_threads(nt)
+        impl = _require()
+        impl.set_threads(nt)  # starts numba's pool on first use
+        _STATE.setdefault("pool_layer", impl.threading_layer())
         yield True
 
 

@@ -16,9 +16,13 @@ from numba import njit, prange
 
 from evo_toolkit.representations._numba_lanes import lanes8
 
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    # workqueue: no second OpenMP runtime beside torch's, fork-safe (calls are serialised by a lock)
-    numba.config.THREADING_LAYER = "workqueue"
+if not {"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(os.environ):
+    # OpenMP first where it loads (GNU libgomp on Linux). Measured on a 2-core machine: a voxel grid
+    # just after a torch op took 7.5-9 ms with it and 13-18 ms with numba's workqueue, whose sleeping
+    # workers come back slowly after torch's threads ran; alone 7.5-8 against 10 ms. GNU OpenMP is not
+    # fork-safe: ``_kernels`` runs serially in a child forked after the pool started. Environment
+    # settings of the user win.
+    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 _F1 = np.float32(1.0)
 _I64_MIN = np.iinfo(np.int64).min
@@ -27,6 +31,11 @@ _I64_MIN = np.iinfo(np.int64).min
 def max_threads() -> int:
     """Largest thread count numba's pool offers."""
     return int(numba.config.NUMBA_NUM_THREADS)
+
+
+def threading_layer() -> str:
+    """The threading layer numba loaded (``"omp"``, ``"tbb"`` or ``"workqueue"``), once its pool started."""
+    return str(numba.threading_layer())
 
 
 def set_threads(n: int) -> None:
