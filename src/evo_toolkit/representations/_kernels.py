@@ -32,6 +32,10 @@ results in one pass over the events, without the per-corner index/weight tempora
   pixel), latest timestamps are a max: both independent of the order. The time surface's
   ``exp`` stays in torch.
 
+* **Threads**: torch's intra-op count (:func:`num_threads`), in numba's OpenMP threading layer where it
+  loads (:mod:`~evo_toolkit.representations._numba_impl` sets the preference). GNU OpenMP's pool does
+  not survive ``fork``: a child forked after the pool started runs the serial kernels (same values).
+
 numba is imported lazily, on the first CPU call; the functions are compiled once per process (and
 cached on disk, ``cache=True``, so later processes load them). Without numba, or with
 ``EVO_TOOLKIT_NUMBA=0``, the torch path is used.
