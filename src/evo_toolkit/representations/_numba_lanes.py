@@ -8,6 +8,10 @@ intrinsic states the eight lanes as one LLVM ``<8 x double>`` vector instead, so
 code on every target (two AVX2 registers, one AVX-512 register, four SSE registers) and the sums are
 the same, in the same order, on all of them. It is about 4-5x faster than the scalar loop on an AVX2
 core and changes no value.
+
+numba's on-disk cache checks only the source file of a cached function, not the files it calls into:
+a change here needs a change of ``_numba_impl.py`` too (or a cleared ``__pycache__``) to take effect
+in the cached kernels.
 """
 
 from __future__ import annotations
