@@ -439,7 +439,7 @@ def _put_slab_stats(out, q, a, lo, hi):  # noqa: ANN001, ANN202
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _slab(ev, i0, t0, sp, grid, geo, wi, k, lo0, hi0, lo1, terms):  # noqa: ANN001, ANN202
-    """Fill time bin ``k`` of window ``wi`` from the precomputed ``terms`` (``_prep_two`` / ``_prep_tri``).
+    """Fill time bin ``k`` of window ``wi`` from the precomputed ``terms`` (:func:`_prep`).
 
     ``ev = (x, y, t, p)``, ``geo = (num_bins, height, width, dsec, rect)``; ``terms[.][e - i0]`` belong to
     event ``e``. The lower-corner terms of events ``lo0:hi0`` (lower bin ``k``) and the upper-corner

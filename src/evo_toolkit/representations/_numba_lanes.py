@@ -32,6 +32,7 @@ def lanes8(typingctx, a, lo, rows):  # noqa: ANN001, ANN201, ARG001
         a: 1-D C-contiguous float32 array.
         lo: first element (int64).
         rows: groups of 8 consecutive elements (int64); element ``lo + 8 * r + j`` goes to lane ``j``.
+            Not bounds-checked: the caller guarantees ``0 <= lo`` and ``lo + 8 * rows <= a.size``.
 
     Returns:
         ``(count, sums, squares)``: int64 number of elements ``!= 0`` (NaN counts, as in ``v != 0``),
