@@ -126,7 +126,8 @@ def _pool(nt: int) -> Iterator[bool]:
     with _LOCK:
         impl = _require()
         impl.set_threads(nt)  # starts numba's pool on first use
-        _STATE.setdefault("pool_layer", impl.threading_layer())
+        if "pool_layer" not in _STATE:
+            _STATE["pool_layer"] = impl.threading_layer()
         yield True
 
 
