@@ -17,8 +17,8 @@ EV-FlowNet (256x320): the frozen path (``predict_flow(frozen=True)``: traced, fr
 pre-packed weights) against its module forward.
 
 Every call runs under ``torch.inference_mode``. Ours and the reference are timed alternately (best of
-``--repeats``). Each row gives the ratio and the largest absolute difference of the final flows
-(goal <= 1e-4 px).
+``--repeats`` at 480x640; the cheaper cases take 2-3x as many, see :func:`_repeat_factor`). Each row
+gives the ratio and the largest absolute difference of the final flows (goal <= 1e-4 px).
 
     python benchmarks/bench_flow.py [--device cpu] [--iters 12] [--quick] [--threads N]
 """
@@ -184,6 +184,16 @@ def _evflownet_row(repeats: int, device: torch.device) -> dict:
     )
 
 
+def _repeat_factor(size: tuple[int, int]) -> int:
+    """More repeats for the cheaper cases (x3 at up to 120x160, x2 up to 256x320, x1 above).
+
+    A pair at 120x160 takes ~0.1 s: three repeats are too few samples for the best-of on a shared
+    machine, while the 480x640 case (~3-4 s a pair) gets enough time with ``--repeats`` as given.
+    """
+    pixels = size[0] * size[1]
+    return 3 if pixels <= 120 * 160 else 2 if pixels <= 256 * 320 else 1
+
+
 def run(device: torch.device, iters: int, pairs: int, repeats: int, quick: bool) -> list[dict]:
     """The cases; result rows (see ``_common.row``)."""
     cases: list[tuple[str, str, tuple[int, int]]] = [
@@ -194,8 +204,8 @@ def run(device: torch.device, iters: int, pairs: int, repeats: int, quick: bool)
         cases.append(("eraft", "standard", (480, 640)))
     rows = []
     for label, preset, size in cases:
-        rows += _eraft_rows(label, preset, size, iters, pairs, repeats, device)
-    rows.append(_evflownet_row(repeats, device))
+        rows += _eraft_rows(label, preset, size, iters, pairs, repeats * _repeat_factor(size), device)
+    rows.append(_evflownet_row(repeats * 2, device))
     return rows
 
 
