@@ -32,9 +32,9 @@ results in one pass over the events, without the per-corner index/weight tempora
   pixel), latest timestamps are a max: both independent of the order. The time surface's
   ``exp`` stays in torch.
 
-* **Threads**: torch's intra-op count (:func:`num_threads`), in numba's OpenMP threading layer where it
-  loads (:mod:`~evo_toolkit.representations._numba_impl` sets the preference). GNU OpenMP's pool does
-  not survive ``fork``: a child forked after the pool started runs the serial kernels (same values).
+* **Threads**: torch's intra-op count (:func:`num_threads`), through
+  :func:`evo_toolkit.utils.numba_pool.parallel_region`: numba's OpenMP threading layer where it loads,
+  one region at a time, and the serial kernels (same values) in a child forked after the pool started.
 
 numba is imported lazily, on the first CPU call; the functions are compiled once per process (and
 cached on disk, ``cache=True``, so later processes load them). Without numba, or with
@@ -45,8 +45,6 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
 from types import ModuleType
 from typing import Any
 
@@ -54,30 +52,12 @@ import numpy as np
 import torch
 
 from evo_toolkit.representations import _normstats
+from evo_toolkit.utils.numba_pool import max_threads, parallel_region, torch_threads
 
 __all__ = ["available", "num_threads"]
 
 _STATE: dict[str, Any] = {}
-# one parallel region at a time: numba's thread count is per calling thread, and its workqueue layer
-# (the fallback where OpenMP does not load) must not be entered by two threads at once
-_LOCK = threading.Lock()
-
-
-def _after_fork_in_child() -> None:
-    """A child forked after numba's GNU OpenMP pool started runs the serial kernels.
-
-    GNU OpenMP's thread pool does not survive ``fork``: a parallel region in the child can hang. The
-    serial kernels compute the same values (see the module notes), and a child started with ``spawn``
-    or ``forkserver`` is a fresh process with its own pool.
-    """
-    global _LOCK
-    _LOCK = threading.Lock()  # a parent thread may have held it at the fork; the child has no such thread
-    if _STATE.pop("pool_layer", None) == "omp":
-        _STATE["serial_only"] = True
-
-
-if hasattr(os, "register_at_fork"):  # POSIX
-    os.register_at_fork(after_in_child=_after_fork_in_child)
+_IMPORT_LOCK = threading.Lock()
 
 
 def available() -> bool:
@@ -89,13 +69,13 @@ def available() -> bool:
 
 def num_threads() -> int:
     """Threads the kernels use: torch's intra-op thread count (``torch.set_num_threads``)."""
-    return max(1, int(torch.get_num_threads()))
+    return torch_threads()
 
 
 def _impl() -> ModuleType | None:
     """Import numba and build the kernels on first use (``None`` when numba is missing)."""
     if "impl" not in _STATE:
-        with _LOCK:
+        with _IMPORT_LOCK:
             if "impl" not in _STATE:
                 try:
                     from evo_toolkit.representations import _numba_impl as impl
@@ -113,22 +93,7 @@ def _require() -> ModuleType:
     return impl
 
 
-@contextmanager
-def _pool(nt: int) -> Iterator[bool]:
-    """Enter numba's thread pool with ``nt`` threads; yields whether to run the parallel kernels.
-
-    With one thread no pool is entered (no lock, no threads started: safe in forked data-loader workers),
-    nor in a process forked after the pool started with GNU OpenMP (see :func:`_after_fork_in_child`).
-    """
-    if nt <= 1 or _STATE.get("serial_only", False):
-        yield False
-        return
-    with _LOCK:
-        impl = _require()
-        impl.set_threads(nt)  # starts numba's pool on first use
-        if "pool_layer" not in _STATE:
-            _STATE["pool_layer"] = impl.threading_layer()
-        yield True
+_pool = parallel_region  # numba's pool: threads, lock and forks as in evo_toolkit.utils.numba_pool
 
 
 def _threads(n_events: int, per_thread: int = 1 << 16) -> int:
@@ -138,7 +103,7 @@ def _threads(n_events: int, per_thread: int = 1 << 16) -> int:
     histogram / time-surface scatter is so cheap (~1-2 ns per event) that its private buffers and
     reduction only pay from a few million events per thread.
     """
-    t = min(num_threads(), _require().max_threads())
+    t = min(num_threads(), max_threads())
     return max(1, min(t, n_events // per_thread))
 
 

@@ -7,55 +7,16 @@ blocks; both call the same per-range function, so they compute the same values.
 
 from __future__ import annotations
 
-import os
-import types
-
-import numba
 import numpy as np
 from numba import njit, prange
 
 from evo_toolkit.representations._numba_lanes import lanes8
+from evo_toolkit.utils.numba_pool import prefer_openmp, serial_and_parallel
 
-if not {"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(os.environ):
-    # OpenMP first where it loads (GNU libgomp on Linux). Measured on a 2-core machine: a voxel grid
-    # just after a torch op took 7.5-9 ms with it and 13-18 ms with numba's workqueue, whose sleeping
-    # workers come back slowly after torch's threads ran; alone 7.5-8 against 10 ms. GNU OpenMP is not
-    # fork-safe: ``_kernels`` runs serially in a child forked after the pool started. Environment
-    # settings of the user win.
-    numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+prefer_openmp()  # before numba's pool starts (see evo_toolkit.utils.numba_pool)
 
 _F1 = np.float32(1.0)
 _I64_MIN = np.iinfo(np.int64).min
-
-
-def max_threads() -> int:
-    """Largest thread count numba's pool offers."""
-    return int(numba.config.NUMBA_NUM_THREADS)
-
-
-def threading_layer() -> str:
-    """The threading layer numba loaded (``"omp"``, ``"tbb"`` or ``"workqueue"``), once its pool started."""
-    return str(numba.threading_layer())
-
-
-def set_threads(n: int) -> None:
-    """Threads of the next parallel region (numba's setting is per calling thread)."""
-    numba.set_num_threads(max(1, min(int(n), max_threads())))
-
-
-def _serial_and_parallel(fn, name: str):  # noqa: ANN001, ANN202
-    """Compile ``fn`` twice: ``<name>_serial`` (its ``prange`` runs as ``range``) and ``<name>_parallel``.
-
-    Each compiles its own copy of the Python function under its own name, so each keeps its own
-    on-disk cache.
-    """
-    out = []
-    for parallel in (False, True):
-        label = f"{name}_{'parallel' if parallel else 'serial'}"
-        copy = types.FunctionType(fn.__code__, fn.__globals__, label, fn.__defaults__, fn.__closure__)
-        copy.__qualname__, copy.__doc__, copy.__module__ = label, fn.__doc__, fn.__module__
-        out.append(njit(cache=True, nogil=True, error_model="numpy", parallel=parallel)(copy))
-    return tuple(out)
 
 
 # ------------------------------------------------------------------------------------------- checks
@@ -122,7 +83,7 @@ def _first_invalid_body(x, y, t, off, height, width, check_pixels):  # noqa: ANN
     return out
 
 
-_invalid_serial, _invalid_parallel = _serial_and_parallel(_first_invalid_body, "_invalid")
+_invalid_serial, _invalid_parallel = serial_and_parallel(_first_invalid_body, "_invalid")
 
 
 def first_invalid(x, y, t, off, height, width, check_pixels, parallel):  # noqa: ANN001, ANN201
@@ -544,7 +505,7 @@ def _slabs(ev, win, grid, geo, i0, i1, zero, stats, terms):  # noqa: ANN001, ANN
     return out
 
 
-slabs_serial, slabs_parallel = _serial_and_parallel(_slabs, "slabs")
+slabs_serial, slabs_parallel = serial_and_parallel(_slabs, "slabs")
 
 
 def term_buffers(n: int, trilinear: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -571,7 +532,7 @@ def _slab_stats_body(a, p):  # noqa: ANN001, ANN202
     return out
 
 
-_stats_serial, _stats_parallel = _serial_and_parallel(_slab_stats_body, "_stats")
+_stats_serial, _stats_parallel = serial_and_parallel(_slab_stats_body, "_stats")
 
 
 def slab_stats(a, p, parallel):  # noqa: ANN001, ANN201
@@ -599,7 +560,7 @@ def _standardize_body(a, b, mean, std):  # noqa: ANN001, ANN202
         _std_block(a[lo:hi], mean[r], std[r])
 
 
-_standardize_serial, _standardize_parallel = _serial_and_parallel(_standardize_body, "_standardize")
+_standardize_serial, _standardize_parallel = serial_and_parallel(_standardize_body, "_standardize")
 
 
 def standardize(a, mean, std, parallel):  # noqa: ANN001, ANN201
