@@ -4,10 +4,11 @@ E-RAFT, for each case (the ``eraft-small`` CPU preset at 120x160, E-RAFT at 240x
 
 * ``pair``: one pair of voxel grids. Ours is ``ERAFT.forward(upsample="last")``: the context's share of
   the GRU gates is convolved once per forward, only the final iteration is upsampled, the correlation is
-  scaled on the feature side and, on CPU, the encoders run channels-last and the feature encoder takes
-  one grid at a time. The reference is the forward before those changes, written out below from the
-  same modules and weights (:func:`reference_forward`: NCHW encoders, the two grids encoded as one
-  batch, the volume divided by ``sqrt(D)`` after the product, every gate convolving
+  scaled on the feature side and, on CPU, the encoders run channels-last, the feature encoder takes
+  one grid at a time and the window lookup is the numba kernel (``corr_impl="auto"``). The reference
+  is the forward before those changes, written out below from the same modules and weights
+  (:func:`reference_forward`: NCHW encoders, the two grids encoded as one batch, the volume divided by
+  ``sqrt(D)`` after the product, the ``grid_sample`` lookup, every gate convolving
   ``cat(h, context, motion)`` at every iteration, every iteration upsampled).
 * ``sequence``: ``--pairs`` consecutive windows of one sequence, time per pair. Ours adds a
   :class:`~evo_toolkit.flow.eraft.FeatureMemo`, so each window is encoded once, as
@@ -82,7 +83,7 @@ def _reference_forward(
     coords1 = coords0
     flow_up = coords0
     for _ in range(iters):
-        corr = corr_lookup(pyramid, coords1, model.corr_radius, model.corr_impl)
+        corr = corr_lookup(pyramid, coords1, model.corr_radius, "grid_sample")
         net, mask, delta = model.update_block(net, inp, corr, coords1 - coords0)
         coords1 = coords1 + delta
         flow_up = convex_upsample(coords1 - coords0, mask, factor=8)

@@ -177,14 +177,18 @@ class TestERAFT:
             hook.remove()
         assert len(seen) == 1 and torch.equal(seen[0], v1)
 
-    def test_lookup_impls_agree(self, small_model: ERAFT, rng: torch.Generator) -> None:
+    @pytest.mark.parametrize("impl", ["gather", "auto"])
+    def test_lookup_impls_agree(self, small_model: ERAFT, rng: torch.Generator, impl: str) -> None:
+        # against the reference grid_sample lookup; "auto" is the numba kernel under no_grad
         v0, v1 = _pair(rng)
-        ref = ERAFT.small(corr_impl="gather").eval()
+        grid = ERAFT.small(corr_impl="grid_sample").eval()
+        ref = ERAFT.small(corr_impl=impl).eval()
+        grid.load_state_dict(small_model.state_dict())
         ref.load_state_dict(small_model.state_dict())
         with torch.no_grad():
-            _, a = small_model(v0, v1, iters=3)
-            _, b = ref(v0, v1, iters=3)
-        torch.testing.assert_close(a[-1], b[-1], atol=1e-3, rtol=1e-3)
+            _, a = grid(v0, v1, iters=12, upsample="last")
+            _, b = ref(v0, v1, iters=12, upsample="last")
+        assert float((a[-1] - b[-1]).abs().max()) <= 1e-4  # px, the inference tolerance
 
     def test_small_preset_trains(self, rng: torch.Generator) -> None:
         torch.manual_seed(0)

@@ -11,8 +11,10 @@ Differences from the authors' code, none of which changes outputs for the offici
 * Float64 inputs run in float64 (the reference forces the correlation to float32); float32 and
   mixed precision behave as the reference.
 * Under ``mixed_precision`` the upsampling mask is cast to the flow dtype before the softmax.
-* An alternative gather-based correlation lookup is available (``corr_impl="gather"``); the default
-  ``"grid_sample"`` is the reference formulation. They agree to float rounding (~1e-5 px).
+* The correlation lookup defaults to ``corr_impl="auto"``: at inference on CPU a numba kernel that
+  samples each window separably from one integer patch (~4-6x faster), elsewhere ``"grid_sample"``,
+  the reference formulation; ``"gather"`` is the same separable scheme in torch. They agree to float
+  rounding (~1e-5 px).
 * ``torch.autocast(device_type=<input device>)`` replaces the CUDA-only autocast, so mixed precision also
   runs on CPU (bfloat16).
 * The refinement loop convolves the context features' share of the GRU gates once per forward, not once
@@ -37,7 +39,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from evo_toolkit.flow.raft.corr import CorrBlock, LookupImpl, coords_grid
+from evo_toolkit.flow.raft.corr import LOOKUP_IMPLS, CorrBlock, LookupImpl, coords_grid
 from evo_toolkit.flow.raft.encoders import BasicEncoder
 from evo_toolkit.flow.raft.update import UpdateBlock
 from evo_toolkit.flow.raft.upsample import convex_upsample
@@ -187,7 +189,10 @@ class ERAFT(nn.Module):
         warm_start: marks the model as used with warm starts (the sequence runner then feeds
             :func:`~evo_toolkit.flow.raft.forward_interpolate` of the previous low-res flow as
             ``flow_init``). The network is identical either way (as the authors' ``warm_start`` subtype).
-        corr_impl: correlation lookup implementation: ``"grid_sample"`` (reference, default) or ``"gather"``.
+        corr_impl: correlation lookup implementation (:func:`~evo_toolkit.flow.raft.corr_lookup`):
+            ``"auto"`` (default: on CPU at inference a numba kernel, ~4-6x faster than ``grid_sample``
+            and equal to ~2e-5; otherwise ``"grid_sample"``), ``"grid_sample"`` (the reference
+            formulation) or ``"gather"``. Same weights, same results to float rounding.
         update_impl: refinement step implementation: ``"prepared"`` (default: the context's share of the
             GRU gates convolved once per forward) or ``"reference"`` (every gate convolves
             ``cat(h, context, motion)`` at every iteration, as the authors' code). Same weights, same
@@ -228,15 +233,15 @@ class ERAFT(nn.Module):
         head_dim: int | None = None,
         mixed_precision: bool = False,
         warm_start: bool = False,
-        corr_impl: Literal["grid_sample", "gather"] = "grid_sample",
+        corr_impl: Literal["auto", "grid_sample", "gather"] = "auto",
         context_from: Literal["new", "old"] = "new",
         update_impl: Literal["prepared", "reference"] = "prepared",
     ) -> None:
         super().__init__()
         if preset not in ERAFT_PRESETS:
             raise ValueError(f"preset must be one of {sorted(ERAFT_PRESETS)}, got {preset!r}")
-        if corr_impl not in ("gather", "grid_sample"):
-            raise ValueError(f"corr_impl must be 'gather' or 'grid_sample', got {corr_impl!r}")
+        if corr_impl not in LOOKUP_IMPLS:
+            raise ValueError(f"corr_impl must be one of {LOOKUP_IMPLS}, got {corr_impl!r}")
         if context_from not in ("new", "old"):
             raise ValueError(f"context_from must be 'new' or 'old', got {context_from!r}")
         if update_impl not in ("prepared", "reference"):

@@ -43,7 +43,6 @@ cached on disk, ``cache=True``, so later processes load them). Without numba, or
 
 from __future__ import annotations
 
-import os
 import threading
 from types import ModuleType
 from typing import Any
@@ -52,7 +51,7 @@ import numpy as np
 import torch
 
 from evo_toolkit.representations import _normstats
-from evo_toolkit.utils.numba_pool import max_threads, parallel_region, torch_threads
+from evo_toolkit.utils.numba_pool import enabled, max_threads, parallel_region, torch_threads
 
 __all__ = ["available", "num_threads"]
 
@@ -62,9 +61,7 @@ _IMPORT_LOCK = threading.Lock()
 
 def available() -> bool:
     """True when the numba kernels can be used (numba importable and ``EVO_TOOLKIT_NUMBA`` not ``0``)."""
-    if os.environ.get("EVO_TOOLKIT_NUMBA", "1").strip().lower() in ("0", "false", "no", "off"):
-        return False
-    return _impl() is not None
+    return enabled() and _impl() is not None
 
 
 def num_threads() -> int:

@@ -30,7 +30,7 @@ from typing import Any
 
 import torch
 
-__all__ = ["parallel_region", "prefer_openmp", "serial_and_parallel", "torch_threads"]
+__all__ = ["enabled", "parallel_region", "prefer_openmp", "serial_and_parallel", "torch_threads"]
 
 _STATE: dict[str, Any] = {}
 _LOCK = threading.Lock()
@@ -46,6 +46,11 @@ def _after_fork_in_child() -> None:
 
 if hasattr(os, "register_at_fork"):  # POSIX
     os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def enabled() -> bool:
+    """False when ``EVO_TOOLKIT_NUMBA`` is 0 / false / no / off: every kernel then takes its torch path."""
+    return os.environ.get("EVO_TOOLKIT_NUMBA", "1").strip().lower() not in ("0", "false", "no", "off")
 
 
 def prefer_openmp() -> None:

@@ -3,6 +3,7 @@ from __future__ import annotations
 import pytest
 import torch
 
+from evo_toolkit.flow.raft import corr as corr_mod
 from evo_toolkit.flow.raft.corr import (
     CorrBlock,
     all_pairs_correlation,
@@ -12,6 +13,14 @@ from evo_toolkit.flow.raft.corr import (
     corr_lookup,
 )
 from evo_toolkit.utils.errors import ShapeError
+
+
+@pytest.fixture
+def threads():
+    """Restore torch's thread count after a test that changes it."""
+    before = torch.get_num_threads()
+    yield
+    torch.set_num_threads(before)
 
 
 def _random_pyramid(rng: torch.Generator, dtype=torch.float32, b=1, d=8, h=8, w=10, levels=2):
@@ -56,7 +65,7 @@ class TestCorrelation:
 
 
 class TestCorrLookup:
-    @pytest.mark.parametrize("impl", ["gather", "grid_sample"])
+    @pytest.mark.parametrize("impl", ["gather", "grid_sample", "auto"])
     def test_window_order(self, impl: str) -> None:
         # one query pixel, map value = x + 100 y: channel i*(2r+1)+j must hold (x+i-r) + 100 (y+j-r)
         h, w, r = 12, 12, 2
@@ -65,7 +74,8 @@ class TestCorrLookup:
         )
         pyramid = [(xs + 100 * ys).view(1, 1, h, w)]
         coords = torch.tensor([5.25, 6.5]).view(1, 2, 1, 1)
-        out = corr_lookup(pyramid, coords, radius=r, impl=impl).view(5, 5)
+        with torch.no_grad():  # "auto" takes the numba kernel only when no gradient is needed
+            out = corr_lookup(pyramid, coords, radius=r, impl=impl).view(5, 5)
         for i in range(5):
             for j in range(5):
                 expected = (5.25 + i - r) + 100 * (6.5 + j - r)
@@ -81,6 +91,58 @@ class TestCorrLookup:
         assert a.shape == (1, 2 * 49, 8, 10)
         torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
         assert a[0, :, 0, 0].abs().max() == 0
+
+    @pytest.mark.parametrize(
+        ("b", "h", "w", "levels", "radius"), [(1, 8, 10, 2, 3), (2, 16, 20, 4, 4), (3, 9, 7, 1, 0)]
+    )
+    def test_kernel_agrees_with_grid_sample(self, rng: torch.Generator, b, h, w, levels, radius) -> None:
+        if corr_mod._lookup_kernel() is None:
+            pytest.skip("numba not available")
+        _, _, pyr = _random_pyramid(rng, b=b, h=h, w=w, levels=levels)
+        coords = coords_grid(b, h, w) + 5 * torch.randn(b, 2, h, w, generator=rng)
+        edge = torch.tensor(
+            [[-30.0, 40.0], [-radius - 1.99, 0.5], [w + radius + 0.9, h - 0.01], [w - 1.0, -radius - 1.0],
+             [float("nan"), 2.0], [3.0, float("inf")]]
+        )  # far off, just reaching the map from each side, exactly integer, not finite
+        coords[0, :, 0, : len(edge)] = edge.T[:, : min(len(edge), w)]
+        with torch.inference_mode():
+            ours = corr_lookup(pyr, coords, radius=radius, impl="auto")
+            ref = corr_lookup(pyr, coords, radius=radius, impl="grid_sample")
+        assert ours.shape == ref.shape == (b, levels * (2 * radius + 1) ** 2, h, w)
+        assert torch.equal(torch.isnan(ours), torch.isnan(ref))  # NaN where grid_sample gives NaN
+        finite = ~torch.isnan(ref)
+        torch.testing.assert_close(ours[finite], ref[finite], atol=1e-5, rtol=1e-5)
+
+    def test_kernel_threads_do_not_change_the_result(self, rng: torch.Generator, threads) -> None:
+        if corr_mod._lookup_kernel() is None:
+            pytest.skip("numba not available")
+        _, _, pyr = _random_pyramid(rng, b=2, h=24, w=32, levels=3)  # 1536 queries: six blocks of 256
+        coords = coords_grid(2, 24, 32) + 3 * torch.randn(2, 2, 24, 32, generator=rng)
+        out = []
+        for nt in (1, 2):
+            torch.set_num_threads(nt)
+            with torch.inference_mode():
+                out.append(corr_lookup(pyr, coords, radius=4, impl="auto"))
+        assert torch.equal(out[0], out[1])
+
+    def test_auto_keeps_autograd_on_the_torch_path(self, rng: torch.Generator) -> None:
+        corr = torch.randn(80, 1, 8, 10, generator=rng, requires_grad=True)
+        coords = coords_grid(1, 8, 10) + 0.3
+        out = corr_lookup([corr], coords, radius=1, impl="auto")
+        assert out.requires_grad  # grid_sample was used, so gradients reach the volume
+        out.sum().backward()
+        assert corr.grad is not None and corr.grad.abs().sum() > 0
+
+    def test_env_switch_selects_the_torch_path(self, rng: torch.Generator, monkeypatch) -> None:
+        _, _, pyr = _random_pyramid(rng, levels=2)
+        coords = coords_grid(1, 8, 10) + 0.25
+        monkeypatch.setenv("EVO_TOOLKIT_NUMBA", "0")
+        called = []
+        monkeypatch.setattr(corr_mod, "_lookup_numba", lambda *a: called.append(1))
+        with torch.inference_mode():
+            out = corr_lookup(pyr, coords, radius=2, impl="auto")
+        assert not called
+        torch.testing.assert_close(out, corr_lookup(pyr, coords, radius=2, impl="grid_sample"))
 
     def test_integer_coords_are_exact_samples(self, rng: torch.Generator) -> None:
         _, _, pyr = _random_pyramid(rng, levels=1)

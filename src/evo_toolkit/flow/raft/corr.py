@@ -5,10 +5,16 @@ map is stored as a 4D volume and average-pooled over the second map's dimensions
 levels. At each refinement step a ``(2r+1) x (2r+1)`` window around the current correspondence is
 bilinearly sampled from every level.
 
-Two lookup implementations give the same values (to float rounding):
+Three lookup implementations give the same values (to float rounding):
 
-* ``"grid_sample"`` (default): the reference formulation, ``F.grid_sample(align_corners=True)`` with
-  zero padding on each level, one sample (four reads) per window cell.
+* ``"auto"`` (E-RAFT's default): on CPU, for float32 inputs that need no gradient (inference), a numba
+  kernel (:mod:`._corr_numba`) that samples each window from one integer patch, separably, and writes
+  the output layout directly: ~4-6x faster than ``grid_sample`` on a 2-core CPU (60x80 queries, r=4:
+  6.6 against 26 ms), outputs within ~2e-5 of it. Elsewhere (CUDA, autograd, other dtypes, no numba or
+  ``EVO_TOOLKIT_NUMBA=0``) it is ``"grid_sample"``.
+* ``"grid_sample"`` (:func:`corr_lookup`'s default): the reference formulation,
+  ``F.grid_sample(align_corners=True)`` with zero padding on each level, one sample (four reads) per
+  window cell.
 * ``"gather"``: all window cells of one query share the same sub-pixel fraction, so this path gathers the
   integer ``(2r+2) x (2r+2)`` patch once and interpolates it separably (zero outside the map, as zero
   padding). Fewer reads, but more small kernels: on CPU (torch 2.13, 1 thread) it measured ~1.2-1.5x
@@ -23,15 +29,21 @@ convolution's weights depend on this order.
 from __future__ import annotations
 
 import math
-from typing import Literal
+from types import ModuleType
+from typing import Any, Literal
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
+from evo_toolkit.utils import numba_pool
 from evo_toolkit.utils.checks import check_shape
 from evo_toolkit.utils.errors import ShapeError
 
-LookupImpl = Literal["gather", "grid_sample"]
+LookupImpl = Literal["auto", "gather", "grid_sample"]
+LOOKUP_IMPLS = ("auto", "gather", "grid_sample")
+
+_KERNEL: dict[str, Any] = {}
 
 
 def coords_grid(
@@ -175,6 +187,51 @@ def _lookup_level_gather(corr: torch.Tensor, centers: torch.Tensor, radius: int)
     return window.transpose(1, 2).reshape(n, k * k)
 
 
+def _lookup_kernel() -> ModuleType | None:
+    """The numba lookup module (imported on first use); ``None`` without numba or with EVO_TOOLKIT_NUMBA=0."""
+    if not numba_pool.enabled():
+        return None
+    if "module" not in _KERNEL:
+        try:
+            from evo_toolkit.flow.raft import _corr_numba as module
+        except ImportError:
+            module = None
+        _KERNEL["module"] = module
+    return _KERNEL["module"]
+
+
+def _kernel_applies(pyramid: list[torch.Tensor], coords: torch.Tensor) -> bool:
+    """``"auto"`` takes the kernel: CPU float32 tensors, no gradient needed, numba available.
+
+    Not while ``torch.jit`` traces or ``torch.compile`` captures the forward: the kernel is no torch op.
+    """
+    if torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling():
+        return False
+    tensors = [*pyramid, coords]
+    if any(t.device.type != "cpu" or t.dtype != torch.float32 for t in tensors):
+        return False
+    if torch.is_grad_enabled() and any(t.requires_grad for t in tensors):
+        return False
+    return _lookup_kernel() is not None
+
+
+def _lookup_numba(pyramid: list[torch.Tensor], coords: torch.Tensor, radius: int) -> torch.Tensor:
+    """:func:`corr_lookup` by the numba kernel: (B, L * (2r+1)^2, H, W) float32."""
+    kernel = _lookup_kernel()
+    assert kernel is not None  # checked by _kernel_applies
+    b, _, h, w = coords.shape
+    n = b * h * w
+    levels = tuple(p.detach().reshape(n, p.shape[-2], p.shape[-1]).contiguous().numpy() for p in pyramid)
+    xy = coords.detach().to(torch.float32)
+    cx, cy = (xy[:, i].reshape(n).contiguous().numpy() for i in (0, 1))
+    out = np.empty(b * len(pyramid) * (2 * radius + 1) ** 2 * h * w, dtype=np.float32)
+    nt = min(numba_pool.torch_threads(), max(1, n // 256))  # blocks of 256 queries per task
+    with numba_pool.parallel_region(nt) as parallel:
+        lookup = kernel.lookup_parallel if parallel else kernel.lookup_serial
+        lookup(levels, cx, cy, int(radius), h * w, out)
+    return torch.from_numpy(out).view(b, -1, h, w)
+
+
 def corr_lookup(
     pyramid: list[torch.Tensor], coords: torch.Tensor, radius: int = 4, impl: LookupImpl = "grid_sample"
 ) -> torch.Tensor:
@@ -184,7 +241,8 @@ def corr_lookup(
         pyramid: output of :func:`build_corr_pyramid` for a (B, D, H, W) feature map.
         coords: (B, 2, H, W) current correspondences in level-0 pixels (x, y).
         radius: window radius r (4 in E-RAFT).
-        impl: ``"grid_sample"`` (default, the reference formulation) or ``"gather"``.
+        impl: ``"grid_sample"`` (default, the reference formulation), ``"gather"`` or ``"auto"`` (the
+            numba kernel where it applies, else ``"grid_sample"``; see the module notes).
 
     Returns:
         (B, L * (2r+1)^2, H, W) correlation features, in the pyramid's dtype.
@@ -196,12 +254,11 @@ def corr_lookup(
         raise ShapeError(f"coords (B={b}, H={h}, W={w}) do not match a pyramid with {rows} rows (need B*H*W)")
     if radius < 0:
         raise ValueError(f"radius must be >= 0, got {radius}")
-    if impl == "gather":
-        sample = _lookup_level_gather
-    elif impl == "grid_sample":
-        sample = _lookup_level_grid_sample
-    else:
-        raise ValueError(f"impl must be 'gather' or 'grid_sample', got {impl!r}")
+    if impl not in LOOKUP_IMPLS:
+        raise ValueError(f"impl must be one of {LOOKUP_IMPLS}, got {impl!r}")
+    if impl == "auto" and _kernel_applies(pyramid, coords):
+        return _lookup_numba(pyramid, coords, radius)
+    sample = _lookup_level_gather if impl == "gather" else _lookup_level_grid_sample
     centers = coords.permute(0, 2, 3, 1).reshape(b * h * w, 2).to(pyramid[0].dtype)
     out = [sample(corr, centers / 2**level, radius) for level, corr in enumerate(pyramid)]
     return torch.cat(out, dim=1).view(b, h, w, -1).permute(0, 3, 1, 2).contiguous()
