@@ -43,21 +43,15 @@ cached on disk, ``cache=True``, so later processes load them). Without numba, or
 
 from __future__ import annotations
 
-import threading
 from types import ModuleType
-from typing import Any
 
 import numpy as np
 import torch
 
 from evo_toolkit.representations import _normstats
-from evo_toolkit.utils.numba_pool import enabled, max_threads, parallel_region, torch_threads
+from evo_toolkit.utils.numba_pool import enabled, kernel_module, max_threads, parallel_region, torch_threads
 
 __all__ = ["available", "num_threads"]
-
-_STATE: dict[str, Any] = {}
-_IMPORT_LOCK = threading.Lock()
-
 
 def available() -> bool:
     """True when the numba kernels can be used (numba importable and ``EVO_TOOLKIT_NUMBA`` not ``0``)."""
@@ -70,16 +64,8 @@ def num_threads() -> int:
 
 
 def _impl() -> ModuleType | None:
-    """Import numba and build the kernels on first use (``None`` when numba is missing)."""
-    if "impl" not in _STATE:
-        with _IMPORT_LOCK:
-            if "impl" not in _STATE:
-                try:
-                    from evo_toolkit.representations import _numba_impl as impl
-                except ImportError:
-                    impl = None
-                _STATE["impl"] = impl
-    return _STATE["impl"]
+    """The numba kernels, built on first use (``None`` when numba is missing)."""
+    return kernel_module("evo_toolkit.representations._numba_impl")
 
 
 def _require() -> ModuleType:
@@ -88,9 +74,6 @@ def _require() -> ModuleType:
     if impl is None:
         raise RuntimeError("the numba kernels are not available (numba missing or EVO_TOOLKIT_NUMBA=0)")
     return impl
-
-
-_pool = parallel_region  # numba's pool: threads, lock and forks as in evo_toolkit.utils.numba_pool
 
 
 def _threads(n_events: int, per_thread: int = 1 << 16) -> int:
@@ -133,7 +116,7 @@ def first_invalid(
     impl = _require()
     rect = bool(x.is_floating_point())
     args = (_np(x), _np(y), _np(t), _np(offsets), int(height), int(width), not rect)  # native dtypes: exact
-    with _pool(_threads(int(t.numel()))) as parallel:
+    with parallel_region(_threads(int(t.numel()))) as parallel:
         bx, by, bt = impl.first_invalid(*args, parallel)
     return int(bx), int(by), int(bt)
 
@@ -205,7 +188,7 @@ def voxel_grid(
     g = np.empty(size, dtype=np.float32)  # every slab is zeroed by the first chunk's task
     out = None
     terms = impl.term_buffers(min(n, chunk), dsec and rect)  # reused by every chunk
-    with _pool(_threads(n) if b * c > 1 else 1) as parallel:
+    with parallel_region(_threads(n) if b * c > 1 else 1) as parallel:
         for i0 in range(0, max(n, 1), chunk):
             i1 = min(i0 + chunk, n)
             args = (ev, win, g, geo, i0, i1, i0 == 0, stats and i1 == n, terms)  # stats of the final grid
@@ -225,7 +208,7 @@ def normalize_(
     impl = _require()
     b, c = grids.shape[0], grids.shape[1]
     a = grids.view(-1).numpy()
-    with _pool(_threads(a.size, per_thread=1 << 18)) as parallel:
+    with parallel_region(_threads(a.size, per_thread=1 << 18)) as parallel:
         if stats is None:
             stats = impl.slab_stats(a, a.size // max(b * c, 1), parallel)
         counts, sums, squares = (torch.from_numpy(v) for v in stats)
@@ -263,7 +246,7 @@ def pixel_scatter(
         return np.full(m, np.iinfo(np.int64).min, dtype=np.int64) if latest else np.zeros(m, np.float32)
 
     out = empty(size)
-    with _pool(nt) as parallel:
+    with parallel_region(nt) as parallel:
         if parallel:
             layout = impl.private_layout(off, n, nt, 2 * h * w)
             impl.pixels_parallel(xs, ys, ts, ps, off, h, w, latest, layout, empty(int(layout[3][-1])), out)

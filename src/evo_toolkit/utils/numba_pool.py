@@ -21,19 +21,30 @@ numba itself is imported only by the functions that need it.
 
 from __future__ import annotations
 
+import importlib
 import os
 import threading
 import types
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from types import ModuleType
 from typing import Any
 
 import torch
 
-__all__ = ["enabled", "parallel_region", "prefer_openmp", "serial_and_parallel", "torch_threads"]
+__all__ = [
+    "enabled",
+    "kernel_module",
+    "parallel_region",
+    "prefer_openmp",
+    "serial_and_parallel",
+    "torch_threads",
+]
 
 _STATE: dict[str, Any] = {}
 _LOCK = threading.Lock()
+_MODULES: dict[str, ModuleType | None] = {}
+_IMPORT_LOCK = threading.Lock()
 
 
 def _after_fork_in_child() -> None:
@@ -51,6 +62,22 @@ if hasattr(os, "register_at_fork"):  # POSIX
 def enabled() -> bool:
     """False when ``EVO_TOOLKIT_NUMBA`` is 0 / false / no / off: every kernel then takes its torch path."""
     return os.environ.get("EVO_TOOLKIT_NUMBA", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def kernel_module(name: str) -> ModuleType | None:
+    """Import the numba kernel module ``name`` on first use (once per process); ``None`` without numba.
+
+    The import compiles or loads the cached kernels, so it happens on the first CPU call, not when the
+    toolkit is imported. ``EVO_TOOLKIT_NUMBA`` is the caller's to check (:func:`enabled`).
+    """
+    if name not in _MODULES:
+        with _IMPORT_LOCK:
+            if name not in _MODULES:
+                try:
+                    _MODULES[name] = importlib.import_module(name)
+                except ImportError:
+                    _MODULES[name] = None
+    return _MODULES[name]
 
 
 def prefer_openmp() -> None:

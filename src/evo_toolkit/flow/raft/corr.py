@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from types import ModuleType
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 import torch
@@ -42,8 +42,6 @@ from evo_toolkit.utils.errors import ShapeError
 
 LookupImpl = Literal["auto", "gather", "grid_sample"]
 LOOKUP_IMPLS = ("auto", "gather", "grid_sample")
-
-_KERNEL: dict[str, Any] = {}
 
 
 def coords_grid(
@@ -189,36 +187,28 @@ def _lookup_level_gather(corr: torch.Tensor, centers: torch.Tensor, radius: int)
 
 def _lookup_kernel() -> ModuleType | None:
     """The numba lookup module (imported on first use); ``None`` without numba or with EVO_TOOLKIT_NUMBA=0."""
-    if not numba_pool.enabled():
-        return None
-    if "module" not in _KERNEL:
-        try:
-            from evo_toolkit.flow.raft import _corr_numba as module
-        except ImportError:
-            module = None
-        _KERNEL["module"] = module
-    return _KERNEL["module"]
+    return numba_pool.kernel_module("evo_toolkit.flow.raft._corr_numba") if numba_pool.enabled() else None
 
 
-def _kernel_applies(pyramid: list[torch.Tensor], coords: torch.Tensor) -> bool:
-    """``"auto"`` takes the kernel: CPU float32 tensors, no gradient needed, numba available.
+def _applicable_kernel(pyramid: list[torch.Tensor], coords: torch.Tensor) -> ModuleType | None:
+    """The kernel ``"auto"`` takes (CPU float32 tensors, no gradient needed, numba available), else ``None``.
 
     Not while ``torch.jit`` traces or ``torch.compile`` captures the forward: the kernel is no torch op.
     """
     if torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling():
-        return False
+        return None
     tensors = [*pyramid, coords]
     if any(t.device.type != "cpu" or t.dtype != torch.float32 for t in tensors):
-        return False
+        return None
     if torch.is_grad_enabled() and any(t.requires_grad for t in tensors):
-        return False
-    return _lookup_kernel() is not None
+        return None
+    return _lookup_kernel()
 
 
-def _lookup_numba(pyramid: list[torch.Tensor], coords: torch.Tensor, radius: int) -> torch.Tensor:
-    """:func:`corr_lookup` by the numba kernel: (B, L * (2r+1)^2, H, W) float32."""
-    kernel = _lookup_kernel()
-    assert kernel is not None  # checked by _kernel_applies
+def _lookup_numba(
+    kernel: ModuleType, pyramid: list[torch.Tensor], coords: torch.Tensor, radius: int
+) -> torch.Tensor:
+    """:func:`corr_lookup` by the numba ``kernel`` module: (B, L * (2r+1)^2, H, W) float32."""
     b, _, h, w = coords.shape
     n = b * h * w
     levels = tuple(p.detach().reshape(n, p.shape[-2], p.shape[-1]).contiguous().numpy() for p in pyramid)
@@ -256,8 +246,9 @@ def corr_lookup(
         raise ValueError(f"radius must be >= 0, got {radius}")
     if impl not in LOOKUP_IMPLS:
         raise ValueError(f"impl must be one of {LOOKUP_IMPLS}, got {impl!r}")
-    if impl == "auto" and _kernel_applies(pyramid, coords):
-        return _lookup_numba(pyramid, coords, radius)
+    kernel = _applicable_kernel(pyramid, coords) if impl == "auto" else None
+    if kernel is not None:
+        return _lookup_numba(kernel, pyramid, coords, radius)
     sample = _lookup_level_gather if impl == "gather" else _lookup_level_grid_sample
     centers = coords.permute(0, 2, 3, 1).reshape(b * h * w, 2).to(pyramid[0].dtype)
     out = [sample(corr, centers / 2**level, radius) for level, corr in enumerate(pyramid)]
