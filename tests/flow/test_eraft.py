@@ -280,6 +280,23 @@ class TestInferencePaths:
             _, b = ref(v0, v1, iters=12)
         assert float((a[-1] - b[-1]).abs().max()) <= 1e-4
 
+    def test_standard_inference_paths_match_reference_float32(
+        self, full_model: ERAFT, rng: torch.Generator
+    ) -> None:
+        """E-RAFT's widths: the Winograd gates and convolutions and the compiled lookup (CPU inference)
+        against the reference step and ``grid_sample``, 12 iterations.
+        """
+        ref = ERAFT(update_impl="reference", corr_impl="grid_sample").eval()
+        ref.load_state_dict(full_model.state_dict())
+        full_model.eval()
+        v0, v1 = _pair(rng, h=128, w=160)
+        with torch.inference_mode():
+            prepared = full_model.update_block.prepare(torch.zeros(1, 128, 12, 16))
+            assert all(p.line is not None for p in prepared)  # the fast paths are the ones tested
+            _, a = full_model(v0, v1, iters=12, upsample="last")
+            _, b = ref(v0, v1, iters=12)
+        assert float((a[-1] - b[-1]).abs().max()) <= 1e-4  # px, the inference tolerance
+
     def test_prepared_gradients_match_reference(self, rng: torch.Generator) -> None:
         torch.manual_seed(0)
         ours = ERAFT.small(corr_levels=2).double()

@@ -15,6 +15,12 @@ Two ways to run a refinement step, with the same weights and the same maths:
   nobody reads. E-RAFT's loop uses this path. It saves about a third of the update block's
   multiply-adds. The results differ from the reference only by float summation order (about 1e-6
   relative per step).
+
+  At CPU inference (float32, no gradient, numba available) the step's wide convolutions also take
+  Winograd algorithms (:mod:`~evo_toolkit.flow.raft.fastconv`): F(2x2, 3x3) for the motion encoder's
+  and the heads' 3x3 layers, F(4, 5) for the GRU's 1x5 / 5x1 gates, where the hidden state's and the
+  input's share of a gate add up before the output transform. Same weights, float rounding apart
+  (~2e-6 relative per convolution); E-RAFT at 240x320 runs ~1.3x faster than with direct convolutions.
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from evo_toolkit.flow.raft import fastconv
 
 
 class MotionEncoder(nn.Module):
@@ -57,6 +65,17 @@ class MotionEncoder(nn.Module):
         cor = F.relu(self.convc2(F.relu(self.convc1(corr))))
         flo = F.relu(self.convf2(F.relu(self.convf1(flow))))
         out = F.relu(self.conv(torch.cat([cor, flo], dim=1)))
+        return torch.cat([out, flow], dim=1)
+
+    def step(self, flow: torch.Tensor, corr: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` with each convolution by :func:`~evo_toolkit.flow.raft.fastconv.conv2d`.
+
+        At CPU inference the wide 3x3 layers then run as Winograd convolutions; otherwise (autograd,
+        CUDA, ...) this is :meth:`forward`. Same shapes; outputs equal to float rounding.
+        """
+        cor = fastconv.conv2d(self.convc2, fastconv.conv2d(self.convc1, corr, relu=True), relu=True)
+        flo = fastconv.conv2d(self.convf2, fastconv.conv2d(self.convf1, flow, relu=True), relu=True)
+        out = fastconv.conv2d(self.conv, torch.cat([cor, flo], dim=1), relu=True)
         return torch.cat([out, flow], dim=1)
 
 
@@ -113,10 +132,23 @@ class SepConvGRU(nn.Module):
                 "(the GRU input minus at least one varying channel)"
             )
         passes = []
+        fast = fastconv.line_inference(context) and not any(
+            torch.is_grad_enabled() and p.requires_grad for p in self.parameters()
+        )
         for cz, cr, cq in ((self.convz1, self.convr1, self.convq1), (self.convz2, self.convr2, self.convq2)):
             w = torch.cat([cz.weight, cr.weight, cq.weight], dim=0)  # (3 hid, hid + in, kh, kw)
             bias = torch.cat([cz.bias, cr.bias, cq.bias], dim=0)
             pad = cz.padding
+            wide = (w.shape[1] - ctx) * 2 * hid >= fastconv.LINE_MIN_CHANNEL_PRODUCT
+            axis = fastconv.line_axis(cz.kernel_size, pad) if fast and wide else None
+            line = None
+            if axis is not None:  # Winograd weights, hidden-state channels first, then the varying input
+                w_varying = torch.cat([w[:, :hid], w[:, hid + ctx :]], dim=1)  # (3 hid, hid + C_rest, kh, kw)
+                line = LineGates(
+                    zr=fastconv.line_weight(w_varying[: 2 * hid]),
+                    q=fastconv.line_weight(w_varying[2 * hid :]),
+                    axis=axis,
+                )
             passes.append(
                 PreparedPass(
                     context_gates=F.conv2d(context, w[:, hid : hid + ctx], bias, padding=pad),
@@ -124,6 +156,7 @@ class SepConvGRU(nn.Module):
                     w_hidden_zr=w[: 2 * hid, :hid].contiguous(),
                     w_hidden_q=w[2 * hid :, :hid].contiguous(),
                     padding=pad,  # type: ignore[arg-type]
+                    line=line,
                 )
             )
         return passes[0], passes[1]
@@ -144,12 +177,50 @@ class SepConvGRU(nn.Module):
         """
         hid = h.shape[1]
         for p in prepared:
+            if p.line is not None and fastconv.line_inference(h, x_rest):
+                h = SepConvGRU._line_pass(h, x_rest, p, p.line)
+                continue
             gates = F.conv2d(x_rest, p.w_input, None, padding=p.padding) + p.context_gates
             zr = torch.sigmoid(F.conv2d(h, p.w_hidden_zr, None, padding=p.padding) + gates[:, : 2 * hid])
             z, r = zr.split(hid, dim=1)
             q = torch.tanh(F.conv2d(r * h, p.w_hidden_q, None, padding=p.padding) + gates[:, 2 * hid :])
             h = (1 - z) * h + z * q
         return h
+
+
+    @staticmethod
+    def _line_pass(h: torch.Tensor, x_rest: torch.Tensor, p: PreparedPass, line: LineGates) -> torch.Tensor:
+        """One GRU pass with F(4, 5) gate convolutions (:mod:`~evo_toolkit.flow.raft.fastconv`).
+
+        The hidden state's and the input's share of a gate add up in the Winograd domain, so each gate is
+        one batched GEMM over ``hidden + C_rest`` channels; the input's tiles serve both gates.
+        """
+        hid = h.shape[1]
+        tiles = fastconv.line_planes(hid + x_rest.shape[1], h.shape, line.axis)
+        fastconv.line_tiles(h, line.axis, tiles[:, :hid])
+        fastconv.line_tiles(x_rest, line.axis, tiles[:, hid:])
+        products = fastconv.line_planes(2 * hid, h.shape, line.axis)
+        torch.bmm(line.zr, tiles, out=products)
+        zr = torch.sigmoid(fastconv.line_untile(products, p.context_gates[:, : 2 * hid], line.axis))
+        z, r = zr.split(hid, dim=1)
+        fastconv.line_tiles(r * h, line.axis, tiles[:, :hid])
+        torch.bmm(line.q, tiles, out=products[:, :hid])
+        q = torch.tanh(fastconv.line_untile(products[:, :hid], p.context_gates[:, 2 * hid :], line.axis))
+        return (1 - z) * h + z * q
+
+
+class LineGates(NamedTuple):
+    """F(4, 5) weights of one GRU pass (see :meth:`SepConvGRU.prepare`), from :func:`fastconv.line_weight`.
+
+    Attributes:
+        zr: (8, 2 hidden, hidden + C_rest) z and r gate weights over ``cat(h, x_rest)``.
+        q: (8, hidden, hidden + C_rest) q gate weights over ``cat(r * h, x_rest)``.
+        axis: 3 for the horizontal (1x5) pass, 2 for the vertical (5x1) one.
+    """
+
+    zr: torch.Tensor
+    q: torch.Tensor
+    axis: int
 
 
 class PreparedPass(NamedTuple):
@@ -162,6 +233,8 @@ class PreparedPass(NamedTuple):
         w_hidden_zr: (2 hidden, hidden, kh, kw) z and r weights of the hidden state.
         w_hidden_q: (hidden, hidden, kh, kw) q weights of the reset hidden state ``r * h``.
         padding: the pass's convolution padding (rows, cols).
+        line: F(4, 5) Winograd weights for CPU inference, ``None`` where that path does not apply
+            (autograd, CUDA, other dtypes, no numba).
     """
 
     context_gates: torch.Tensor
@@ -169,6 +242,7 @@ class PreparedPass(NamedTuple):
     w_hidden_zr: torch.Tensor
     w_hidden_q: torch.Tensor
     padding: tuple[int, int]
+    line: LineGates | None = None
 
 
 class FlowHead(nn.Module):
@@ -188,6 +262,10 @@ class FlowHead(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Predict Δflow."""
         return self.conv2(self.relu(self.conv1(x)))
+
+    def step(self, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` with each convolution by :func:`~evo_toolkit.flow.raft.fastconv.conv2d`."""
+        return fastconv.conv2d(self.conv2, fastconv.conv2d(self.conv1, x, relu=True))
 
 
 class UpdateBlock(nn.Module):
@@ -268,8 +346,8 @@ class UpdateBlock(nn.Module):
         Returns:
             ``(net, mask or None, delta_flow)`` as :meth:`forward`.
         """
-        motion = self.encoder(flow, corr)
+        motion = self.encoder.step(flow, corr)
         net = self.gru.step(net, motion, prepared)
-        delta_flow = self.flow_head(net)
-        mask = 0.25 * self.mask(net) if with_mask else None
+        delta_flow = self.flow_head.step(net)
+        mask = 0.25 * self.mask[2](fastconv.conv2d(self.mask[0], net, relu=True)) if with_mask else None
         return net, mask, delta_flow

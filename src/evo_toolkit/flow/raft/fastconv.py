@@ -1,0 +1,388 @@
+"""Inference convolutions of the refinement step with fewer multiply-adds (CPU, no autograd).
+
+The refinement loop runs the same few convolutions ``iters`` times on small 1/8-resolution maps, and on
+a CPU those convolutions are most of E-RAFT's forward. Two Winograd minimal-filtering algorithms
+(Lavin & Gray, CVPR 2016) cut their multiplications; the tile transforms are numba kernels
+(:mod:`._winograd_numba`) and the sums over input channels batched GEMMs (torch).
+
+* :func:`conv2d` runs a ``nn.Conv2d`` like its own forward, but where it pays:
+
+  - **3x3, stride 1, padding 1, wide** (input x output channels at least
+    :data:`WINOGRAD_MIN_CHANNEL_PRODUCT`): F(2x2, 3x3), 16 instead of 36 multiplications per 2x2 output
+    block and channel pair. Only while the input fits :data:`WINOGRAD_MAX_INPUT_BYTES`: on large
+    maps the transforms, which move four times the input through memory, lose what the GEMM saves.
+  - **few outputs** (at most :data:`FEW_OUTPUTS` channels, E-RAFT's flow head ``256 -> 2``) on inputs of
+    at least :data:`FEW_OUTPUTS_MIN_INPUT` values: one 1x1 GEMM to ``kh * kw * K`` channels, then the
+    shifted sums; the direct convolution runs such a layer far below its usual throughput.
+
+* The ``line_*`` functions run F(4, 5) along one image axis, 8 instead of 20 multiplications per 4
+  outputs and channel pair, for the separable GRU's 1x5 and 5x1 gates
+  (:meth:`~evo_toolkit.flow.raft.update.SepConvGRU.step`), which add the hidden state's and the input's
+  share of a gate in the Winograd domain.
+
+Outputs differ from the direct convolutions by float rounding (measured 1-3e-6 relative, the same as
+the direct convolution's own error against float64). The thresholds were measured on a 2-core AVX2
+CPU (torch 2.13, oneDNN): below them the GEMMs are too small to gain.
+
+Any call that needs a gradient, runs on CUDA or in another dtype, under ``torch.jit`` tracing /
+scripting or ``torch.compile``, without numba or with ``EVO_TOOLKIT_NUMBA=0``, is the layer's own
+forward. The transformed 3x3 weights are cached on the module (not in its ``state_dict``) and
+recomputed when the weight changes (in-place updates bump its version).
+"""
+
+from __future__ import annotations
+
+import functools
+from types import ModuleType
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from evo_toolkit.utils import numba_pool
+
+__all__ = [
+    "FEW_OUTPUTS",
+    "FEW_OUTPUTS_MIN_INPUT",
+    "LINE_MIN_CHANNEL_PRODUCT",
+    "LINE_POINTS",
+    "LINE_TAPS",
+    "WINOGRAD_MAX_INPUT_BYTES",
+    "WINOGRAD_MIN_CHANNEL_PRODUCT",
+    "conv2d",
+    "line_axis",
+    "line_inference",
+    "line_matrices",
+    "line_planes",
+    "line_tile_count",
+    "line_tiles",
+    "line_untile",
+    "line_weight",
+    "winograd_weight",
+]
+
+WINOGRAD_MIN_CHANNEL_PRODUCT = 128 * 128
+"""Layers with fewer input x output channels keep the direct convolution: their GEMMs are too small to
+gain (measured on 2 cores at 16x20 to 32x40: 128 -> 128 1.36x, 96 -> 96 1.00x, 64 -> 128 0.92-1.07x)."""
+
+WINOGRAD_MAX_INPUT_BYTES = 8 << 20
+"""Largest float32 input (per call) the Winograd path takes; larger maps are memory-bound."""
+
+FEW_OUTPUTS = 4
+"""Layers with at most this many output channels take the 1x1-GEMM-and-shift path ..."""
+
+FEW_OUTPUTS_MIN_INPUT = 1 << 16
+"""... on inputs of at least this many values (smaller ones gain nothing: 128 x 16 x 20)."""
+
+LINE_MIN_CHANNEL_PRODUCT = 2 * 128 * 128
+"""GRU passes whose z/r gate has fewer (hidden + input) x 2 hidden channels keep the direct convolutions
+(``eraft-small``'s 128 x 128 gained in isolation but not inside the refinement loop)."""
+
+_CACHE_ATTR = "_evo_winograd_weight"
+
+# G of F(2x2, 3x3): U = G g G^T maps a 3x3 filter to its 4x4 Winograd-domain form.
+_G = ((1.0, 0.0, 0.0), (0.5, 0.5, 0.5), (0.5, -0.5, 0.5), (0.0, 0.0, 1.0))
+
+
+def _kernel_module() -> ModuleType | None:
+    """The numba transforms (imported on first use); ``None`` without numba or with EVO_TOOLKIT_NUMBA=0."""
+    return numba_pool.kernel_module("evo_toolkit.flow.raft._winograd_numba") if numba_pool.enabled() else None
+
+
+def winograd_weight(weight: torch.Tensor) -> torch.Tensor:
+    """Transform 3x3 filters to the Winograd domain: ``U = G g G^T``.
+
+    Args:
+        weight: (K, C, 3, 3) filters.
+
+    Returns:
+        (16, K, C) float32, entry ``4 a + b`` of the 4x4 transformed filter first. Computed in float64.
+    """
+    if weight.dim() != 4 or tuple(weight.shape[2:]) != (3, 3):
+        raise ValueError(f"winograd_weight expects (K, C, 3, 3) filters, got {tuple(weight.shape)}")
+    g = torch.tensor(_G, dtype=torch.float64, device=weight.device)
+    u = torch.einsum("ai,kcij,bj->abkc", g, weight.detach().to(torch.float64), g)
+    return u.reshape(16, weight.shape[0], weight.shape[1]).to(torch.float32).contiguous()
+
+
+def _cached_winograd_weight(conv: nn.Conv2d) -> torch.Tensor:
+    """:func:`winograd_weight` of ``conv.weight``, cached on the module until the weight changes."""
+    w = conv.weight
+    key = (w.data_ptr(), w._version, w.device, tuple(w.shape))
+    cached = conv.__dict__.get(_CACHE_ATTR)
+    if cached is None or cached[0] != key:
+        with torch.inference_mode(False), torch.no_grad():
+            cached = (key, winograd_weight(w))
+        conv.__dict__[_CACHE_ATTR] = cached
+    return cached[1]
+
+
+def _plain_inference(conv: nn.Conv2d, x: torch.Tensor) -> bool:
+    """Whether ``conv`` on ``x`` is a float32 CPU call that needs no gradient and is not being traced."""
+    if torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling():
+        return False
+    if x.device.type != "cpu" or x.dtype != torch.float32 or conv.weight.dtype != torch.float32:
+        return False
+    if torch.is_grad_enabled() and (x.requires_grad or any(p.requires_grad for p in conv.parameters())):
+        return False
+    return conv.weight.device.type == "cpu"
+
+
+def _direct_geometry(conv: nn.Conv2d) -> bool:
+    """Stride 1, dilation 1, one group, zero 'same' padding for an odd kernel."""
+    kh, kw = conv.kernel_size
+    return (
+        conv.stride == (1, 1)
+        and conv.dilation == (1, 1)
+        and conv.groups == 1
+        and conv.padding_mode == "zeros"
+        and kh % 2 == 1
+        and kw % 2 == 1
+        and tuple(conv.padding) == (kh // 2, kw // 2)
+    )
+
+
+def _winograd_applies(conv: nn.Conv2d, x: torch.Tensor) -> bool:
+    return (
+        tuple(conv.kernel_size) == (3, 3)
+        and conv.in_channels * conv.out_channels >= WINOGRAD_MIN_CHANNEL_PRODUCT
+        and x.numel() * 4 <= WINOGRAD_MAX_INPUT_BYTES
+        and x.shape[-1] >= 2
+        and x.shape[-2] >= 2
+    )
+
+
+def conv2d(conv: nn.Conv2d, x: torch.Tensor, relu: bool = False) -> torch.Tensor:
+    """``conv(x)`` (then ``relu`` if asked) by the fastest path for this layer and input (see the module doc).
+
+    Args:
+        conv: the layer; its parameters are used as they are.
+        x: (B, C_in, H, W) input.
+        relu: apply a ReLU to the output (fused into the Winograd output transform).
+
+    Returns:
+        (B, C_out, H, W) for the fast paths; for any other layer whatever ``conv``'s own forward gives.
+    """
+    if x.dim() == 4 and _plain_inference(conv, x) and _direct_geometry(conv):
+        if conv.out_channels <= FEW_OUTPUTS and x[0].numel() >= FEW_OUTPUTS_MIN_INPUT:
+            out = _few_outputs(conv, x)
+            return F.relu(out) if relu else out
+        if _winograd_applies(conv, x):
+            kernel = _kernel_module()
+            if kernel is not None:
+                return _winograd(kernel, conv, x, relu)
+    out = conv(x)
+    return F.relu(out) if relu else out
+
+
+def _winograd(kernel: ModuleType, conv: nn.Conv2d, x: torch.Tensor, relu: bool) -> torch.Tensor:
+    """F(2x2, 3x3) of a 3x3 / stride 1 / padding 1 layer: (B, C, H, W) -> (B, K, H, W) float32."""
+    b, c, h, w = x.shape
+    th, tw = (h + 1) // 2, (w + 1) // 2
+    u = _cached_winograd_weight(conv)
+    k = u.shape[1]
+    xp = F.pad(x.detach(), (1, 2 * tw + 1 - w, 1, 2 * th + 1 - h)).contiguous()
+    v = _planes(c, b * th * tw)
+    products = _planes(k, b * th * tw)
+    y = torch.empty(b, k, h, w, dtype=torch.float32)
+    bias = conv.bias.detach() if conv.bias is not None else torch.zeros(k)
+    nt = numba_pool.torch_threads()
+    with numba_pool.parallel_region(min(nt, b * c)) as parallel:
+        (kernel.input_tiles_parallel if parallel else kernel.input_tiles_serial)(xp.numpy(), v.numpy())
+    torch.bmm(u, v, out=products)
+    with numba_pool.parallel_region(min(nt, b * k)) as parallel:
+        transform = kernel.output_tiles_parallel if parallel else kernel.output_tiles_serial
+        transform(products.numpy(), bias.contiguous().numpy(), bool(relu), y.numpy())
+    return y
+
+
+def _planes(rows: int, cols: int) -> torch.Tensor:
+    """An uninitialised (16, rows, cols) float32 tensor whose 16 planes start 64 bytes apart modulo 4 KiB.
+
+    The transforms touch all 16 planes at once. With plane strides that are multiples of 4 KiB (e.g.
+    256 channels x 300 tiles) the 16 streams fall into the same L1 cache sets and evict each other:
+    measured 8x slower for the input transform. The planes stay contiguous matrices for the GEMM.
+    """
+    stride = (rows * cols + 1023) // 1024 * 1024 + 16
+    return torch.empty(16 * stride, dtype=torch.float32).as_strided((16, rows, cols), (stride, cols, 1))
+
+
+def _few_outputs(conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
+    """A layer with few outputs as one 1x1 GEMM to ``kh * kw * K`` channels and the shifted sums.
+
+    ``x``: (B, C, H, W) -> (B, K, H, W). Tap ``(dy, dx)`` of output pixel ``(i, j)`` reads input
+    ``(i + dy - ph, j + dx - pw)``; taps that fall outside the map read zero padding and are left out.
+    """
+    b, c, h, w = x.shape
+    k = conv.out_channels
+    kh, kw = conv.kernel_size
+    ph, pw = kh // 2, kw // 2
+    taps = conv.weight.detach().permute(2, 3, 0, 1).reshape(kh * kw * k, c)  # (tap, out) rows
+    per_tap = torch.matmul(taps, x.detach().reshape(b, c, h * w)).view(b, kh, kw, k, h, w)
+    if conv.bias is not None:
+        out = conv.bias.detach().view(1, k, 1, 1).expand(b, k, h, w).clone()
+    else:
+        out = x.new_zeros(b, k, h, w)
+    for dy in range(kh):
+        oy0, oy1 = max(0, ph - dy), min(h, h + ph - dy)  # output rows whose tap dy is on the map
+        for dx in range(kw):
+            ox0, ox1 = max(0, pw - dx), min(w, w + pw - dx)
+            if oy0 >= oy1 or ox0 >= ox1:
+                continue
+            iy0, ix0 = oy0 + dy - ph, ox0 + dx - pw
+            out[:, :, oy0:oy1, ox0:ox1] += per_tap[
+                :, dy, dx, :, iy0 : iy0 + (oy1 - oy0), ix0 : ix0 + (ox1 - ox0)
+            ]
+    return out
+
+
+# --- F(4, 5) along one axis: the separable GRU's 1x5 and 5x1 gates --------------------------------------
+
+LINE_POINTS = (0.0, 1.0, -1.0, 2.0, -2.0, 0.5, -0.5)
+"""Finite interpolation points of the F(4, 5) line transforms (the eighth point is infinity)."""
+
+LINE_TAPS = 5
+"""Kernel length of the line transforms."""
+
+
+@functools.cache
+def line_matrices() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The F(4, 5) matrices ``(A^T, G, B^T)``: (4, 8), (8, 5), (8, 8) float64.
+
+    Toom-Cook construction: ``A^T[i, j] = a_j^i`` and ``G[j, k] = a_j^k / prod_{l != j} (a_j - a_l)`` for the
+    finite points ``a_j`` (:data:`LINE_POINTS`), with the point at infinity as the last column / row.
+    ``B^T`` solves ``sum_j A^T[i, j] G[j, k] B^T[j, s] = [s == i + k]`` for every output ``i``, tap ``k``
+    and sample ``s`` (the system is consistent: residual ~1e-14), so that
+    ``y = A^T ((G g) * (B^T d))`` is the cross-correlation ``y_i = sum_k g_k d_{i+k}`` of an 8-sample
+    tile ``d``. :mod:`._winograd_numba` applies the same ``B^T`` and ``A^T`` as written-out sums.
+    """
+    a = torch.tensor(LINE_POINTS, dtype=torch.float64)
+    n, m, r = len(LINE_POINTS) + 1, len(LINE_POINTS) + 2 - LINE_TAPS, LINE_TAPS
+    at = torch.zeros(m, n, dtype=torch.float64)
+    g = torch.zeros(n, r, dtype=torch.float64)
+    for j in range(n - 1):
+        at[:, j] = a[j] ** torch.arange(m, dtype=torch.float64)
+        scale = torch.prod(torch.stack([a[j] - a[q] for q in range(n - 1) if q != j]))
+        g[j] = a[j] ** torch.arange(r, dtype=torch.float64) / scale
+    at[m - 1, n - 1] = 1.0
+    g[n - 1, r - 1] = 1.0
+    # unknown B^T[j, s]: coefficient of (i, k, s) is A^T[i, j] G[j, k]
+    coef = torch.einsum("ij,jk->ikj", at, g)  # (m, r, n)
+    system = torch.zeros(m, r, n, n, n, dtype=torch.float64)  # (i, k, s) x (j, s')
+    for s in range(n):
+        system[:, :, s, :, s] = coef
+    target = torch.zeros(m, r, n, dtype=torch.float64)
+    for i in range(m):
+        for k in range(r):
+            target[i, k, i + k] = 1.0
+    sol = torch.linalg.lstsq(system.reshape(-1, n * n), target.reshape(-1, 1)).solution
+    return at, g, sol.reshape(n, n)
+
+
+def line_weight(weight: torch.Tensor) -> torch.Tensor:
+    """Transform 1x5 or 5x1 filters to the F(4, 5) domain: ``U = G g``.
+
+    Args:
+        weight: (K, C, 1, 5) or (K, C, 5, 1) filters.
+
+    Returns:
+        (8, K, C) float32, computed in float64.
+    """
+    if weight.dim() != 4 or tuple(weight.shape[2:]) not in ((1, LINE_TAPS), (LINE_TAPS, 1)):
+        raise ValueError(
+            f"line_weight expects (K, C, 1, 5) or (K, C, 5, 1) filters, got {tuple(weight.shape)}"
+        )
+    _, g, _ = line_matrices()
+    taps = weight.detach().to(torch.float64).reshape(weight.shape[0], weight.shape[1], LINE_TAPS)
+    return torch.einsum("tk,ock->toc", g.to(weight.device), taps).to(torch.float32).contiguous()
+
+
+def line_axis(conv_kernel: tuple[int, int], padding: tuple[int, int]) -> int | None:
+    """The axis (2: H, 3: W) of a :data:`LINE_TAPS`-tap kernel with 'same' padding, else ``None``."""
+    if tuple(conv_kernel) == (1, LINE_TAPS) and tuple(padding) == (0, LINE_TAPS // 2):
+        return 3
+    if tuple(conv_kernel) == (LINE_TAPS, 1) and tuple(padding) == (LINE_TAPS // 2, 0):
+        return 2
+    return None
+
+
+def line_inference(*tensors: torch.Tensor) -> bool:
+    """Whether the line transforms may run on ``tensors``.
+
+    That is: CPU float32 (B, C, H, W) tensors that need no gradient, each within
+    :data:`WINOGRAD_MAX_INPUT_BYTES`, not under tracing / compiling, and numba available.
+    """
+    if torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling():
+        return False
+    for t in tensors:
+        if t.dim() != 4 or t.device.type != "cpu" or t.dtype != torch.float32:
+            return False
+        if (torch.is_grad_enabled() and t.requires_grad) or t.numel() * 4 > WINOGRAD_MAX_INPUT_BYTES:
+            return False
+    return _kernel_module() is not None
+
+
+def line_tile_count(shape: torch.Size | tuple[int, ...], axis: int) -> int:
+    """Tiles ``P`` of a (B, C, H, W) input: ``B H ceil(W/4)`` along W (3), ``B ceil(H/4) W`` along H (2)."""
+    b, _, h, w = shape
+    return b * h * ((w + 3) // 4) if axis == 3 else b * ((h + 3) // 4) * w
+
+
+def line_planes(channels: int, shape: torch.Size | tuple[int, ...], axis: int) -> torch.Tensor:
+    """An uninitialised (8, channels, P) float32 buffer for :func:`line_tiles` (planes as :func:`_planes`)."""
+    cols = line_tile_count(shape, axis)
+    stride = (channels * cols + 1023) // 1024 * 1024 + 16
+    return torch.empty(8 * stride, dtype=torch.float32).as_strided((8, channels, cols), (stride, cols, 1))
+
+
+def line_tiles(x: torch.Tensor, axis: int, out: torch.Tensor) -> torch.Tensor:
+    """Write ``B^T`` of every 8-sample tile of ``x`` along ``axis`` into ``out``.
+
+    Args:
+        x: (B, C, H, W) float32 on the CPU; zero 'same' padding of 2 outside the image.
+        axis: 2 (tiles along H) or 3 (along W).
+        out: (8, C, P) float32 with ``P = line_tile_count(x.shape, axis)`` (e.g. a channel slice of
+            :func:`line_planes`); tile order image, row, tile column (W) or image, tile row, column (H).
+
+    Returns:
+        ``out``.
+    """
+    kernel = _kernel_module()
+    if kernel is None:
+        raise RuntimeError("line_tiles needs numba (and EVO_TOOLKIT_NUMBA not 0)")
+    b, c = x.shape[:2]
+    if tuple(out.shape) != (8, c, line_tile_count(x.shape, axis)):
+        raise ValueError(f"out must be (8, {c}, {line_tile_count(x.shape, axis)}), got {tuple(out.shape)}")
+    src = x.detach().contiguous().numpy()
+    name = "line_input_w" if axis == 3 else "line_input_h"
+    with numba_pool.parallel_region(min(numba_pool.torch_threads(), b * c)) as parallel:
+        getattr(kernel, f"{name}_{'parallel' if parallel else 'serial'}")(src, out.numpy())
+    return out
+
+
+def line_untile(products: torch.Tensor, add: torch.Tensor, axis: int) -> torch.Tensor:
+    """``A^T`` of every tile of the Winograd-domain ``products``, plus ``add``: the convolution output.
+
+    Args:
+        products: (8, K, P) float32, ``U @ V`` summed over input channels.
+        add: (B, K, H, W) float32 added to the output (e.g. biases or precomputed gate terms).
+        axis: the tiles' axis, as for :func:`line_tiles`.
+
+    Returns:
+        (B, K, H, W) float32.
+    """
+    kernel = _kernel_module()
+    if kernel is None:
+        raise RuntimeError("line_untile needs numba (and EVO_TOOLKIT_NUMBA not 0)")
+    b, k = add.shape[:2]
+    if tuple(products.shape) != (8, k, line_tile_count(add.shape, axis)):
+        raise ValueError(
+            f"products must be (8, {k}, {line_tile_count(add.shape, axis)}), got {tuple(products.shape)}"
+        )
+    y = torch.empty(add.shape, dtype=torch.float32)
+    name = "line_output_w" if axis == 3 else "line_output_h"
+    with numba_pool.parallel_region(min(numba_pool.torch_threads(), b * k)) as parallel:
+        getattr(kernel, f"{name}_{'parallel' if parallel else 'serial'}")(
+            products.detach().numpy(), add.detach().numpy(), y.numpy()
+        )
+    return y

@@ -1,0 +1,216 @@
+"""The Winograd inference convolutions agree with the direct ones and fall back where they do not apply."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from evo_toolkit.flow.raft import UpdateBlock, fastconv
+from evo_toolkit.utils import numba_pool
+
+pytest.importorskip("numba")
+
+
+def _rel_err(a: torch.Tensor, b: torch.Tensor) -> float:
+    return float((a - b).abs().max()) / max(float(b.abs().max()), 1e-30)
+
+
+def _conv(c_in: int, c_out: int, kernel: tuple[int, int], bias: bool = True, seed: int = 0) -> nn.Conv2d:
+    torch.manual_seed(seed)
+    return nn.Conv2d(c_in, c_out, kernel, padding=(kernel[0] // 2, kernel[1] // 2), bias=bias).eval()
+
+
+@pytest.mark.parametrize(
+    ("b", "h", "w"), [(1, 32, 40), (2, 7, 9), (1, 2, 3), (1, 3, 2), (3, 5, 5), (1, 16, 20)]
+)
+@pytest.mark.parametrize("relu", [False, True])
+def test_winograd_3x3_matches_the_direct_convolution(b: int, h: int, w: int, relu: bool) -> None:
+    conv = _conv(128, 160, (3, 3))
+    x = torch.randn(b, 128, h, w, generator=torch.Generator().manual_seed(1))
+    with torch.inference_mode():
+        assert fastconv._winograd_applies(conv, x)
+        ours = fastconv.conv2d(conv, x, relu=relu)
+        ref = conv(x)
+        ref = F.relu(ref) if relu else ref
+    assert ours.shape == ref.shape and ours.is_contiguous()
+    assert _rel_err(ours, ref) < 2e-5
+
+
+def test_winograd_3x3_without_bias_and_the_cache_follows_the_weight() -> None:
+    conv = _conv(128, 128, (3, 3), bias=False)
+    x = torch.randn(1, 128, 6, 8, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        assert _rel_err(fastconv.conv2d(conv, x), conv(x)) < 2e-5
+        conv.weight.mul_(-2.0)  # an in-place update: the cached transform must not be reused
+        assert _rel_err(fastconv.conv2d(conv, x), conv(x)) < 2e-5
+        conv.load_state_dict({"weight": torch.randn_like(conv.weight)})
+        assert _rel_err(fastconv.conv2d(conv, x), conv(x)) < 2e-5
+    assert list(conv.state_dict()) == ["weight"]  # the cache is no parameter or buffer
+
+
+@pytest.mark.parametrize(
+    ("k", "kernel", "h", "w"), [(2, (3, 3), 32, 40), (1, (3, 3), 2, 1), (2, (7, 7), 16, 20)]
+)
+def test_few_outputs_path_matches_the_direct_convolution(
+    k: int, kernel: tuple[int, int], h: int, w: int
+) -> None:
+    conv = _conv(256, k, kernel)
+    x = torch.randn(2, 256, h, w, generator=torch.Generator().manual_seed(3))
+    with torch.inference_mode():
+        ours = fastconv._few_outputs(conv, x)
+        ref = conv(x)
+    assert _rel_err(ours, ref) < 2e-5
+
+
+def test_conv2d_falls_back_under_autograd_and_off_switch(monkeypatch: pytest.MonkeyPatch) -> None:
+    conv = _conv(128, 128, (3, 3))
+    x = torch.randn(1, 128, 8, 8, generator=torch.Generator().manual_seed(4), requires_grad=True)
+    out = fastconv.conv2d(conv, x, relu=True)
+    assert torch.equal(out, F.relu(conv(x)))  # the layer's own forward, bit for bit
+    out.sum().backward()
+    assert x.grad is not None and conv.weight.grad is not None
+    monkeypatch.setenv("EVO_TOOLKIT_NUMBA", "0")
+    with torch.inference_mode():
+        assert torch.equal(fastconv.conv2d(conv, x.detach()), conv(x.detach()))
+
+
+def test_conv2d_leaves_other_layers_to_their_forward() -> None:
+    x = torch.randn(1, 128, 8, 8, generator=torch.Generator().manual_seed(5))
+    strided = nn.Conv2d(128, 128, 3, stride=2, padding=1)
+    dilated = nn.Conv2d(128, 128, 3, padding=2, dilation=2)
+    double = _conv(128, 128, (3, 3)).double()
+    with torch.inference_mode():
+        assert torch.equal(fastconv.conv2d(strided, x), strided(x))
+        assert torch.equal(fastconv.conv2d(dilated, x), dilated(x))
+        assert torch.equal(fastconv.conv2d(double, x.double()), double(x.double()))
+
+
+def test_winograd_weight_checks_its_input() -> None:
+    with pytest.raises(ValueError, match=r"\(K, C, 3, 3\)"):
+        fastconv.winograd_weight(torch.zeros(4, 4, 5, 5))
+    with pytest.raises(ValueError, match=r"\(K, C, 1, 5\)"):
+        fastconv.line_weight(torch.zeros(4, 4, 3, 3))
+
+
+def test_line_matrices_compute_the_correlation_exactly() -> None:
+    at, g, bt = fastconv.line_matrices()
+    gen = torch.Generator().manual_seed(6)
+    d = torch.randn(8, generator=gen, dtype=torch.float64)
+    taps = torch.randn(5, generator=gen, dtype=torch.float64)
+    y = at @ ((g @ taps) * (bt @ d))
+    ref = torch.stack([(taps * d[i : i + 5]).sum() for i in range(4)])
+    torch.testing.assert_close(y, ref, atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("axis", [2, 3])
+def test_line_kernels_apply_the_documented_matrices(axis: int) -> None:
+    """The written-out sums of the numba kernels are ``B^T`` and ``A^T`` of :func:`line_matrices`."""
+    at, _, bt = fastconv.line_matrices()
+
+    def along(t: torch.Tensor) -> torch.Tensor:  # (B, C, L) -> a (B, C, H, W) with the line on ``axis``
+        return t.unsqueeze(2) if axis == 3 else t.unsqueeze(3)
+
+    # channel c holds an impulse at sample c of a line of 8: tile 0 reads samples -2..5, tile 1 2..9
+    x = along(torch.eye(8).unsqueeze(0)).contiguous()
+    tiles = fastconv.line_tiles(x, axis, fastconv.line_planes(8, x.shape, axis))
+    for c in range(8):
+        if c <= 5:
+            torch.testing.assert_close(tiles[:, c, 0].double(), bt[:, c + 2], atol=1e-6, rtol=0)
+        if c >= 2:
+            torch.testing.assert_close(tiles[:, c, 1].double(), bt[:, c - 2], atol=1e-6, rtol=0)
+    # one tile of 4 outputs per channel t, fed the unit product vector e_t
+    shape = along(torch.zeros(1, 8, 4)).shape
+    products = fastconv.line_planes(8, shape, axis)
+    products.copy_(torch.eye(8).unsqueeze(-1))
+    out = fastconv.line_untile(products, torch.zeros(shape), axis)
+    got = out[0, :, 0, :] if axis == 3 else out[0, :, :, 0]
+    torch.testing.assert_close(got.double(), at.T, atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize(
+    ("b", "h", "w", "kernel"),
+    [
+        (1, 32, 40, (1, 5)),
+        (1, 32, 40, (5, 1)),
+        (2, 7, 9, (1, 5)),
+        (2, 9, 7, (5, 1)),
+        (1, 2, 3, (5, 1)),
+        (1, 3, 2, (1, 5)),
+    ],
+)
+def test_line_convolution_matches_the_direct_one(b: int, h: int, w: int, kernel: tuple[int, int]) -> None:
+    gen = torch.Generator().manual_seed(7)
+    x = torch.randn(b, 96, h, w, generator=gen)
+    weight = torch.randn(64, 96, *kernel, generator=gen) * 0.05
+    add = torch.randn(b, 2 * 64, h, w, generator=gen)[:, 32:96]  # a non-contiguous channel slice for b > 1
+    pad = (kernel[0] // 2, kernel[1] // 2)
+    axis = fastconv.line_axis(kernel, pad)
+    assert axis == (3 if kernel == (1, 5) else 2)
+    with torch.inference_mode():
+        assert fastconv.line_inference(x)
+        tiles = fastconv.line_tiles(x, axis, fastconv.line_planes(96, x.shape, axis))
+        products = fastconv.line_planes(64, x.shape, axis)
+        torch.bmm(fastconv.line_weight(weight), tiles, out=products)
+        ours = fastconv.line_untile(products, add, axis)
+        ref = F.conv2d(x, weight, padding=pad) + add
+    assert _rel_err(ours, ref) < 2e-5
+
+
+def test_line_functions_check_shapes() -> None:
+    x = torch.zeros(1, 4, 6, 8)
+    with pytest.raises(ValueError, match=r"out must be \(8, 4, 12\)"):
+        fastconv.line_tiles(x, 3, torch.zeros(8, 4, 10))
+    with pytest.raises(ValueError, match=r"products must be \(8, 2, 12\)"):
+        fastconv.line_untile(torch.zeros(8, 2, 11), torch.zeros(1, 2, 6, 8), 3)
+    assert fastconv.line_axis((3, 3), (1, 1)) is None
+    assert not fastconv.line_inference(x.double())
+
+
+def test_transforms_do_not_depend_on_the_thread_count() -> None:
+    conv = _conv(128, 128, (3, 3))
+    x = torch.randn(1, 128, 12, 10, generator=torch.Generator().manual_seed(8))
+    kernel = fastconv._kernel_module()
+    before = torch.get_num_threads()
+    outs = []
+    try:
+        for nt in (1, 2):
+            torch.set_num_threads(nt)
+            with torch.inference_mode():
+                tiles = fastconv.line_tiles(x, 3, fastconv.line_planes(128, x.shape, 3))
+                outs.append((tiles.clone(), fastconv._winograd(kernel, conv, x, False)))
+    finally:
+        torch.set_num_threads(before)
+    assert torch.equal(outs[0][0], outs[1][0])
+    assert _rel_err(outs[0][1], outs[1][1]) < 1e-6  # the GEMM may block differently per thread count
+
+
+@pytest.mark.parametrize("hw", [(8, 10), (5, 7)])
+def test_update_step_with_winograd_matches_the_reference_forward(hw: tuple[int, int]) -> None:
+    """E-RAFT's widths (the fast paths apply) in float32: step == forward to float rounding."""
+    torch.manual_seed(0)
+    block = UpdateBlock().eval()
+    gen = torch.Generator().manual_seed(9)
+    h, w = hw
+    net, inp = torch.randn(1, 128, h, w, generator=gen), torch.randn(1, 128, h, w, generator=gen).relu()
+    corr, flow = torch.randn(1, 324, h, w, generator=gen), torch.randn(1, 2, h, w, generator=gen)
+    with torch.inference_mode():
+        prepared = block.prepare(inp)
+        assert all(p.line is not None for p in prepared)
+        ours = block.step(net, prepared, corr, flow)
+        ref = block(net, inp, corr, flow)
+    for a, b in zip(ours, ref):
+        assert _rel_err(a, b) < 1e-4
+
+
+def test_prepare_has_no_winograd_weights_under_autograd_or_when_narrow() -> None:
+    torch.manual_seed(0)
+    block = UpdateBlock()
+    inp = torch.randn(1, 128, 4, 4)
+    assert all(p.line is None for p in block.prepare(inp))  # gradients needed
+    narrow = UpdateBlock(hidden_dim=64, context_dim=64, motion_dims=(96, 64, 64, 32, 64), head_dim=128).eval()
+    with torch.inference_mode():
+        assert all(p.line is None for p in narrow.prepare(torch.randn(1, 64, 4, 4)))
+        assert all(p.line is not None for p in block.prepare(inp))
+    assert numba_pool.enabled()
