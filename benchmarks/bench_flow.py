@@ -14,8 +14,11 @@ E-RAFT, for each case (the ``eraft-small`` CPU preset at 120x160, E-RAFT at 240x
   :class:`~evo_toolkit.flow.eraft.FeatureMemo`, so each window is encoded once, as
   :func:`~evo_toolkit.odometry.run_odometry` does. The reference runs the reference forward per pair.
 
-EV-FlowNet (256x320): the frozen path (``predict_flow(frozen=True)``: traced, frozen, oneDNN with
-pre-packed weights) against its module forward.
+EV-FlowNet (256x320): its forward, whose decoders convolve the four output phases of the upsampling
+from the low-resolution map (``fastconv.upsample_conv2d``) and whose residual blocks run F(2x2, 3x3),
+against the forward before (:func:`evflownet_reference_forward`: upsample, then convolve, every layer
+its own ``nn.Conv2d``); and the frozen path (``predict_flow(frozen=True)``: traced, frozen, oneDNN with
+pre-packed weights, which traces the reference ops) against the same reference.
 
 Every call runs under ``torch.inference_mode``. Ours and the reference are timed alternately (best of
 ``--repeats`` at 480x640; the cheaper cases take 2-3x as many, see :func:`_repeat_factor`). Each row
@@ -149,12 +152,50 @@ def _eraft_rows(
     return rows
 
 
-def _evflownet_row(repeats: int, device: torch.device) -> dict:
+def evflownet_reference_forward(net: EVFlowNet, x: torch.Tensor) -> list[torch.Tensor]:
+    """EV-FlowNet's forward as it was before the speed work, from ``net``'s layers: the four flows (px).
+
+    Every decoder upsamples its input (bilinear x2) and convolves the upsampled map; every convolution
+    is the layer's own ``nn.Conv2d`` forward.
+    """
+
+    def layer(module: torch.nn.Module, t: torch.Tensor) -> torch.Tensor:
+        out = module.conv2d(t)
+        if module.activation == "relu":
+            return torch.relu(out)
+        return torch.tanh(out) if module.activation == "tanh" else out
+
+    unet = net.multires_unet
+    skips = []
+    for enc in unet.encoders:
+        x = layer(enc, x)
+        skips.append(x)
+    for block in unet.resblocks:
+        x = torch.relu(block.conv2(torch.relu(block.conv1(x))) + x)
+    preds: list[torch.Tensor] = []
+    for i, (dec, head) in enumerate(zip(unet.decoders, unet.preds)):
+        x = torch.cat([x, skips[-1 - i]], dim=1)
+        if i > 0:
+            x = torch.cat([preds[-1], x], dim=1)
+        x = layer(dec, F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))
+        preds.append(layer(head, x))
+    h, w = x.shape[-2:]
+    out = [p * net.flow_scaling for p in preds]
+    if net.upsample_outputs:
+        out = [p if p.shape[-2:] == (h, w) else F.interpolate(p, size=(h, w), mode="nearest") for p in out]
+    return out
+
+
+def _evflownet_rows(repeats: int, device: torch.device) -> list[dict]:
     torch.manual_seed(0)
     net = EVFlowNet().to(device).eval()
     x = torch.rand(1, 2, 256, 320, generator=torch.Generator().manual_seed(0)).to(device)
 
     def reference() -> list[torch.Tensor]:
+        with torch.inference_mode():
+            return [evflownet_reference_forward(net, x)[-1]]
+
+    def forward() -> list[torch.Tensor]:
         with torch.inference_mode():
             return [net(x)[-1]]
 
@@ -163,26 +204,35 @@ def _evflownet_row(repeats: int, device: torch.device) -> dict:
     sync(device)
     build_s = time.perf_counter() - t0
 
-    def ours() -> list[torch.Tensor]:
+    def traced() -> list[torch.Tensor]:
         return [frozen(x)[-1]]
 
     cpu: dict[str, float] = {}
-    best = interleaved_best({"ours": ours, "reference": reference}, repeats, device, cpu=cpu)
-    diff = _max_diff(ours(), reference())
-    return row(
-        "flow",
-        "evflownet 256x320",
-        "frozen (traced)",
-        "forward (today)",
-        best["ours"],
-        best["reference"],
-        goal=GOAL,
-        note=f"max|diff| {diff:.1e} px; one-time trace {build_s:.1f} s",
-        max_abs_diff_px=diff,
-        cpu_ours_s=cpu["ours"],
-        cpu_ref_s=cpu["reference"],
-        build_s=build_s,
-    )
+    fns = {"ours": forward, "frozen": traced, "reference": reference}
+    best = interleaved_best(fns, repeats, device, cpu=cpu)
+    rows = []
+    for key, label, note in (
+        ("ours", "forward (fused upsampling, Winograd)", ""),
+        ("frozen", "frozen (traced)", f"; one-time trace {build_s:.1f} s"),
+    ):
+        diff = _max_diff(fns[key](), reference())
+        rows.append(
+            row(
+                "flow",
+                "evflownet 256x320",
+                label,
+                "forward before (upsample, then convolve)",
+                best[key],
+                best["reference"],
+                goal=GOAL if key == "ours" else None,
+                note=f"max|diff| {diff:.1e} px{note}",
+                max_abs_diff_px=diff,
+                cpu_ours_s=cpu[key],
+                cpu_ref_s=cpu["reference"],
+                **({"build_s": build_s} if key == "frozen" else {}),
+            )
+        )
+    return rows
 
 
 def _repeat_factor(size: tuple[int, int]) -> int:
@@ -206,7 +256,7 @@ def run(device: torch.device, iters: int, pairs: int, repeats: int, quick: bool)
     rows = []
     for label, preset, size in cases:
         rows += _eraft_rows(label, preset, size, iters, pairs, repeats * _repeat_factor(size), device)
-    rows.append(_evflownet_row(repeats * 2, device))
+    rows += _evflownet_rows(repeats * 2, device)
     return rows
 
 

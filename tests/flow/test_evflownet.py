@@ -99,3 +99,16 @@ class TestEVFlowNet:
         out = net(torch.rand(1, 2, 16, 16, generator=rng))
         sum(o.square().mean() for o in out).backward()
         assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in net.parameters())
+
+
+def test_inference_paths_match_the_reference_ops() -> None:
+    """Under inference the decoders convolve without upsampling and the residual blocks use F(2x2, 3x3);
+    with autograd every layer runs the reference ops. The flows agree to float rounding."""
+    torch.manual_seed(0)
+    net = EVFlowNet().eval()  # the reference widths: the Winograd paths apply
+    x = torch.rand(1, 2, 64, 80, generator=torch.Generator().manual_seed(1))
+    with torch.inference_mode():
+        fast = net(x)
+    ref = net(x.requires_grad_(True))
+    for a, b in zip(fast, ref):
+        assert float((a - b.detach()).abs().max()) <= 1e-4  # px

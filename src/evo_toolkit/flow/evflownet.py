@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from evo_toolkit.flow.raft import fastconv
 from evo_toolkit.utils.checks import check_shape
 from evo_toolkit.utils.errors import ShapeError
 
@@ -48,14 +49,21 @@ class _ConvLayer(nn.Module):
 
 
 class _UpsampleConvLayer(_ConvLayer):
-    """Bilinear x2 upsampling (align_corners=False), conv, ReLU."""
+    """Bilinear x2 upsampling (align_corners=False), conv, ReLU.
+
+    At CPU inference the four output phases are convolved from the low-resolution input directly
+    (:func:`~evo_toolkit.flow.raft.fastconv.upsample_conv2d`): the same maths to float rounding, without
+    the upsampled map.
+    """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.activation in ("relu", None):  # one fused inference path (the reference maths otherwise)
+            return fastconv.upsample_conv2d(self.conv2d, x, relu=self.activation == "relu")
         return super().forward(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))
 
 
 class _ResidualBlock(nn.Module):
-    """conv3x3-ReLU-conv3x3, + input, ReLU (no norm)."""
+    """conv3x3-ReLU-conv3x3, + input, ReLU (no norm); at CPU inference F(2x2, 3x3) convolutions."""
 
     def __init__(self, channels: int) -> None:
         super().__init__()
@@ -63,7 +71,7 @@ class _ResidualBlock(nn.Module):
         self.conv2 = nn.Conv2d(channels, channels, 3, 1, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.relu(self.conv2(torch.relu(self.conv1(x))) + x)
+        return torch.relu(fastconv.conv2d(self.conv2, fastconv.conv2d(self.conv1, x, relu=True)) + x)
 
 
 class _MultiResUNet(nn.Module):

@@ -133,11 +133,13 @@ def predict_flow(
         iters: refinement iterations (E-RAFT / FrameRAFT only; ``None`` = the model's default).
         flow_init: optional 1/8-resolution warm start (E-RAFT / FrameRAFT only).
         frozen: inference through :func:`frozen_flow` (eval mode, no autograd; the first call per
-            input size traces the model). Measured on a shared 2-core CPU: 0.9-1.2x for EV-FlowNet
-            (``benchmarks/bench_flow.py``) and 0.7-1.05x for E-RAFT (its time is in oneDNN
-            convolutions either way; ``upsample="last"`` and ``memo`` are what speed E-RAFT up);
-            opt-in for that reason. Falls back to the module for mixed-precision models. Takes
-            precedence over ``upsample`` and ``memo``.
+            input size traces the model). The trace records the reference operations: the CPU
+            inference paths of the modules (Winograd convolutions, the fused EV-FlowNet decoders, the
+            compiled correlation lookup) are not traceable. On CPU it is therefore slower than the
+            module (measured on a 2-core CPU, ``benchmarks/bench_flow.py``: EV-FlowNet 0.85-0.94x of the
+            forward before the speed work, against 1.5-1.6x for the module's forward); opt-in for
+            that reason. Falls back to the module for mixed-precision models. Takes precedence over
+            ``upsample`` and ``memo``.
         upsample: RAFT models: ``"all"`` iterations upsampled (default) or only the ``"last"``, the
             faster choice when only the final flow is read (see :meth:`ERAFT.forward`).
         memo: RAFT models: a :class:`~evo_toolkit.flow.eraft.FeatureMemo` shared by the consecutive

@@ -214,3 +214,45 @@ def test_prepare_has_no_winograd_weights_under_autograd_or_when_narrow() -> None
         assert all(p.line is None for p in narrow.prepare(torch.randn(1, 64, 4, 4)))
         assert all(p.line is not None for p in block.prepare(inp))
     assert numba_pool.enabled()
+
+
+def _upsample_then_conv(conv: nn.Conv2d, x: torch.Tensor, relu: bool) -> torch.Tensor:
+    out = conv(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))
+    return F.relu(out) if relu else out
+
+
+@pytest.mark.parametrize(
+    ("c", "k", "b", "h", "w"),
+    [(5, 3, 2, 4, 6), (5, 3, 1, 1, 1), (5, 3, 1, 1, 3), (6, 4, 2, 3, 2), (7, 2, 1, 5, 7), (128, 64, 1, 6, 5)],
+)
+@pytest.mark.parametrize("relu", [False, True])
+def test_upsample_conv_matches_upsampling_then_convolving(
+    c: int, k: int, b: int, h: int, w: int, relu: bool
+) -> None:
+    """Direct phase filters (narrow layers) and F(2x2, 3x3) phases (the last case), borders included."""
+    conv = _conv(c, k, (3, 3))
+    x = torch.randn(b, c, h, w, generator=torch.Generator().manual_seed(10))
+    with torch.inference_mode():
+        ours = fastconv.upsample_conv2d(conv, x, relu=relu)
+        ref = _upsample_then_conv(conv, x, relu)
+    assert ours.shape == ref.shape == (b, k, 2 * h, 2 * w)
+    assert _rel_err(ours, ref) < 2e-5
+
+
+def test_upsample_conv_without_bias_and_its_fallbacks() -> None:
+    conv = _conv(8, 4, (3, 3), bias=False)
+    x = torch.randn(1, 8, 5, 6, generator=torch.Generator().manual_seed(11))
+    with torch.no_grad():
+        assert _rel_err(fastconv.upsample_conv2d(conv, x), _upsample_then_conv(conv, x, False)) < 2e-5
+    x.requires_grad_(True)
+    out = fastconv.upsample_conv2d(conv, x, relu=True)  # autograd: the reference ops, bit for bit
+    assert torch.equal(out, _upsample_then_conv(conv, x, True))
+    out.sum().backward()
+    assert x.grad is not None
+    five = nn.Conv2d(8, 4, 5, padding=2)
+    with torch.inference_mode():
+        assert torch.equal(
+            fastconv.upsample_conv2d(five, x.detach()), _upsample_then_conv(five, x.detach(), False)
+        )
+    with pytest.raises(ValueError, match=r"\(K, C, 3, 3\)"):
+        fastconv.phase_weight(torch.zeros(2, 2, 5, 5))

@@ -33,6 +33,7 @@ recomputed when the weight changes (in-place updates bump its version).
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from types import ModuleType
 
 import torch
@@ -105,16 +106,22 @@ def winograd_weight(weight: torch.Tensor) -> torch.Tensor:
     return u.reshape(16, weight.shape[0], weight.shape[1]).to(torch.float32).contiguous()
 
 
-def _cached_winograd_weight(conv: nn.Conv2d) -> torch.Tensor:
-    """:func:`winograd_weight` of ``conv.weight``, cached on the module until the weight changes."""
+def _cached(conv: nn.Conv2d, name: str, make: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
+    """``make(conv.weight)``, cached on the module under ``name`` until the weight changes."""
     w = conv.weight
     key = (w.data_ptr(), w._version, w.device, tuple(w.shape))
-    cached = conv.__dict__.get(_CACHE_ATTR)
+    store = conv.__dict__.setdefault(_CACHE_ATTR, {})
+    cached = store.get(name)
     if cached is None or cached[0] != key:
         with torch.inference_mode(False), torch.no_grad():
-            cached = (key, winograd_weight(w))
-        conv.__dict__[_CACHE_ATTR] = cached
+            cached = (key, make(w.detach()))
+        store[name] = cached
     return cached[1]
+
+
+def _cached_winograd_weight(conv: nn.Conv2d) -> torch.Tensor:
+    """:func:`winograd_weight` of ``conv.weight``, cached on the module until the weight changes."""
+    return _cached(conv, "winograd", winograd_weight)
 
 
 def _plain_inference(conv: nn.Conv2d, x: torch.Tensor) -> bool:
@@ -177,18 +184,37 @@ def conv2d(conv: nn.Conv2d, x: torch.Tensor, relu: bool = False) -> torch.Tensor
 
 def _winograd(kernel: ModuleType, conv: nn.Conv2d, x: torch.Tensor, relu: bool) -> torch.Tensor:
     """F(2x2, 3x3) of a 3x3 / stride 1 / padding 1 layer: (B, C, H, W) -> (B, K, H, W) float32."""
-    b, c, h, w = x.shape
+    _, _, h, w = x.shape
     th, tw = (h + 1) // 2, (w + 1) // 2
-    u = _cached_winograd_weight(conv)
+    xp = F.pad(x.detach(), (1, 2 * tw + 1 - w, 1, 2 * th + 1 - h))
+    return _winograd_valid(kernel, _cached_winograd_weight(conv), conv.bias, xp, h, w, relu)
+
+
+def _winograd_valid(
+    kernel: ModuleType,
+    u: torch.Tensor,
+    bias: torch.Tensor | None,
+    xp: torch.Tensor,
+    h: int,
+    w: int,
+    relu: bool,
+) -> torch.Tensor:
+    """The 'valid' 3x3 convolution of the padded ``xp`` by F(2x2, 3x3): the (B, K, h, w) float32 output.
+
+    ``u``: (16, K, C) Winograd weights; ``xp``: (B, C, 2 ceil(h/2) + 2, 2 ceil(w/2) + 2), whose rows and
+    columns past ``h + 2`` / ``w + 2`` feed only outputs that are not written.
+    """
+    b, c = xp.shape[:2]
+    th, tw = (h + 1) // 2, (w + 1) // 2
     k = u.shape[1]
-    xp = F.pad(x.detach(), (1, 2 * tw + 1 - w, 1, 2 * th + 1 - h)).contiguous()
     v = _planes(c, b * th * tw)
     products = _planes(k, b * th * tw)
     y = torch.empty(b, k, h, w, dtype=torch.float32)
-    bias = conv.bias.detach() if conv.bias is not None else torch.zeros(k)
+    bias = bias.detach() if bias is not None else torch.zeros(k)
     nt = numba_pool.torch_threads()
     with numba_pool.parallel_region(min(nt, b * c)) as parallel:
-        (kernel.input_tiles_parallel if parallel else kernel.input_tiles_serial)(xp.numpy(), v.numpy())
+        transform = kernel.input_tiles_parallel if parallel else kernel.input_tiles_serial
+        transform(xp.detach().contiguous().numpy(), v.numpy())
     torch.bmm(u, v, out=products)
     with numba_pool.parallel_region(min(nt, b * k)) as parallel:
         transform = kernel.output_tiles_parallel if parallel else kernel.output_tiles_serial
@@ -386,3 +412,123 @@ def line_untile(products: torch.Tensor, add: torch.Tensor, axis: int) -> torch.T
             products.detach().numpy(), add.detach().numpy(), y.numpy()
         )
     return y
+
+
+# --- bilinear x2 upsampling followed by a 3x3 convolution (EV-FlowNet's decoders) -------------------------
+
+# Output row 2i + p of "bilinear x2 (align_corners=False), then a 3x3 tap column (w0, w1, w2)" reads the
+# input rows i - 1, i, i + 1 (replicated at the border) with these weights: _PHASE[p][tap, w_index].
+_PHASE = (
+    ((0.75, 0.25, 0.0), (0.25, 0.75, 0.75), (0.0, 0.0, 0.25)),
+    ((0.25, 0.0, 0.0), (0.75, 0.75, 0.25), (0.0, 0.25, 0.75)),
+)
+
+
+def phase_weight(weight: torch.Tensor) -> torch.Tensor:
+    """The four 3x3 phase filters of "bilinear x2 upsampling, then ``weight``" on the low-resolution input.
+
+    Args:
+        weight: (K, C, 3, 3) filters of the convolution after the upsampling.
+
+    Returns:
+        (4 K, C, 3, 3) float32, output channel ``4 k + 2 py + px`` holding filter ``k`` of the output
+        phase ``(py, px)`` (the order :func:`torch.nn.functional.pixel_shuffle` interleaves). Computed
+        in float64.
+    """
+    if weight.dim() != 4 or tuple(weight.shape[2:]) != (3, 3):
+        raise ValueError(f"phase_weight expects (K, C, 3, 3) filters, got {tuple(weight.shape)}")
+    m = torch.tensor(_PHASE, dtype=torch.float64, device=weight.device)  # (2, tap, w)
+    k, c = weight.shape[:2]
+    phases = torch.einsum("pai,kcij,qbj->kpqcab", m, weight.detach().to(torch.float64), m)
+    return phases.reshape(4 * k, c, 3, 3).to(torch.float32).contiguous()
+
+
+def upsample_conv2d(conv: nn.Conv2d, x: torch.Tensor, relu: bool = False) -> torch.Tensor:
+    """``conv(F.interpolate(x, scale_factor=2, mode="bilinear"))`` (then ``relu``) without the upsampled map.
+
+    Each of the four output phases is a 3x3 convolution of the low-resolution input, replicated by one
+    pixel at its border (:func:`phase_weight`): one convolution with ``4 K`` outputs (F(2x2, 3x3) where
+    it pays, as in :func:`conv2d`), interleaved by a pixel shuffle. Where the convolution's zero padding
+    meets the upsampled map's border, the phase filters read one upsampled line that is not there; its
+    share is computed from the border lines and subtracted (four 1-D convolutions). Same maths as the
+    reference to float rounding; it needs neither the 4x larger upsampled map nor its interpolation.
+
+    Args:
+        conv: a 3x3, stride 1, padding 1 layer (other layers and any call that needs a gradient, runs on
+            CUDA or in another dtype take the reference path).
+        x: (B, C, H, W) low-resolution input.
+        relu: apply a ReLU to the output.
+
+    Returns:
+        (B, K, 2H, 2W).
+    """
+    if not (
+        x.dim() == 4 and _plain_inference(conv, x) and _direct_geometry(conv) and conv.kernel_size == (3, 3)
+    ):
+        out = conv(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))
+        return F.relu(out) if relu else out
+    b, c, h, w = x.shape
+    x = x.detach()
+    k = conv.out_channels
+    bias4 = None if conv.bias is None else conv.bias.detach().repeat_interleave(4)
+    xr = F.pad(x, (1, 1 + w % 2, 1, 1 + h % 2), mode="replicate")  # even tile counts for F(2x2, 3x3)
+    kernel = _kernel_module()
+    if (
+        kernel is not None
+        and c * 4 * k >= WINOGRAD_MIN_CHANNEL_PRODUCT
+        and xr.numel() * 4 <= WINOGRAD_MAX_INPUT_BYTES
+    ):
+        u = _cached(conv, "phase_winograd", lambda wt: winograd_weight(phase_weight(wt)))
+        phases = _winograd_valid(kernel, u, bias4, xr, h, w, relu=False)
+    else:
+        phases = F.conv2d(xr[:, :, : h + 2, : w + 2], _cached(conv, "phase", phase_weight), bias4)
+    y = F.pixel_shuffle(phases, 2)  # (B, K, 2H, 2W)
+    _subtract_border_lines(conv, x, y)
+    return F.relu(y) if relu else y
+
+
+def _border_weights(weight: torch.Tensor) -> torch.Tensor:
+    """(4, K, 3 C) float32: the top, bottom, left and right tap lines of (K, C, 3, 3) filters, tap-major."""
+    lines = (weight[:, :, 0, :], weight[:, :, 2, :], weight[:, :, :, 0], weight[:, :, :, 2])  # (K, C, 3)
+    return torch.stack([t.transpose(1, 2).reshape(weight.shape[0], -1) for t in lines]).contiguous()
+
+
+def _subtract_border_lines(conv: nn.Conv2d, x: torch.Tensor, y: torch.Tensor) -> None:
+    """Remove from ``y`` what the phase filters read from the upsampled lines just outside the map.
+
+    The phase filters see the input replicated by one pixel, so the upsampled map seems to extend by one
+    line on each side: ``x``'s first / last row (column), upsampled along the other axis, with the corner
+    pixels at the ends of the rows. The convolution's zero padding reads zeros there. Each line meets
+    one output line through one tap line of the filters: a 1-D convolution, here one GEMM over
+    ``(3 taps x C)`` per side.
+
+    Args:
+        conv: the 3x3 layer.
+        x: (B, C, H, W), its low-resolution input.
+        y: (B, K, 2H, 2W), the phase filters' output; updated in place.
+    """
+    b, c, h, w = x.shape
+    taps = _cached(conv, "border_lines", _border_weights)  # (4, K, 3 C)
+
+    def up(line: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        return F.interpolate(line, size=size, mode="bilinear", align_corners=False)
+
+    zero = x.new_zeros(b, c, 1)
+    lines = (
+        torch.cat([x[:, :, 0, :1], up(x[:, :, :1], (1, 2 * w))[:, :, 0], x[:, :, 0, -1:]], dim=2),  # top
+        torch.cat([x[:, :, -1, :1], up(x[:, :, -1:], (1, 2 * w))[:, :, 0], x[:, :, -1, -1:]], dim=2),
+        torch.cat([zero, up(x[..., :1], (2 * h, 1))[..., 0], zero], dim=2),  # left; corners: in top/bottom
+        torch.cat([zero, up(x[..., -1:], (2 * h, 1))[..., 0], zero], dim=2),
+    )  # each (B, C, L + 2)
+    for i, line in enumerate(lines):
+        n = line.shape[2] - 2
+        cols = line.unfold(2, 3, 1).permute(0, 3, 1, 2).reshape(b, 3 * c, n)  # (B, 3 C, L), tap-major
+        share = torch.matmul(taps[i], cols)  # (B, K, L)
+        if i == 0:
+            y[:, :, 0, :] -= share
+        elif i == 1:
+            y[:, :, -1, :] -= share
+        elif i == 2:
+            y[:, :, :, 0] -= share
+        else:
+            y[:, :, :, -1] -= share
