@@ -60,12 +60,14 @@ def reference_forward(
     Float32, no autocast, context from the newer grid (E-RAFT's defaults, which the benchmark uses);
     the encoders run in NCHW.
     """
-    layouts = model.fnet.channels_last, model.cnet.channels_last
-    model.fnet.channels_last = model.cnet.channels_last = False  # the encoders in NCHW, as before
+    saved = [(enc.channels_last, enc.fold_norms) for enc in (model.fnet, model.cnet)]
+    for enc in (model.fnet, model.cnet):  # the encoders in NCHW, batch norms not folded, as before
+        enc.channels_last, enc.fold_norms = False, False
     try:
         return _reference_forward(model, voxel_old, voxel_new, iters)
     finally:
-        model.fnet.channels_last, model.cnet.channels_last = layouts
+        for enc, (layout, fold) in zip((model.fnet, model.cnet), saved):
+            enc.channels_last, enc.fold_norms = layout, fold
 
 
 def _reference_forward(

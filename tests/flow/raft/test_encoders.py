@@ -72,3 +72,31 @@ def test_encoder_channels_last_gives_the_nchw_features(norm_fn):
     assert out.is_contiguous() and out.shape == ref.shape
     torch.testing.assert_close(out, ref, rtol=1e-4, atol=1e-4)
     assert BasicEncoder(15, 32, norm_fn=norm_fn, dims=(16, 24, 32)).channels_last is None  # default: on CPU
+
+
+def test_folded_batch_norms_match_the_norms() -> None:
+    """Eval-mode context encoder: folding the batch norms changes only float rounding; the folded
+    parameters follow the statistics; training mode and autograd keep the norms."""
+    torch.manual_seed(0)
+    enc = BasicEncoder(15, 64, norm_fn="batch", dims=(16, 24, 32))
+    gen = torch.Generator().manual_seed(1)
+    x = torch.randn(2, 15, 32, 48, generator=gen)
+    for _ in range(2):  # non-trivial running statistics
+        enc(x)
+    enc.eval()
+    with torch.no_grad():
+        enc.fold_norms = False
+        ref = enc(x)
+        enc.fold_norms = True
+        folded = enc(x)
+        torch.testing.assert_close(folded, ref, atol=1e-4, rtol=1e-4)
+        enc.layer1[0].norm1.running_mean.add_(0.5)  # a statistic changes: the folded copy is refreshed
+        enc.fold_norms = False
+        ref2 = enc(x)
+        enc.fold_norms = True
+        torch.testing.assert_close(enc(x), ref2, atol=1e-4, rtol=1e-4)
+    assert not torch.allclose(ref, ref2)
+    assert not any("folded" in k for k in enc.state_dict())
+    out = enc(x)  # autograd: the norms themselves
+    enc.fold_norms = False
+    assert torch.equal(out, enc(x))

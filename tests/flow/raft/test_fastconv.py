@@ -71,9 +71,23 @@ def test_conv2d_falls_back_under_autograd_and_off_switch(monkeypatch: pytest.Mon
     assert torch.equal(out, F.relu(conv(x)))  # the layer's own forward, bit for bit
     out.sum().backward()
     assert x.grad is not None and conv.weight.grad is not None
-    monkeypatch.setenv("EVO_TOOLKIT_NUMBA", "0")
+    monkeypatch.setenv("EVO_TOOLKIT_NUMBA", "0")  # no Winograd: the direct (oneDNN) convolution
     with torch.inference_mode():
-        assert torch.equal(fastconv.conv2d(conv, x.detach()), conv(x.detach()))
+        direct = fastconv.direct_conv2d(x.detach(), conv.weight, conv.bias, (1, 1))
+        assert torch.equal(fastconv.conv2d(conv, x.detach()), direct)
+        assert _rel_err(direct, conv(x.detach())) < 1e-5
+
+
+def test_direct_conv2d_matches_f_conv2d_and_keeps_autograd() -> None:
+    gen = torch.Generator().manual_seed(12)
+    x = torch.randn(1, 64, 16, 20, generator=gen)
+    w = torch.randn(32, 64, 1, 5, generator=gen, requires_grad=True)
+    with torch.no_grad():
+        assert _rel_err(fastconv.direct_conv2d(x, w, None, (0, 2)), F.conv2d(x, w, padding=(0, 2))) < 1e-5
+    out = fastconv.direct_conv2d(x, w, None, (0, 2))  # a gradient is needed: F.conv2d itself
+    assert torch.equal(out, F.conv2d(x, w, padding=(0, 2)))
+    out.sum().backward()
+    assert w.grad is not None
 
 
 def test_conv2d_leaves_other_layers_to_their_forward() -> None:

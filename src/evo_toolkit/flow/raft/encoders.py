@@ -85,13 +85,64 @@ class ResidualBlock(nn.Module):
                 nn.Conv2d(in_planes, planes, kernel_size=1, stride=stride), self.norm3
             )
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Apply the block."""
-        y = self.relu(self.norm1(self.conv1(x)))
-        y = self.relu(self.norm2(self.conv2(y)))
+    def forward(self, x: torch.Tensor, fold_norms: bool = False) -> torch.Tensor:
+        """Apply the block.
+
+        Args:
+            x: (B, C_in, H, W) input.
+            fold_norms: fold eval-mode batch norms into the preceding convolutions where no gradient
+                is needed (see :func:`conv_norm`); the same maths to float rounding.
+        """
+        y = self.relu(conv_norm(self.conv1, self.norm1, x, fold_norms))
+        y = self.relu(conv_norm(self.conv2, self.norm2, y, fold_norms))
         if self.downsample is not None:
-            x = self.downsample(x)
+            x = conv_norm(self.downsample[0], self.norm3, x, fold_norms)
         return self.relu(x + y)
+
+
+_FOLD_CACHE = "_evo_folded_batch_norm"
+
+
+def _foldable(norm: nn.Module, tensors: Sequence[torch.Tensor]) -> nn.BatchNorm2d | None:
+    """``norm`` if it is an eval-mode ``nn.BatchNorm2d`` with running statistics, no gradient needed."""
+    if not isinstance(norm, nn.BatchNorm2d) or norm.training or norm.running_var is None:
+        return None
+    return None if torch.is_grad_enabled() and any(t.requires_grad for t in tensors) else norm
+
+
+def conv_norm(conv: nn.Conv2d, norm: nn.Module, x: torch.Tensor, fold: bool) -> torch.Tensor:
+    """``norm(conv(x))``; with ``fold``, an eval-mode batch norm is folded into the convolution.
+
+    Folding scales the filters by ``weight / sqrt(running_var + eps)`` and shifts the bias to match: one
+    pass over the output fewer. The folded parameters are cached on the convolution (not in its
+    ``state_dict``) and recomputed when any of the parameters or statistics changes. Norms that are not
+    eval-mode batch norms, and calls that need a gradient, take ``norm(conv(x))``.
+
+    Args:
+        conv: the convolution.
+        norm: the norm after it.
+        x: (B, C, H, W) input.
+        fold: allow folding.
+
+    Returns:
+        (B, K, H', W') normalised output.
+    """
+    bn = _foldable(norm, [x, *conv.parameters(), *norm.parameters()]) if fold else None
+    if bn is None:
+        return norm(conv(x))
+    state = [conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var]
+    key = tuple((t.data_ptr(), t._version) if t is not None else None for t in state) + (bn.eps,)
+    cached = conv.__dict__.get(_FOLD_CACHE)
+    if cached is None or cached[0] != key:
+        with torch.inference_mode(False), torch.no_grad():
+            w, b, gamma, beta, mean, var = (t.detach().double() if t is not None else None for t in state)
+            scale = (var + bn.eps).rsqrt() * (gamma if gamma is not None else 1.0)
+            bias = (b if b is not None else torch.zeros_like(mean)) - mean
+            bias = bias * scale + (beta if beta is not None else 0.0)
+            weight = (w * scale.view(-1, 1, 1, 1)).to(conv.weight.dtype)
+            cached = (key, weight.contiguous(), bias.to(conv.weight.dtype))
+        conv.__dict__[_FOLD_CACHE] = cached
+    return F.conv2d(x, cached[1], cached[2], conv.stride, conv.padding, conv.dilation, conv.groups)
 
 
 class BasicEncoder(nn.Module):
@@ -106,6 +157,9 @@ class BasicEncoder(nn.Module):
         dims: widths of the stem / three stages ``(stem=stage1, stage2, stage3)``; ``(64, 96, 128)`` is RAFT.
         channels_last: run the layers on channels-last tensors (``None``: on CPU only; see :meth:`forward`).
             The output is NCHW either way and the state_dict does not change.
+        fold_norms: at inference (eval mode, no gradient needed), fold the batch norms into the
+            convolutions before them (:func:`conv_norm`; ``norm_fn="batch"`` only). The state_dict does
+            not change.
 
     Shape:
         - Input: :math:`(B, C_{in}, H, W)` with H, W multiples of 8 for an exact 1/8 output
@@ -119,6 +173,7 @@ class BasicEncoder(nn.Module):
         norm_fn: NormKind = "instance",
         dims: Sequence[int] = (64, 96, 128),
         channels_last: bool | None = None,
+        fold_norms: bool = True,
     ) -> None:
         super().__init__()
         dims = tuple(int(d) for d in dims)
@@ -129,6 +184,7 @@ class BasicEncoder(nn.Module):
         self.in_channels = int(in_channels)
         self.norm_fn = norm_fn
         self.channels_last = channels_last
+        self.fold_norms = bool(fold_norms)
         self.conv1 = nn.Conv2d(in_channels, dims[0], kernel_size=7, stride=2, padding=3)
         self.norm1 = _make_norm(norm_fn, dims[0])
         self.relu1 = nn.ReLU(inplace=True)
@@ -162,7 +218,9 @@ class BasicEncoder(nn.Module):
         nhwc = self.channels_last if self.channels_last is not None else x.device.type == "cpu"
         if nhwc:
             x = x.contiguous(memory_format=torch.channels_last)
-        x = self.relu1(self.norm1(self.conv1(x)))
-        x = self.layer3(self.layer2(self.layer1(x)))
+        fold = getattr(self, "fold_norms", True)  # modules pickled before the option existed: on
+        x = self.relu1(conv_norm(self.conv1, self.norm1, x, fold))
+        for block in (*self.layer1, *self.layer2, *self.layer3):
+            x = block(x, fold_norms=fold)
         x = self.conv2(x)
         return x.contiguous() if nhwc else x

@@ -178,8 +178,51 @@ def conv2d(conv: nn.Conv2d, x: torch.Tensor, relu: bool = False) -> torch.Tensor
             kernel = _kernel_module()
             if kernel is not None:
                 return _winograd(kernel, conv, x, relu)
+        out = direct_conv2d(x, conv.weight, conv.bias, conv.padding)  # type: ignore[arg-type]
+        return F.relu(out) if relu else out
     out = conv(x)
     return F.relu(out) if relu else out
+
+
+def direct_conv2d(
+    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, padding: tuple[int, int]
+) -> torch.Tensor:
+    """``F.conv2d(x, weight, bias, padding=padding)`` (stride 1), by oneDNN on CPU inference.
+
+    torch sends small single-image convolutions (3x3 and larger kernels on at most 20480 input values,
+    e.g. ``eraft-small``'s 64 x 16 x 20 maps) to its generic im2col path, which measured slower
+    than oneDNN here (``eraft-small``'s refinement loop 1.1x faster with oneDNN throughout). Where
+    oneDNN is unavailable, or for a call that needs a gradient, is traced or is not a float32 CPU call,
+    this is ``F.conv2d``.
+
+    Args:
+        x: (B, C, H, W) input.
+        weight: (K, C, kh, kw) filters.
+        bias: (K,) or ``None``.
+        padding: zero padding (rows, cols).
+
+    Returns:
+        (B, K, H + 2 ph - kh + 1, W + 2 pw - kw + 1).
+    """
+    plain = (
+        x.device.type == "cpu"
+        and x.dtype == torch.float32
+        and weight.dtype == torch.float32
+        and x.dim() == 4
+        and torch.backends.mkldnn.is_available()
+        and not (torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling())
+        and not (torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad or _grad(bias)))
+    )
+    if not plain:
+        return F.conv2d(x, weight, bias, padding=padding)
+    return torch.mkldnn_convolution(
+        x.contiguous(), weight.detach().contiguous(), None if bias is None else bias.detach(), list(padding),
+        [1, 1], [1, 1], 1,
+    )  # fmt: skip
+
+
+def _grad(t: torch.Tensor | None) -> bool:
+    return t is not None and t.requires_grad
 
 
 def _winograd(kernel: ModuleType, conv: nn.Conv2d, x: torch.Tensor, relu: bool) -> torch.Tensor:

@@ -180,13 +180,13 @@ class SepConvGRU(nn.Module):
             if p.line is not None and fastconv.line_inference(h, x_rest):
                 h = SepConvGRU._line_pass(h, x_rest, p, p.line)
                 continue
-            gates = F.conv2d(x_rest, p.w_input, None, padding=p.padding) + p.context_gates
-            zr = torch.sigmoid(F.conv2d(h, p.w_hidden_zr, None, padding=p.padding) + gates[:, : 2 * hid])
+            conv = fastconv.direct_conv2d
+            gates = conv(x_rest, p.w_input, None, p.padding) + p.context_gates
+            zr = torch.sigmoid(conv(h, p.w_hidden_zr, None, p.padding) + gates[:, : 2 * hid])
             z, r = zr.split(hid, dim=1)
-            q = torch.tanh(F.conv2d(r * h, p.w_hidden_q, None, padding=p.padding) + gates[:, 2 * hid :])
+            q = torch.tanh(conv(r * h, p.w_hidden_q, None, p.padding) + gates[:, 2 * hid :])
             h = (1 - z) * h + z * q
         return h
-
 
     @staticmethod
     def _line_pass(h: torch.Tensor, x_rest: torch.Tensor, p: PreparedPass, line: LineGates) -> torch.Tensor:
