@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from evo_toolkit.flow.raft import fastconv
+from evo_toolkit.flow import fastconv
 from evo_toolkit.utils.checks import check_shape
 from evo_toolkit.utils.errors import ShapeError
 
@@ -52,7 +52,7 @@ class _UpsampleConvLayer(_ConvLayer):
     """Bilinear x2 upsampling (align_corners=False), conv, ReLU.
 
     At CPU inference the four output phases are convolved from the low-resolution input directly
-    (:func:`~evo_toolkit.flow.raft.fastconv.upsample_conv2d`): the same maths to float rounding, without
+    (:func:`~evo_toolkit.flow.fastconv.upsample_conv2d`): the same maths to float rounding, without
     the upsampled map.
     """
 

@@ -17,7 +17,7 @@ Two ways to run a refinement step, with the same weights and the same maths:
   relative per step).
 
   At CPU inference (float32, no gradient, numba available) the step's wide convolutions also take
-  Winograd algorithms (:mod:`~evo_toolkit.flow.raft.fastconv`): F(2x2, 3x3) for the motion encoder's
+  Winograd algorithms (:mod:`~evo_toolkit.flow.fastconv`): F(2x2, 3x3) for the motion encoder's
   and the heads' 3x3 layers, F(4, 5) for the GRU's 1x5 / 5x1 gates, where the hidden state's and the
   input's share of a gate add up before the output transform. Same weights, float rounding apart
   (~2e-6 relative per convolution); E-RAFT at 240x320 runs ~1.3x faster than with direct convolutions.
@@ -32,7 +32,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from evo_toolkit.flow.raft import fastconv
+from evo_toolkit.flow import fastconv
 
 
 class MotionEncoder(nn.Module):
@@ -68,7 +68,7 @@ class MotionEncoder(nn.Module):
         return torch.cat([out, flow], dim=1)
 
     def step(self, flow: torch.Tensor, corr: torch.Tensor) -> torch.Tensor:
-        """:meth:`forward` with each convolution by :func:`~evo_toolkit.flow.raft.fastconv.conv2d`.
+        """:meth:`forward` with each convolution by :func:`~evo_toolkit.flow.fastconv.conv2d`.
 
         At CPU inference the wide 3x3 layers then run as Winograd convolutions; otherwise (autograd,
         CUDA, ...) this is :meth:`forward`. Same shapes; outputs equal to float rounding.
@@ -190,7 +190,7 @@ class SepConvGRU(nn.Module):
 
     @staticmethod
     def _line_pass(h: torch.Tensor, x_rest: torch.Tensor, p: PreparedPass, line: LineGates) -> torch.Tensor:
-        """One GRU pass with F(4, 5) gate convolutions (:mod:`~evo_toolkit.flow.raft.fastconv`).
+        """One GRU pass with F(4, 5) gate convolutions (:mod:`~evo_toolkit.flow.fastconv`).
 
         The hidden state's and the input's share of a gate add up in the Winograd domain, so each gate is
         one batched GEMM over ``hidden + C_rest`` channels; the input's tiles serve both gates.
@@ -264,7 +264,7 @@ class FlowHead(nn.Module):
         return self.conv2(self.relu(self.conv1(x)))
 
     def step(self, x: torch.Tensor) -> torch.Tensor:
-        """:meth:`forward` with each convolution by :func:`~evo_toolkit.flow.raft.fastconv.conv2d`."""
+        """:meth:`forward` with each convolution by :func:`~evo_toolkit.flow.fastconv.conv2d`."""
         return fastconv.conv2d(self.conv2, fastconv.conv2d(self.conv1, x, relu=True))
 
 

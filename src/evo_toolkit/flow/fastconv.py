@@ -87,7 +87,7 @@ _G = ((1.0, 0.0, 0.0), (0.5, 0.5, 0.5), (0.5, -0.5, 0.5), (0.0, 0.0, 1.0))
 
 def _kernel_module() -> ModuleType | None:
     """The numba transforms (imported on first use); ``None`` without numba or with EVO_TOOLKIT_NUMBA=0."""
-    return numba_pool.kernel_module("evo_toolkit.flow.raft._winograd_numba") if numba_pool.enabled() else None
+    return numba_pool.kernel_module("evo_toolkit.flow._winograd_numba") if numba_pool.enabled() else None
 
 
 def winograd_weight(weight: torch.Tensor) -> torch.Tensor:

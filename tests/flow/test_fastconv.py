@@ -7,7 +7,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from evo_toolkit.flow.raft import UpdateBlock, fastconv
+from evo_toolkit.flow import fastconv
+from evo_toolkit.flow.raft import UpdateBlock
 from evo_toolkit.utils import numba_pool
 
 pytest.importorskip("numba")
