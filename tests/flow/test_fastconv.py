@@ -271,3 +271,22 @@ def test_upsample_conv_without_bias_and_its_fallbacks() -> None:
         )
     with pytest.raises(ValueError, match=r"\(K, C, 3, 3\)"):
         fastconv.phase_weight(torch.zeros(2, 2, 5, 5))
+
+
+def test_autocast_keeps_the_reference_layers() -> None:
+    """Under CPU autocast the step runs the layers' own (bfloat16) forwards, as the reference does."""
+    torch.manual_seed(0)
+    block = UpdateBlock().eval()
+    gen = torch.Generator().manual_seed(13)
+    net, inp = torch.randn(1, 128, 6, 8, generator=gen), torch.randn(1, 128, 6, 8, generator=gen).relu()
+    corr, flow = torch.randn(1, 324, 6, 8, generator=gen), torch.randn(1, 2, 6, 8, generator=gen)
+    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+        prepared = block.prepare(inp)
+        assert all(p.line is None for p in prepared)
+        ours = block.step(net, prepared, corr, flow)
+        ref = block(net, inp, corr, flow)
+        conv = _conv(128, 128, (3, 3))
+        assert fastconv.conv2d(conv, net).dtype == torch.bfloat16
+    for a, b in zip(ours, ref):
+        assert a.dtype == b.dtype
+        assert _rel_err(a.float(), b.float()) < 5e-2

@@ -25,8 +25,8 @@ the direct convolution's own error against float64). The thresholds were measure
 CPU (torch 2.13, oneDNN): below them the GEMMs are too small to gain.
 
 Any call that needs a gradient, runs on CUDA or in another dtype, under ``torch.jit`` tracing /
-scripting or ``torch.compile``, without numba or with ``EVO_TOOLKIT_NUMBA=0``, is the layer's own
-forward. The transformed 3x3 weights are cached on the module (not in its ``state_dict``) and
+scripting, ``torch.compile`` or CPU autocast, without numba or with ``EVO_TOOLKIT_NUMBA=0``, is the
+layer's own forward. The transformed 3x3 weights are cached on the module (not in its ``state_dict``) and
 recomputed when the weight changes (in-place updates bump its version).
 """
 
@@ -124,9 +124,19 @@ def _cached_winograd_weight(conv: nn.Conv2d) -> torch.Tensor:
     return _cached(conv, "winograd", winograd_weight)
 
 
-def _plain_inference(conv: nn.Conv2d, x: torch.Tensor) -> bool:
-    """Whether ``conv`` on ``x`` is a float32 CPU call that needs no gradient and is not being traced."""
+def _eager_float32() -> bool:
+    """Not under ``torch.jit`` tracing / scripting, ``torch.compile`` or CPU autocast.
+
+    The kernels are no torch ops, and under autocast the reference layers run in a lower precision.
+    """
     if torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling():
+        return False
+    return not torch.is_autocast_enabled("cpu")
+
+
+def _plain_inference(conv: nn.Conv2d, x: torch.Tensor) -> bool:
+    """Whether ``conv`` on ``x`` is a float32 CPU call that needs no gradient (and :func:`_eager_float32`)."""
+    if not _eager_float32():
         return False
     if x.device.type != "cpu" or x.dtype != torch.float32 or conv.weight.dtype != torch.float32:
         return False
@@ -210,7 +220,7 @@ def direct_conv2d(
         and weight.dtype == torch.float32
         and x.dim() == 4
         and torch.backends.mkldnn.is_available()
-        and not (torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling())
+        and _eager_float32()
         and not (torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad or _grad(bias)))
     )
     if not plain:
@@ -379,9 +389,9 @@ def line_inference(*tensors: torch.Tensor) -> bool:
     """Whether the line transforms may run on ``tensors``.
 
     That is: CPU float32 (B, C, H, W) tensors that need no gradient, each within
-    :data:`WINOGRAD_MAX_INPUT_BYTES`, not under tracing / compiling, and numba available.
+    :data:`WINOGRAD_MAX_INPUT_BYTES`, not under tracing / compiling / CPU autocast, and numba available.
     """
-    if torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling():
+    if not _eager_float32():
         return False
     for t in tensors:
         if t.dim() != 4 or t.device.type != "cpu" or t.dtype != torch.float32:
