@@ -69,6 +69,10 @@ gain (measured on 2 cores at 16x20 to 32x40: 128 -> 128 1.36x, 96 -> 96 1.00x, 6
 WINOGRAD_MAX_INPUT_BYTES = 8 << 20
 """Largest float32 input (per call) the Winograd path takes; larger maps are memory-bound."""
 
+WINOGRAD_BAND_BYTES = 1 << 20
+"""Input per band of tile rows: larger maps are transformed and multiplied band by band, so that each
+band's 4x larger tiles stay in the caches."""
+
 FEW_OUTPUTS = 4
 """Layers with at most this many output channels take the 1x1-GEMM-and-shift path ..."""
 
@@ -260,18 +264,25 @@ def _winograd_valid(
     b, c = xp.shape[:2]
     th, tw = (h + 1) // 2, (w + 1) // 2
     k = u.shape[1]
-    v = _planes(c, b * th * tw)
-    products = _planes(k, b * th * tw)
+    row_bytes = 4 * b * c * 2 * (2 * tw + 2)  # the input one row of tiles adds
+    band = max(1, min(th, WINOGRAD_BAND_BYTES // row_bytes))  # tile rows per band
+    v = _planes(c, b * band * tw)
+    products = _planes(k, b * band * tw)
     y = torch.empty(b, k, h, w, dtype=torch.float32)
-    bias = bias.detach() if bias is not None else torch.zeros(k)
+    bias_np = (bias.detach() if bias is not None else torch.zeros(k)).contiguous().numpy()
+    src, out = xp.detach().numpy(), y.numpy()
     nt = numba_pool.torch_threads()
-    with numba_pool.parallel_region(min(nt, b * c)) as parallel:
-        transform = kernel.input_tiles_parallel if parallel else kernel.input_tiles_serial
-        transform(xp.detach().contiguous().numpy(), v.numpy())
-    torch.bmm(u, v, out=products)
-    with numba_pool.parallel_region(min(nt, b * k)) as parallel:
-        transform = kernel.output_tiles_parallel if parallel else kernel.output_tiles_serial
-        transform(products.numpy(), bias.contiguous().numpy(), bool(relu), y.numpy())
+    for i0 in range(0, th, band):
+        rows = min(band, th - i0)
+        if rows < band:
+            v, products = v[:, :, : b * rows * tw], products[:, :, : b * rows * tw]
+        with numba_pool.parallel_region(min(nt, b * c)) as parallel:
+            transform = kernel.input_tiles_parallel if parallel else kernel.input_tiles_serial
+            transform(src[:, :, 2 * i0 : 2 * (i0 + rows) + 2], v.numpy())
+        torch.bmm(u, v, out=products)
+        with numba_pool.parallel_region(min(nt, b * k)) as parallel:
+            transform = kernel.output_tiles_parallel if parallel else kernel.output_tiles_serial
+            transform(products.numpy(), bias_np, bool(relu), out[:, :, 2 * i0 : min(h, 2 * (i0 + rows))])
     return y
 
 
