@@ -9,8 +9,9 @@ a CPU those convolutions are most of E-RAFT's forward. Two Winograd minimal-filt
 
   - **3x3, stride 1, padding 1, wide** (input x output channels at least
     :data:`WINOGRAD_MIN_CHANNEL_PRODUCT`): F(2x2, 3x3), 16 instead of 36 multiplications per 2x2 output
-    block and channel pair. Only while the input fits :data:`WINOGRAD_MAX_INPUT_BYTES`: on large
-    maps the transforms, which move four times the input through memory, lose what the GEMM saves.
+    block and channel pair, over bands of tile rows (:data:`WINOGRAD_BAND_BYTES`) so that the 4x larger
+    tiles stay in the caches. Only up to :data:`WINOGRAD_MAX_INPUT_BYTES` of input: on larger maps
+    (EV-FlowNet's last decoder, 130 channels at 128x160) it measured no faster than oneDNN.
   - **few outputs** (at most :data:`FEW_OUTPUTS` channels, E-RAFT's flow head ``256 -> 2``) on inputs of
     at least :data:`FEW_OUTPUTS_MIN_INPUT` values: one 1x1 GEMM to ``kh * kw * K`` channels, then the
     shifted sums; the direct convolution runs such a layer far below its usual throughput.
@@ -67,11 +68,15 @@ WINOGRAD_MIN_CHANNEL_PRODUCT = 128 * 128
 gain (measured on 2 cores at 16x20 to 32x40: 128 -> 128 1.36x, 96 -> 96 1.00x, 64 -> 128 0.92-1.07x)."""
 
 WINOGRAD_MAX_INPUT_BYTES = 8 << 20
-"""Largest float32 input (per call) the Winograd path takes; larger maps are memory-bound."""
+"""Largest float32 input (per call) the F(2x2, 3x3) and F(4, 5) paths take."""
 
 WINOGRAD_BAND_BYTES = 1 << 20
 """Input per band of tile rows: larger maps are transformed and multiplied band by band, so that each
-band's 4x larger tiles stay in the caches."""
+band's 4x larger tiles stay in the caches ..."""
+
+WINOGRAD_MIN_BAND_TILES = 512
+"""... but each band has at least this many tiles: narrower GEMMs lose more than the caches save
+(EV-FlowNet's decoders with 1 MB bands of 50-240 tiles: 176 ms a forward instead of 160 ms)."""
 
 FEW_OUTPUTS = 4
 """Layers with at most this many output channels take the 1x1-GEMM-and-shift path ..."""
@@ -259,13 +264,16 @@ def _winograd_valid(
     """The 'valid' 3x3 convolution of the padded ``xp`` by F(2x2, 3x3): the (B, K, h, w) float32 output.
 
     ``u``: (16, K, C) Winograd weights; ``xp``: (B, C, 2 ceil(h/2) + 2, 2 ceil(w/2) + 2), whose rows and
-    columns past ``h + 2`` / ``w + 2`` feed only outputs that are not written.
+    columns past ``h + 2`` / ``w + 2`` feed only outputs that are not written. The tile rows go in bands
+    of about :data:`WINOGRAD_BAND_BYTES` of input, each transformed, multiplied and transformed back
+    before the next (the same values as one pass: each tile is computed alone).
     """
     b, c = xp.shape[:2]
     th, tw = (h + 1) // 2, (w + 1) // 2
     k = u.shape[1]
     row_bytes = 4 * b * c * 2 * (2 * tw + 2)  # the input one row of tiles adds
-    band = max(1, min(th, WINOGRAD_BAND_BYTES // row_bytes))  # tile rows per band
+    fewest = -(-WINOGRAD_MIN_BAND_TILES // (b * tw))  # tile rows that keep the GEMMs wide enough
+    band = max(1, min(th, max(WINOGRAD_BAND_BYTES // row_bytes, fewest)))  # tile rows per band
     v = _planes(c, b * band * tw)
     products = _planes(k, b * band * tw)
     y = torch.empty(b, k, h, w, dtype=torch.float32)

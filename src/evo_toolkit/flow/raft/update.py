@@ -132,15 +132,17 @@ class SepConvGRU(nn.Module):
                 "(the GRU input minus at least one varying channel)"
             )
         passes = []
-        fast = fastconv.line_inference(context) and not any(
-            torch.is_grad_enabled() and p.requires_grad for p in self.parameters()
+        wide = (self.convz1.in_channels - ctx) * 2 * hid >= fastconv.LINE_MIN_CHANNEL_PRODUCT
+        fast = (
+            wide
+            and not any(torch.is_grad_enabled() and p.requires_grad for p in self.parameters())
+            and fastconv.line_inference(context)  # last: it loads the kernels
         )
         for cz, cr, cq in ((self.convz1, self.convr1, self.convq1), (self.convz2, self.convr2, self.convq2)):
             w = torch.cat([cz.weight, cr.weight, cq.weight], dim=0)  # (3 hid, hid + in, kh, kw)
             bias = torch.cat([cz.bias, cr.bias, cq.bias], dim=0)
             pad = cz.padding
-            wide = (w.shape[1] - ctx) * 2 * hid >= fastconv.LINE_MIN_CHANNEL_PRODUCT
-            axis = fastconv.line_axis(cz.kernel_size, pad) if fast and wide else None
+            axis = fastconv.line_axis(cz.kernel_size, pad) if fast else None
             line = None
             if axis is not None:  # Winograd weights, hidden-state channels first, then the varying input
                 w_varying = torch.cat([w[:, :hid], w[:, hid + ctx :]], dim=1)  # (3 hid, hid + C_rest, kh, kw)
