@@ -29,7 +29,7 @@ from _common import machine, write_json  # noqa: E402
 BENCHMARKS: dict[str, list[str]] = {
     "representations": ["--events", "1000000", "--repeats", "3"],
     "metrics": ["--poses", "100000", "--repeats", "3"],
-    "flow": ["--repeats", "2"],
+    "flow": ["--repeats", "3"],
     "simulation": ["--sizes", "240x320", "--frames", "40"],
     "render": ["--sizes", "120x160", "--frames", "20", "--seeds", "3"],
     "camera_readers": ["--events", "2000000"],

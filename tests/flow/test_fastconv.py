@@ -180,6 +180,8 @@ def test_line_functions_check_shapes() -> None:
     with pytest.raises(ValueError, match=r"products must be \(8, 2, 12\)"):
         fastconv.line_untile(torch.zeros(8, 2, 11), torch.zeros(1, 2, 6, 8), 3)
     assert fastconv.line_axis((3, 3), (1, 1)) is None
+    with pytest.raises(ValueError, match="axis must be 2"):
+        fastconv.line_tile_count(x.shape, 1)
     assert not fastconv.line_inference(x.double())
 
 

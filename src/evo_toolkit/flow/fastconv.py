@@ -294,15 +294,17 @@ def _winograd_valid(
     return y
 
 
-def _planes(rows: int, cols: int) -> torch.Tensor:
-    """An uninitialised (16, rows, cols) float32 tensor whose 16 planes start 64 bytes apart modulo 4 KiB.
+def _planes(rows: int, cols: int, planes: int = 16) -> torch.Tensor:
+    """An uninitialised (planes, rows, cols) float32 tensor whose planes start 64 bytes apart modulo 4 KiB.
 
-    The transforms touch all 16 planes at once. With plane strides that are multiples of 4 KiB (e.g.
-    256 channels x 300 tiles) the 16 streams fall into the same L1 cache sets and evict each other:
+    The transforms touch all planes at once. With plane strides that are multiples of 4 KiB (e.g.
+    256 channels x 300 tiles) the streams fall into the same L1 cache sets and evict each other:
     measured 8x slower for the input transform. The planes stay contiguous matrices for the GEMM.
     """
     stride = (rows * cols + 1023) // 1024 * 1024 + 16
-    return torch.empty(16 * stride, dtype=torch.float32).as_strided((16, rows, cols), (stride, cols, 1))
+    return torch.empty(planes * stride, dtype=torch.float32).as_strided(
+        (planes, rows, cols), (stride, cols, 1)
+    )
 
 
 def _few_outputs(conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
@@ -422,15 +424,15 @@ def line_inference(*tensors: torch.Tensor) -> bool:
 
 def line_tile_count(shape: torch.Size | tuple[int, ...], axis: int) -> int:
     """Tiles ``P`` of a (B, C, H, W) input: ``B H ceil(W/4)`` along W (3), ``B ceil(H/4) W`` along H (2)."""
+    if axis not in (2, 3):
+        raise ValueError(f"axis must be 2 (H) or 3 (W), got {axis}")
     b, _, h, w = shape
     return b * h * ((w + 3) // 4) if axis == 3 else b * ((h + 3) // 4) * w
 
 
 def line_planes(channels: int, shape: torch.Size | tuple[int, ...], axis: int) -> torch.Tensor:
     """An uninitialised (8, channels, P) float32 buffer for :func:`line_tiles` (planes as :func:`_planes`)."""
-    cols = line_tile_count(shape, axis)
-    stride = (channels * cols + 1023) // 1024 * 1024 + 16
-    return torch.empty(8 * stride, dtype=torch.float32).as_strided((8, channels, cols), (stride, cols, 1))
+    return _planes(channels, line_tile_count(shape, axis), planes=8)
 
 
 def line_tiles(x: torch.Tensor, axis: int, out: torch.Tensor) -> torch.Tensor:

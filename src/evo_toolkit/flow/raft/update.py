@@ -20,7 +20,8 @@ Two ways to run a refinement step, with the same weights and the same maths:
   Winograd algorithms (:mod:`~evo_toolkit.flow.fastconv`): F(2x2, 3x3) for the motion encoder's
   and the heads' 3x3 layers, F(4, 5) for the GRU's 1x5 / 5x1 gates, where the hidden state's and the
   input's share of a gate add up before the output transform. Same weights, float rounding apart
-  (~2e-6 relative per convolution); E-RAFT at 240x320 runs ~1.3x faster than with direct convolutions.
+  (~2e-6 relative per convolution); measured on a 2-core CPU, E-RAFT at 480x640 ran 1.1-1.3x faster
+  than with the direct convolutions.
 """
 
 from __future__ import annotations
