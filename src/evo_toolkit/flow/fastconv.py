@@ -9,8 +9,7 @@ a CPU those convolutions are most of E-RAFT's forward. Two Winograd minimal-filt
 
   - **3x3, stride 1, padding 1, wide** (input x output channels at least
     :data:`WINOGRAD_MIN_CHANNEL_PRODUCT`): F(2x2, 3x3), 16 instead of 36 multiplications per 2x2 output
-    block and channel pair, over bands of tile rows (:data:`WINOGRAD_BAND_BYTES`) so that the 4x larger
-    tiles stay in the caches. Only up to :data:`WINOGRAD_MAX_INPUT_BYTES` of input: on larger maps
+    block and channel pair. Only up to :data:`WINOGRAD_MAX_INPUT_BYTES` of input: on larger maps
     (EV-FlowNet's last decoder, 130 channels at 128x160) it measured no faster than oneDNN.
   - **few outputs** (at most :data:`FEW_OUTPUTS` channels, E-RAFT's flow head ``256 -> 2``) on inputs of
     at least :data:`FEW_OUTPUTS_MIN_INPUT` values: one 1x1 GEMM to ``kh * kw * K`` channels, then the
@@ -69,14 +68,6 @@ gain (measured on 2 cores at 16x20 to 32x40: 128 -> 128 1.36x, 96 -> 96 1.00x, 6
 
 WINOGRAD_MAX_INPUT_BYTES = 8 << 20
 """Largest float32 input (per call) the F(2x2, 3x3) and F(4, 5) paths take."""
-
-WINOGRAD_BAND_BYTES = 1 << 20
-"""Input per band of tile rows: larger maps are transformed and multiplied band by band, so that each
-band's 4x larger tiles stay in the caches ..."""
-
-WINOGRAD_MIN_BAND_TILES = 512
-"""... but each band has at least this many tiles: narrower GEMMs lose more than the caches save
-(EV-FlowNet's decoders with 1 MB bands of 50-240 tiles: 176 ms a forward instead of 160 ms)."""
 
 FEW_OUTPUTS = 4
 """Layers with at most this many output channels take the 1x1-GEMM-and-shift path ..."""
@@ -264,33 +255,28 @@ def _winograd_valid(
     """The 'valid' 3x3 convolution of the padded ``xp`` by F(2x2, 3x3): the (B, K, h, w) float32 output.
 
     ``u``: (16, K, C) Winograd weights; ``xp``: (B, C, 2 ceil(h/2) + 2, 2 ceil(w/2) + 2), whose rows and
-    columns past ``h + 2`` / ``w + 2`` feed only outputs that are not written. The tile rows go in bands
-    of about :data:`WINOGRAD_BAND_BYTES` of input, each transformed, multiplied and transformed back
-    before the next (the same values as one pass: each tile is computed alone).
+    columns past ``h + 2`` / ``w + 2`` feed only outputs that are not written.
+
+    The whole map is transformed at once. Bands of tile rows (each band transformed, multiplied and
+    transformed back before the next, so that its tiles stay in the caches) were 1.7x faster for one
+    256 -> 192 layer at 60x80 in isolation but 5-10% slower inside E-RAFT's refinement loop at
+    480x640, so they are not used.
     """
     b, c = xp.shape[:2]
     th, tw = (h + 1) // 2, (w + 1) // 2
     k = u.shape[1]
-    row_bytes = 4 * b * c * 2 * (2 * tw + 2)  # the input one row of tiles adds
-    fewest = -(-WINOGRAD_MIN_BAND_TILES // (b * tw))  # tile rows that keep the GEMMs wide enough
-    band = max(1, min(th, max(WINOGRAD_BAND_BYTES // row_bytes, fewest)))  # tile rows per band
-    v = _planes(c, b * band * tw)
-    products = _planes(k, b * band * tw)
+    v = _planes(c, b * th * tw)
+    products = _planes(k, b * th * tw)
     y = torch.empty(b, k, h, w, dtype=torch.float32)
-    bias_np = (bias.detach() if bias is not None else torch.zeros(k)).contiguous().numpy()
-    src, out = xp.detach().numpy(), y.numpy()
+    bias = bias.detach() if bias is not None else torch.zeros(k)
     nt = numba_pool.torch_threads()
-    for i0 in range(0, th, band):
-        rows = min(band, th - i0)
-        if rows < band:
-            v, products = v[:, :, : b * rows * tw], products[:, :, : b * rows * tw]
-        with numba_pool.parallel_region(min(nt, b * c)) as parallel:
-            transform = kernel.input_tiles_parallel if parallel else kernel.input_tiles_serial
-            transform(src[:, :, 2 * i0 : 2 * (i0 + rows) + 2], v.numpy())
-        torch.bmm(u, v, out=products)
-        with numba_pool.parallel_region(min(nt, b * k)) as parallel:
-            transform = kernel.output_tiles_parallel if parallel else kernel.output_tiles_serial
-            transform(products.numpy(), bias_np, bool(relu), out[:, :, 2 * i0 : min(h, 2 * (i0 + rows))])
+    with numba_pool.parallel_region(min(nt, b * c)) as parallel:
+        transform = kernel.input_tiles_parallel if parallel else kernel.input_tiles_serial
+        transform(xp.detach().contiguous().numpy(), v.numpy())
+    torch.bmm(u, v, out=products)
+    with numba_pool.parallel_region(min(nt, b * k)) as parallel:
+        transform = kernel.output_tiles_parallel if parallel else kernel.output_tiles_serial
+        transform(products.numpy(), bias.contiguous().numpy(), bool(relu), y.numpy())
     return y
 
 
