@@ -131,3 +131,39 @@ def test_path_ids_kernel_equals_the_loop(pair, monkeypatch):
     monkeypatch.setenv("EVO_TOOLKIT_NUMBA", "0")
     for d, got in zip((0.35, 2.0, 7.5), pairs):
         assert torch.equal(got, traj_mod.rpe_pairs(P, d, "meters"))
+
+
+def test_one_thread_and_many_give_the_same_values(monkeypatch):
+    """The kernels' parallel drivers (blocks of poses, reduced in block order) equal the serial ones."""
+    if not _trajectory_kernels.available():
+        pytest.skip("numba not installed")
+    rng = np.random.default_rng(11)
+    Q = random_poses(rng, 3 * _trajectory_kernels.PER_THREAD + 123)
+    P = torch.from_numpy(sim3_copy(rng, noisy_copy(rng, Q), scale=1.3)[0])
+    Q = torch.from_numpy(Q)
+
+    def values() -> list[float]:
+        return [
+            absolute_trajectory_error(P, Q, "se3"),
+            absolute_trajectory_error(P, Q, "sim3", align_first_n=9000),
+            relative_pose_error(P, Q, 1)["rot"]["rmse"],
+            relative_pose_error(P, Q, 3.0, "meters", all_pairs=True)["trans"]["rmse"],
+            mean_position_error(P, Q, 4, all_pairs=True),
+        ]
+
+    monkeypatch.setattr(_trajectory_kernels, "PER_THREAD_STREAMING", _trajectory_kernels.PER_THREAD)
+    monkeypatch.setattr(torch, "get_num_threads", lambda: 1)
+    serial = values()
+    monkeypatch.setattr(torch, "get_num_threads", lambda: 3)
+    impl, calls = _trajectory_kernels._impl(), []
+    for name in ("se3_max_error", "position_sums", "aligned_errors", "pair_errors", "step_lengths"):
+        kernel = getattr(impl, f"{name}_parallel")
+        monkeypatch.setattr(
+            impl, f"{name}_parallel", lambda *a, _k=kernel, _n=name: calls.append(_n) or _k(*a)
+        )
+    assert values() == serial  # bit-identical
+    assert {"se3_max_error", "position_sums", "aligned_errors", "pair_errors", "step_lengths"} <= set(calls)
+    bad = P.clone()
+    bad[2 * _trajectory_kernels.PER_THREAD + 5, 0, 0] = float("inf")  # in a later thread's blocks
+    with pytest.raises(ValueError, match=rf"estimate\[{2 * _trajectory_kernels.PER_THREAD + 5}\]"):
+        absolute_trajectory_error(bad, Q)

@@ -72,7 +72,7 @@ def _check_se3_fast(P: torch.Tensor, name: str) -> None:
     if not checks_enabled() or P.shape[0] == 0:
         return
     if _kernels.usable(P):
-        if not bool((_kernels.se3_error(P) <= SE3_ATOL).all()):
+        if not _kernels.se3_max_error(P) <= SE3_ATOL:
             check_se3(P, name)
         return
     c = _components(P)
