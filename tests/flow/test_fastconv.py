@@ -166,8 +166,7 @@ def test_line_convolution_matches_the_direct_one(b: int, h: int, w: int, kernel:
     with torch.inference_mode():
         assert fastconv.line_inference(x)
         tiles = fastconv.line_tiles(x, axis, fastconv.line_planes(96, x.shape, axis))
-        products = fastconv.line_planes(64, x.shape, axis)
-        torch.bmm(fastconv.line_weight(weight), tiles, out=products)
+        products = fastconv.plane_matmul(fastconv.line_weight(weight), tiles)
         ours = fastconv.line_untile(products, add, axis)
         ref = F.conv2d(x, weight, padding=pad) + add
     assert _rel_err(ours, ref) < 2e-5
@@ -175,9 +174,9 @@ def test_line_convolution_matches_the_direct_one(b: int, h: int, w: int, kernel:
 
 def test_line_functions_check_shapes() -> None:
     x = torch.zeros(1, 4, 6, 8)
-    with pytest.raises(ValueError, match=r"out must be \(8, 4, 12\)"):
+    with pytest.raises(ValueError, match=r"out must be \(8, 4, >= 12\)"):
         fastconv.line_tiles(x, 3, torch.zeros(8, 4, 10))
-    with pytest.raises(ValueError, match=r"products must be \(8, 2, 12\)"):
+    with pytest.raises(ValueError, match=r"products must be \(8, 2, >= 12\)"):
         fastconv.line_untile(torch.zeros(8, 2, 11), torch.zeros(1, 2, 6, 8), 3)
     assert fastconv.line_axis((3, 3), (1, 1)) is None
     with pytest.raises(ValueError, match="axis must be 2"):
@@ -292,3 +291,33 @@ def test_autocast_keeps_the_reference_layers() -> None:
     for a, b in zip(ours, ref):
         assert a.dtype == b.dtype
         assert _rel_err(a.float(), b.float()) < 5e-2
+
+
+@pytest.mark.parametrize("shape", [(16, 24, 40, 301), (8, 5, 3, 7), (2, 1, 1, 1)])
+def test_plane_matmul_equals_bmm(shape) -> None:
+    p, k, c, t = shape
+    gen = torch.Generator().manual_seed(p + t)
+    u, v = torch.randn(p, k, c, generator=gen), torch.randn(p, c, t, generator=gen)
+    with torch.inference_mode():
+        got = fastconv.plane_matmul(u, v)
+    assert got.shape == (p, k, t) and got.is_contiguous()
+    torch.testing.assert_close(got, torch.bmm(u, v), rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(
+        fastconv.plane_matmul(u.double(), v.double()), torch.bmm(u.double(), v.double())
+    )
+
+
+def test_planes_have_an_odd_zero_padded_row_and_workspaces_are_kept() -> None:
+    fastconv.clear_workspace()
+    a = fastconv._planes(4, 10, planes=3)
+    assert a.shape == (3, 4, 11) and a.is_contiguous() and bool((a[:, :, 10] == 0).all())
+    assert fastconv._planes(4, 9, planes=3).shape == (3, 4, 9)
+    w1 = fastconv._planes(4, 10, planes=3, workspace="t")
+    w1[:, :, :10] = 1.0
+    w2 = fastconv._planes(4, 10, planes=3, workspace="t")
+    assert w2.data_ptr() == w1.data_ptr() and bool((w2[:, :, 10] == 0).all())
+    assert fastconv._planes(4, 10, planes=3, workspace="u").data_ptr() != w1.data_ptr()
+    for i in range(fastconv.WORKSPACE_BUFFERS):  # the least recently used buffers are dropped
+        fastconv._planes(2, 2 * i + 1, planes=1, workspace="fill")
+    assert fastconv._planes(4, 10, planes=3, workspace="t").data_ptr() != w1.data_ptr()
+    fastconv.clear_workspace()

@@ -3,14 +3,15 @@
 The refinement loop runs the same few convolutions ``iters`` times on small 1/8-resolution maps, and on
 a CPU those convolutions are most of E-RAFT's forward. Two Winograd minimal-filtering algorithms
 (Lavin & Gray, CVPR 2016) cut their multiplications; the tile transforms are numba kernels
-(:mod:`._winograd_numba`) and the sums over input channels batched GEMMs (torch).
+(:mod:`._winograd_numba`) and the sums over input channels batched GEMMs (:func:`plane_matmul`: oneDNN
+where torch has it, else ``torch.bmm``).
 
 * :func:`conv2d` runs a ``nn.Conv2d`` like its own forward, but where it pays:
 
   - **3x3, stride 1, padding 1, wide** (input x output channels at least
     :data:`WINOGRAD_MIN_CHANNEL_PRODUCT`): F(2x2, 3x3), 16 instead of 36 multiplications per 2x2 output
-    block and channel pair. Only up to :data:`WINOGRAD_MAX_INPUT_BYTES` of input: on larger maps
-    (EV-FlowNet's last decoder, 130 channels at 128x160) it measured no faster than oneDNN.
+    block and channel pair. Only up to :data:`WINOGRAD_MAX_INPUT_BYTES` of input (E-RAFT's 1/8 maps up
+    to 240x320 images): on larger maps it measured no faster than oneDNN.
   - **few outputs** (at most :data:`FEW_OUTPUTS` channels, E-RAFT's flow head ``256 -> 2``) on inputs of
     at least :data:`FEW_OUTPUTS_MIN_INPUT` values: one 1x1 GEMM to ``kh * kw * K`` channels, then the
     shifted sums; the direct convolution runs such a layer far below its usual throughput.
@@ -21,8 +22,9 @@ a CPU those convolutions are most of E-RAFT's forward. Two Winograd minimal-filt
   share of a gate in the Winograd domain.
 
 Outputs differ from the direct convolutions by float rounding (measured 1-3e-6 relative, the same as
-the direct convolution's own error against float64). The thresholds were measured on a 2-core AVX2
-CPU (torch 2.13, oneDNN): below them the GEMMs are too small to gain.
+the direct convolution's own error against float64). The thresholds were measured on 2-core AMD EPYC
+machines, one with AVX2 only and one with AVX-512 (torch 2.13, oneDNN 3.12): below them the GEMMs are
+too small to gain, above them the tile buffers no longer stay in the caches.
 
 Any call that needs a gradient, runs on CUDA or in another dtype, under ``torch.jit`` tracing /
 scripting, ``torch.compile`` or CPU autocast, without numba or with ``EVO_TOOLKIT_NUMBA=0``, is the
@@ -33,6 +35,8 @@ recomputed when the weight changes (in-place updates bump its version).
 from __future__ import annotations
 
 import functools
+import threading
+from collections import OrderedDict
 from collections.abc import Callable
 from types import ModuleType
 
@@ -48,8 +52,10 @@ __all__ = [
     "LINE_MIN_CHANNEL_PRODUCT",
     "LINE_POINTS",
     "LINE_TAPS",
+    "PHASE_MAX_INPUT_BYTES",
     "WINOGRAD_MAX_INPUT_BYTES",
     "WINOGRAD_MIN_CHANNEL_PRODUCT",
+    "clear_workspace",
     "conv2d",
     "line_axis",
     "line_inference",
@@ -59,6 +65,7 @@ __all__ = [
     "line_tiles",
     "line_untile",
     "line_weight",
+    "plane_matmul",
     "winograd_weight",
 ]
 
@@ -66,8 +73,17 @@ WINOGRAD_MIN_CHANNEL_PRODUCT = 128 * 128
 """Layers with fewer input x output channels keep the direct convolution: their GEMMs are too small to
 gain (measured on 2 cores at 16x20 to 32x40: 128 -> 128 1.36x, 96 -> 96 1.00x, 64 -> 128 0.92-1.07x)."""
 
-WINOGRAD_MAX_INPUT_BYTES = 8 << 20
-"""Largest float32 input (per call) the F(2x2, 3x3) and F(4, 5) paths take."""
+WINOGRAD_MAX_INPUT_BYTES = 2 << 20
+"""Largest float32 input (per call) the F(2x2, 3x3) and F(4, 5) paths take for a plain layer.
+
+Measured inside E-RAFT at 480x640 on a 2-core AVX-512 CPU, interleaved with the direct convolutions:
+with the F(2x2, 3x3) path also on its 60x80 maps (256 -> 192, 4.9 MB of input) the forward took
+1749 ms, with this limit 1682 ms, with no Winograd layer 1655 ms; at 32x40 (1.3 MB) it gains."""
+
+PHASE_MAX_INPUT_BYTES = 8 << 20
+"""Largest padded float32 input of the F(2x2, 3x3) path of :func:`upsample_conv2d`, whose four phase
+filters share one input transform (EV-FlowNet at 256x320: 103 ms with this limit, 112 ms with the
+plain layers' limit or without Winograd; its last decoder, 10.6 MB, keeps oneDNN)."""
 
 FEW_OUTPUTS = 4
 """Layers with at most this many output channels take the 1x1-GEMM-and-shift path ..."""
@@ -265,32 +281,107 @@ def _winograd_valid(
     b, c = xp.shape[:2]
     th, tw = (h + 1) // 2, (w + 1) // 2
     k = u.shape[1]
-    v = _planes(c, b * th * tw)
-    products = _planes(k, b * th * tw)
+    v = _planes(c, b * th * tw, workspace="winograd input")
     y = torch.empty(b, k, h, w, dtype=torch.float32)
     bias = bias.detach() if bias is not None else torch.zeros(k)
     nt = numba_pool.torch_threads()
     with numba_pool.parallel_region(min(nt, b * c)) as parallel:
         transform = kernel.input_tiles_parallel if parallel else kernel.input_tiles_serial
         transform(xp.detach().contiguous().numpy(), v.numpy())
-    torch.bmm(u, v, out=products)
+    products = plane_matmul(u, v)
     with numba_pool.parallel_region(min(nt, b * k)) as parallel:
         transform = kernel.output_tiles_parallel if parallel else kernel.output_tiles_serial
         transform(products.numpy(), bias.contiguous().numpy(), bool(relu), y.numpy())
     return y
 
 
-def _planes(rows: int, cols: int, planes: int = 16) -> torch.Tensor:
-    """An uninitialised (planes, rows, cols) float32 tensor whose planes start 64 bytes apart modulo 4 KiB.
+def _planes(rows: int, cols: int, planes: int = 16, workspace: str | None = None) -> torch.Tensor:
+    """A contiguous (planes, rows, cols') float32 buffer, ``cols' = cols`` rounded up to an odd count.
 
-    The transforms touch all planes at once. With plane strides that are multiples of 4 KiB (e.g.
-    256 channels x 300 tiles) the streams fall into the same L1 cache sets and evict each other:
-    measured 8x slower for the input transform. The planes stay contiguous matrices for the GEMM.
+    Its first ``cols`` columns are uninitialised (or what the workspace's last user left), the padding
+    column (if any) is zero. The transforms write all planes at once; with plane strides that are
+    multiples of 4 KiB (e.g. 256 channels x 300 tiles) those streams fall into the same L1 cache sets
+    and evict each other (measured 8x slower for the input transform). An odd row length spreads the 16
+    planes over at least 4 offsets modulo 4 KiB for up to 256 rows, and keeps the buffer one contiguous
+    matrix stack for :func:`plane_matmul`.
+
+    With ``workspace`` the buffer is this thread's kept buffer of that name and shape (see
+    :func:`_workspace`); the caller must write its first ``cols`` columns before reading them and must
+    not write the padding column.
     """
-    stride = (rows * cols + 1023) // 1024 * 1024 + 16
-    return torch.empty(planes * stride, dtype=torch.float32).as_strided(
-        (planes, rows, cols), (stride, cols, 1)
-    )
+    padded = cols | 1
+    shape = (planes, rows, padded)
+    fresh = workspace is None
+    if workspace is not None:
+        out, fresh = _workspace(workspace, shape)
+    else:
+        out = torch.empty(shape, dtype=torch.float32)
+    if fresh and padded != cols:
+        out[:, :, cols:] = 0.0
+    return out
+
+
+#: buffers each thread keeps for the transforms (least recently used dropped first)
+WORKSPACE_BUFFERS = 8
+_WORKSPACE = threading.local()
+
+
+def _workspace(name: str, shape: tuple[int, ...]) -> tuple[torch.Tensor, bool]:
+    """This thread's kept float32 buffer ``name`` of ``shape``, and whether it was just allocated.
+
+    The transforms' tile buffers are large (16 planes of every channel's tiles: 20 MB for 256 channels
+    at 60x80) and needed again at every refinement iteration. Allocated afresh, each one comes back
+    from the C allocator as new pages that fault in on first write (glibc returns large freed blocks to
+    the system); measured on 2 cores, that made a grouped GEMM writing 20 MB 3-5x slower. Kept buffers
+    avoid the faults at the price of holding up to :data:`WORKSPACE_BUFFERS` buffers per thread
+    (:func:`clear_workspace` frees them).
+    """
+    cache = getattr(_WORKSPACE, "buffers", None)
+    if cache is None:
+        cache = _WORKSPACE.buffers = OrderedDict()
+    key = (name, shape)
+    buf = cache.pop(key, None)
+    fresh = buf is None
+    if buf is None:
+        buf = torch.empty(shape, dtype=torch.float32)
+    cache[key] = buf
+    while len(cache) > WORKSPACE_BUFFERS:
+        cache.popitem(last=False)
+    return buf, fresh
+
+
+def clear_workspace() -> None:
+    """Free the tile buffers the calling thread keeps (see :func:`_workspace`)."""
+    _WORKSPACE.buffers = OrderedDict()
+
+
+def plane_matmul(weight: torch.Tensor, planes: torch.Tensor) -> torch.Tensor:
+    """Per-plane products ``weight[i] @ planes[i]``: (P, K, C) x (P, C, T) -> contiguous (P, K, T) float32.
+
+    The sums over input channels of the Winograd algorithms. On CPU float32 with oneDNN this is one
+    grouped 1x1 convolution (``P`` groups over a (1, P C, 1, T) map): measured 1.4-2.2x the throughput
+    of ``torch.bmm`` (MKL) for E-RAFT's Winograd GEMMs on a 2-core AMD EPYC with AVX-512 (MKL does not
+    use its fastest kernels on AMD CPUs). Elsewhere ``torch.bmm``.
+
+    Args:
+        weight: (P, K, C), contiguous.
+        planes: (P, C, T), contiguous.
+    """
+    p, k, c = weight.shape
+    t = planes.shape[-1]
+    if (
+        planes.device.type == "cpu"
+        and planes.dtype == torch.float32
+        and weight.dtype == torch.float32
+        and torch.backends.mkldnn.is_available()
+        and planes.is_contiguous()
+        and weight.is_contiguous()
+    ):
+        out = torch.mkldnn_convolution(
+            planes.view(1, p * c, 1, t), weight.view(p * k, c, 1, 1), None, [0, 0], [1, 1], [1, 1], p
+        )
+        return out.view(p, k, t)
+    return torch.bmm(weight, planes)
 
 
 def _few_outputs(conv: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
@@ -416,9 +507,14 @@ def line_tile_count(shape: torch.Size | tuple[int, ...], axis: int) -> int:
     return b * h * ((w + 3) // 4) if axis == 3 else b * ((h + 3) // 4) * w
 
 
-def line_planes(channels: int, shape: torch.Size | tuple[int, ...], axis: int) -> torch.Tensor:
-    """An uninitialised (8, channels, P) float32 buffer for :func:`line_tiles` (planes as :func:`_planes`)."""
-    return _planes(channels, line_tile_count(shape, axis), planes=8)
+def line_planes(
+    channels: int, shape: torch.Size | tuple[int, ...], axis: int, workspace: str | None = None
+) -> torch.Tensor:
+    """An (8, channels, P') float32 buffer for :func:`line_tiles`, ``P' >= P`` tiles (see :func:`_planes`).
+
+    With ``workspace``: this thread's kept buffer of that name (contents as its last user left them).
+    """
+    return _planes(channels, line_tile_count(shape, axis), planes=8, workspace=workspace)
 
 
 def line_tiles(x: torch.Tensor, axis: int, out: torch.Tensor) -> torch.Tensor:
@@ -427,8 +523,9 @@ def line_tiles(x: torch.Tensor, axis: int, out: torch.Tensor) -> torch.Tensor:
     Args:
         x: (B, C, H, W) float32 on the CPU; zero 'same' padding of 2 outside the image.
         axis: 2 (tiles along H) or 3 (along W).
-        out: (8, C, P) float32 with ``P = line_tile_count(x.shape, axis)`` (e.g. a channel slice of
+        out: (8, C, P') float32 with ``P' >= P = line_tile_count(x.shape, axis)`` (e.g. a channel slice of
             :func:`line_planes`); tile order image, row, tile column (W) or image, tile row, column (H).
+            Columns past ``P`` are left as they are.
 
     Returns:
         ``out``.
@@ -437,8 +534,9 @@ def line_tiles(x: torch.Tensor, axis: int, out: torch.Tensor) -> torch.Tensor:
     if kernel is None:
         raise RuntimeError("line_tiles needs numba (and EVO_TOOLKIT_NUMBA not 0)")
     b, c = x.shape[:2]
-    if tuple(out.shape) != (8, c, line_tile_count(x.shape, axis)):
-        raise ValueError(f"out must be (8, {c}, {line_tile_count(x.shape, axis)}), got {tuple(out.shape)}")
+    tiles = line_tile_count(x.shape, axis)
+    if out.dim() != 3 or tuple(out.shape[:2]) != (8, c) or out.shape[2] < tiles:
+        raise ValueError(f"out must be (8, {c}, >= {tiles}), got {tuple(out.shape)}")
     src = x.detach().contiguous().numpy()
     name = "line_input_w" if axis == 3 else "line_input_h"
     with numba_pool.parallel_region(min(numba_pool.torch_threads(), b * c)) as parallel:
@@ -450,7 +548,8 @@ def line_untile(products: torch.Tensor, add: torch.Tensor, axis: int) -> torch.T
     """``A^T`` of every tile of the Winograd-domain ``products``, plus ``add``: the convolution output.
 
     Args:
-        products: (8, K, P) float32, ``U @ V`` summed over input channels.
+        products: (8, K, P') float32, ``U @ V`` summed over input channels, ``P' >= P`` (the columns
+            past ``P = line_tile_count(add.shape, axis)`` are not read).
         add: (B, K, H, W) float32 added to the output (e.g. biases or precomputed gate terms).
         axis: the tiles' axis, as for :func:`line_tiles`.
 
@@ -461,10 +560,9 @@ def line_untile(products: torch.Tensor, add: torch.Tensor, axis: int) -> torch.T
     if kernel is None:
         raise RuntimeError("line_untile needs numba (and EVO_TOOLKIT_NUMBA not 0)")
     b, k = add.shape[:2]
-    if tuple(products.shape) != (8, k, line_tile_count(add.shape, axis)):
-        raise ValueError(
-            f"products must be (8, {k}, {line_tile_count(add.shape, axis)}), got {tuple(products.shape)}"
-        )
+    tiles = line_tile_count(add.shape, axis)
+    if products.dim() != 3 or tuple(products.shape[:2]) != (8, k) or products.shape[2] < tiles:
+        raise ValueError(f"products must be (8, {k}, >= {tiles}), got {tuple(products.shape)}")
     y = torch.empty(add.shape, dtype=torch.float32)
     name = "line_output_w" if axis == 3 else "line_output_h"
     with numba_pool.parallel_region(min(numba_pool.torch_threads(), b * k)) as parallel:
@@ -536,7 +634,7 @@ def upsample_conv2d(conv: nn.Conv2d, x: torch.Tensor, relu: bool = False) -> tor
     if (
         kernel is not None
         and c * 4 * k >= WINOGRAD_MIN_CHANNEL_PRODUCT
-        and xr.numel() * 4 <= WINOGRAD_MAX_INPUT_BYTES
+        and xr.numel() * 4 <= PHASE_MAX_INPUT_BYTES
     ):
         u = _cached(conv, "phase_winograd", lambda wt: winograd_weight(phase_weight(wt)))
         phases = _winograd_valid(kernel, u, bias4, xr, h, w, relu=False)

@@ -199,16 +199,15 @@ class SepConvGRU(nn.Module):
         one batched GEMM over ``hidden + C_rest`` channels; the input's tiles serve both gates.
         """
         hid = h.shape[1]
-        tiles = fastconv.line_planes(hid + x_rest.shape[1], h.shape, line.axis)
+        tiles = fastconv.line_planes(hid + x_rest.shape[1], h.shape, line.axis, workspace="gru tiles")
         fastconv.line_tiles(h, line.axis, tiles[:, :hid])
         fastconv.line_tiles(x_rest, line.axis, tiles[:, hid:])
-        products = fastconv.line_planes(2 * hid, h.shape, line.axis)
-        torch.bmm(line.zr, tiles, out=products)
+        products = fastconv.plane_matmul(line.zr, tiles)
         zr = torch.sigmoid(fastconv.line_untile(products, p.context_gates[:, : 2 * hid], line.axis))
         z, r = zr.split(hid, dim=1)
         fastconv.line_tiles(r * h, line.axis, tiles[:, :hid])
-        torch.bmm(line.q, tiles, out=products[:, :hid])
-        q = torch.tanh(fastconv.line_untile(products[:, :hid], p.context_gates[:, 2 * hid :], line.axis))
+        products = fastconv.plane_matmul(line.q, tiles)
+        q = torch.tanh(fastconv.line_untile(products, p.context_gates[:, 2 * hid :], line.axis))
         return (1 - z) * h + z * q
 
 
