@@ -7,9 +7,9 @@ E-RAFT, for each case (the ``eraft-small`` CPU preset at 120x160, E-RAFT at 240x
   scaled on the feature side and, on CPU, the encoders run channels-last, the feature encoder takes
   one grid at a time and the window lookup is the numba kernel (``corr_impl="auto"``). The reference
   is the forward before those changes, written out below from the same modules and weights
-  (:func:`reference_forward`: NCHW encoders, the two grids encoded as one batch, the volume divided by
-  ``sqrt(D)`` after the product, the ``grid_sample`` lookup, every gate convolving
-  ``cat(h, context, motion)`` at every iteration, every iteration upsampled).
+  (:func:`reference_forward`: NCHW encoders of the layers' own forwards, the two grids encoded as one
+  batch, the volume divided by ``sqrt(D)`` after the product, the ``grid_sample`` lookup, every gate
+  convolving ``cat(h, context, motion)`` at every iteration, every iteration upsampled).
 * ``sequence``: ``--pairs`` consecutive windows of one sequence, time per pair. Ours adds a
   :class:`~evo_toolkit.flow.eraft.FeatureMemo`, so each window is encoded once, as
   :func:`~evo_toolkit.odometry.run_odometry` does. The reference runs the reference forward per pair.
@@ -58,31 +58,18 @@ def reference_forward(
     """The E-RAFT forward as it was before the speed work, from ``model``'s modules: the final upsampled flow.
 
     Float32, no autocast, context from the newer grid (E-RAFT's defaults, which the benchmark uses);
-    the encoders run in NCHW.
+    the encoders run in NCHW with each layer's own forward (:func:`reference_encoder`).
     """
-    saved = [(enc.channels_last, enc.fold_norms) for enc in (model.fnet, model.cnet)]
-    for enc in (model.fnet, model.cnet):  # the encoders in NCHW, batch norms not folded, as before
-        enc.channels_last, enc.fold_norms = False, False
-    try:
-        return _reference_forward(model, voxel_old, voxel_new, iters)
-    finally:
-        for enc, (layout, fold) in zip((model.fnet, model.cnet), saved):
-            enc.channels_last, enc.fold_norms = layout, fold
-
-
-def _reference_forward(
-    model: ERAFT, voxel_old: torch.Tensor, voxel_new: torch.Tensor, iters: int
-) -> torch.Tensor:
     x1, (pad_h, pad_w) = pad_to_multiple(voxel_old.contiguous())
     x2, _ = pad_to_multiple(voxel_new.contiguous())
     b = x1.shape[0]
-    fmap1, fmap2 = model.fnet(torch.cat([x1, x2], dim=0)).split([b, b], dim=0)
+    fmap1, fmap2 = reference_encoder(model.fnet, torch.cat([x1, x2], dim=0)).split([b, b], dim=0)
     _, d, h8, w8 = fmap1.shape
     volume = torch.matmul(fmap1.reshape(b, d, h8 * w8).transpose(1, 2), fmap2.reshape(b, d, h8 * w8))
     pyramid = [(volume / math.sqrt(d)).reshape(b * h8 * w8, 1, h8, w8)]
     for _ in range(model.corr_levels - 1):
         pyramid.append(F.avg_pool2d(pyramid[-1], 2, stride=2))
-    net, inp = torch.split(model.cnet(x2), [model.hidden_dim, model.context_dim], dim=1)
+    net, inp = torch.split(reference_encoder(model.cnet, x2), [model.hidden_dim, model.context_dim], dim=1)
     net, inp = torch.tanh(net), torch.relu(inp)
     coords0 = coords_grid(b, h8, w8, device=x1.device)
     coords1 = coords0
@@ -93,6 +80,18 @@ def _reference_forward(
         coords1 = coords1 + delta
         flow_up = convex_upsample(coords1 - coords0, mask, factor=8)
     return flow_up[..., pad_h:, pad_w:]
+
+
+def reference_encoder(enc: torch.nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """RAFT's ``BasicEncoder`` forward as the authors wrote it: NCHW, every layer's own module forward."""
+    x = torch.relu(enc.norm1(enc.conv1(x)))
+    for block in (*enc.layer1, *enc.layer2, *enc.layer3):
+        y = torch.relu(block.norm1(block.conv1(x)))
+        y = torch.relu(block.norm2(block.conv2(y)))
+        if block.downsample is not None:
+            x = block.downsample(x)
+        x = torch.relu(x + y)
+    return enc.conv2(x)
 
 
 def _max_diff(a: list[torch.Tensor], b: list[torch.Tensor]) -> float:

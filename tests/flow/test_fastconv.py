@@ -321,3 +321,25 @@ def test_planes_have_an_odd_zero_padded_row_and_workspaces_are_kept() -> None:
         fastconv._planes(2, 2 * i + 1, planes=1, workspace="fill")
     assert fastconv._planes(4, 10, planes=3, workspace="t").data_ptr() != w1.data_ptr()
     fastconv.clear_workspace()
+
+
+@pytest.mark.parametrize("stride", [1, 2])
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_layer_conv2d_equals_the_layer_and_keeps_the_layout(stride, channels_last) -> None:
+    gen = torch.Generator().manual_seed(stride)
+    conv = nn.Conv2d(16, 24, 3, stride=stride, padding=1).eval()
+    x = torch.randn(1, 16, 9, 14, generator=gen)
+    if channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    with torch.inference_mode():
+        got = fastconv.layer_conv2d(conv, x, conv.weight, conv.bias)
+        ref = conv(x)
+    torch.testing.assert_close(got, ref, rtol=1e-5, atol=1e-5)
+    assert got.is_contiguous(memory_format=torch.channels_last) == channels_last
+    reflect = nn.Conv2d(
+        16, 8, 3, padding=1, padding_mode="reflect"
+    )  # other geometries: the layer's own maths
+    torch.testing.assert_close(fastconv.layer_conv2d(reflect, x, reflect.weight, reflect.bias), reflect(x))
+    y = fastconv.layer_conv2d(conv, x.requires_grad_(), conv.weight, conv.bias)  # autograd: F.conv2d
+    y.sum().backward()
+    assert x.grad is not None and conv.weight.grad is not None

@@ -211,24 +211,30 @@ def conv2d(conv: nn.Conv2d, x: torch.Tensor, relu: bool = False) -> torch.Tensor
 
 
 def direct_conv2d(
-    x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, padding: tuple[int, int]
+    x: torch.Tensor,
+    weight: torch.Tensor,
+    bias: torch.Tensor | None,
+    padding: tuple[int, int],
+    stride: tuple[int, int] = (1, 1),
 ) -> torch.Tensor:
-    """``F.conv2d(x, weight, bias, padding=padding)`` (stride 1), by oneDNN on CPU inference.
+    """``F.conv2d(x, weight, bias, stride, padding)``, by oneDNN on CPU inference.
 
     torch sends small single-image convolutions (3x3 and larger kernels on at most 20480 input values,
     e.g. ``eraft-small``'s 64 x 16 x 20 maps) to its generic im2col path, which measured slower
-    than oneDNN here (``eraft-small``'s refinement loop 1.1x faster with oneDNN throughout). Where
-    oneDNN is unavailable, or for a call that needs a gradient, is traced or is not a float32 CPU call,
-    this is ``F.conv2d``.
+    than oneDNN here (``eraft-small``'s refinement loop 1.1x faster with oneDNN throughout; a 64 -> 64
+    3x3 layer at 16x20 in its encoder 0.34 ms instead of ~0.1 ms). A channels-last input stays
+    channels-last (so does the output). Where oneDNN is unavailable, or for a call that needs a
+    gradient, is traced or is not a float32 CPU call, this is ``F.conv2d``.
 
     Args:
         x: (B, C, H, W) input.
         weight: (K, C, kh, kw) filters.
         bias: (K,) or ``None``.
         padding: zero padding (rows, cols).
+        stride: (rows, cols).
 
     Returns:
-        (B, K, H + 2 ph - kh + 1, W + 2 pw - kw + 1).
+        (B, K, (H + 2 ph - kh) // sh + 1, (W + 2 pw - kw) // sw + 1).
     """
     plain = (
         x.device.type == "cpu"
@@ -240,11 +246,29 @@ def direct_conv2d(
         and not (torch.is_grad_enabled() and (x.requires_grad or weight.requires_grad or _grad(bias)))
     )
     if not plain:
-        return F.conv2d(x, weight, bias, padding=padding)
+        return F.conv2d(x, weight, bias, stride=stride, padding=padding)
+    if not x.is_contiguous(memory_format=torch.channels_last):
+        x = x.contiguous()
     return torch.mkldnn_convolution(
-        x.contiguous(), weight.detach().contiguous(), None if bias is None else bias.detach(), list(padding),
-        [1, 1], [1, 1], 1,
+        x, weight.detach().contiguous(), None if bias is None else bias.detach(), list(padding),
+        list(stride), [1, 1], 1,
     )  # fmt: skip
+
+
+def layer_conv2d(
+    conv: nn.Conv2d, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None
+) -> torch.Tensor:
+    """``conv``'s convolution of ``x`` with the given ``weight`` / ``bias`` (e.g. batch-norm folded ones).
+
+    Zero-padded, undilated, ungrouped layers go through :func:`direct_conv2d`; others through ``F.conv2d``
+    with the layer's geometry.
+    """
+    if conv.padding_mode == "zeros" and conv.dilation == (1, 1) and conv.groups == 1 and x.dim() == 4:
+        if isinstance(conv.padding, tuple):
+            return direct_conv2d(x, weight, bias, conv.padding, conv.stride)  # type: ignore[arg-type]
+    if conv.padding_mode != "zeros":
+        return conv._conv_forward(x, weight, bias)
+    return F.conv2d(x, weight, bias, conv.stride, conv.padding, conv.dilation, conv.groups)
 
 
 def _grad(t: torch.Tensor | None) -> bool:

@@ -100,3 +100,16 @@ def test_folded_batch_norms_match_the_norms() -> None:
     out = enc(x)  # autograd: the norms themselves
     enc.fold_norms = False
     assert torch.equal(out, enc(x))
+
+
+@pytest.mark.parametrize("norm_fn", ["instance", "batch"])
+def test_inference_forward_equals_the_autograd_forward(norm_fn) -> None:
+    """Without autograd the blocks add the residual in place and convolve through oneDNN: same values."""
+    torch.manual_seed(2)
+    enc = BasicEncoder(15, 32, norm_fn=norm_fn, dims=(16, 24, 32)).eval()
+    x = torch.randn(1, 15, 40, 56, generator=torch.Generator().manual_seed(3))
+    with_grad = enc(x)
+    with torch.inference_mode():
+        fast = enc(x)
+    torch.testing.assert_close(fast, with_grad.detach(), atol=1e-4, rtol=1e-4)
+    assert with_grad.requires_grad

@@ -15,6 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from evo_toolkit.flow import fastconv
 from evo_toolkit.utils.checks import check_shape
 
 NormKind = Literal["instance", "batch", "none"]
@@ -97,6 +98,8 @@ class ResidualBlock(nn.Module):
         y = self.relu(conv_norm(self.conv2, self.norm2, y, fold_norms))
         if self.downsample is not None:
             x = conv_norm(self.downsample[0], self.norm3, x, fold_norms)
+        if not torch.is_grad_enabled() and y.shape == x.shape:
+            return torch.relu_(y.add_(x))  # without autograd: into y's buffer (one fresh map fewer)
         return self.relu(x + y)
 
 
@@ -129,7 +132,7 @@ def conv_norm(conv: nn.Conv2d, norm: nn.Module, x: torch.Tensor, fold: bool) -> 
     """
     bn = _foldable(norm, [x, *conv.parameters(), *norm.parameters()]) if fold else None
     if bn is None:
-        return norm(conv(x))
+        return norm(fastconv.layer_conv2d(conv, x, conv.weight, conv.bias))
     state = [conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var]
     key = tuple((t.data_ptr(), t._version) if t is not None else None for t in state) + (bn.eps,)
     cached = conv.__dict__.get(_FOLD_CACHE)
@@ -142,7 +145,7 @@ def conv_norm(conv: nn.Conv2d, norm: nn.Module, x: torch.Tensor, fold: bool) -> 
             weight = (w * scale.view(-1, 1, 1, 1)).to(conv.weight.dtype)
             cached = (key, weight.contiguous(), bias.to(conv.weight.dtype))
         conv.__dict__[_FOLD_CACHE] = cached
-    return F.conv2d(x, cached[1], cached[2], conv.stride, conv.padding, conv.dilation, conv.groups)
+    return fastconv.layer_conv2d(conv, x, cached[1], cached[2])
 
 
 class BasicEncoder(nn.Module):
@@ -222,5 +225,5 @@ class BasicEncoder(nn.Module):
         x = self.relu1(conv_norm(self.conv1, self.norm1, x, fold))
         for block in (*self.layer1, *self.layer2, *self.layer3):
             x = block(x, fold_norms=fold)
-        x = self.conv2(x)
+        x = fastconv.layer_conv2d(self.conv2, x, self.conv2.weight, self.conv2.bias)
         return x.contiguous() if nhwc else x
