@@ -353,12 +353,12 @@ _WORKSPACE = threading.local()
 def _workspace(name: str, shape: tuple[int, ...]) -> tuple[torch.Tensor, bool]:
     """This thread's kept float32 buffer ``name`` of ``shape``, and whether it was just allocated.
 
-    The transforms' tile buffers are large (16 planes of every channel's tiles: 20 MB for 256 channels
-    at 60x80) and needed again at every refinement iteration. Allocated afresh, each one comes back
-    from the C allocator as new pages that fault in on first write (glibc returns large freed blocks to
-    the system); measured on 2 cores, that made a grouped GEMM writing 20 MB 3-5x slower. Kept buffers
-    avoid the faults at the price of holding up to :data:`WORKSPACE_BUFFERS` buffers per thread
-    (:func:`clear_workspace` frees them).
+    The transforms' tile buffers are large (16 planes of every channel's tiles: 5 MB for 256 channels
+    at 32x40) and needed again at every refinement iteration. Allocated afresh, a buffer often comes
+    back from the C allocator as new pages that fault in on first write (glibc returns large freed
+    blocks to the system); measured on 2 cores, the grouped GEMM over a fresh 5 MB tile buffer took
+    5.4 ms, over a kept one 2.4 ms. Kept buffers avoid the faults at the price of holding up to
+    :data:`WORKSPACE_BUFFERS` buffers per thread (:func:`clear_workspace` frees them).
     """
     cache = getattr(_WORKSPACE, "buffers", None)
     if cache is None:

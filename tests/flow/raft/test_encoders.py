@@ -113,3 +113,39 @@ def test_inference_forward_equals_the_autograd_forward(norm_fn) -> None:
         fast = enc(x)
     torch.testing.assert_close(fast, with_grad.detach(), atol=1e-4, rtol=1e-4)
     assert with_grad.requires_grad
+
+
+@pytest.mark.parametrize("relu", [False, True])
+def test_in_place_instance_norm_equals_the_module(relu, monkeypatch) -> None:
+    from evo_toolkit.flow.raft import encoders
+
+    gen = torch.Generator().manual_seed(5)
+    x = (torch.randn(2, 24, 33, 47, generator=gen) * 3 + 2).contiguous(memory_format=torch.channels_last)
+    ref = InstanceNorm2d(24)(x.contiguous())
+    if relu:
+        ref = torch.relu(ref)
+    outs = []
+    for threads in (1, 2):  # serial and parallel drivers, the same values
+        monkeypatch.setattr(encoders, "NORM_VALUES_PER_THREAD", 1)
+        monkeypatch.setattr(torch, "get_num_threads", lambda t=threads: t)
+        y = x.clone(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            assert encoders.instance_norm_(y, 1e-5, relu)
+        outs.append(y)
+    torch.testing.assert_close(outs[0], ref, atol=1e-5, rtol=1e-5)
+    assert torch.equal(outs[0], outs[1])
+    assert outs[0].is_contiguous(memory_format=torch.channels_last)
+
+
+def test_in_place_instance_norm_leaves_other_inputs_alone(monkeypatch) -> None:
+    from evo_toolkit.flow.raft import encoders
+
+    x = torch.randn(1, 8, 6, 7)
+    before = x.clone()
+    assert not encoders.instance_norm_(x, 1e-5)  # NCHW
+    xl = x.contiguous(memory_format=torch.channels_last)
+    assert not encoders.instance_norm_(xl.double(), 1e-5)  # float64
+    assert not encoders.instance_norm_(xl.clone().requires_grad_(), 1e-5)  # autograd
+    monkeypatch.setenv("EVO_TOOLKIT_NUMBA", "0")
+    assert not encoders.instance_norm_(xl, 1e-5)
+    assert torch.equal(x, before) and torch.equal(xl, before)

@@ -11,11 +11,13 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Literal
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from evo_toolkit.flow import fastconv
+from evo_toolkit.utils import numba_pool
 from evo_toolkit.utils.checks import check_shape
 
 NormKind = Literal["instance", "batch", "none"]
@@ -40,6 +42,48 @@ class InstanceNorm2d(nn.InstanceNorm2d):
             return super().forward(x)
         parts = [F.batch_norm(xi, None, None, training=True, eps=self.eps) for xi in x.split(1)]
         return parts[0] if len(parts) == 1 else torch.cat(parts, dim=0)
+
+
+#: values per thread below which :func:`instance_norm_` runs on one thread
+NORM_VALUES_PER_THREAD = 1 << 16
+
+
+def instance_norm_(x: torch.Tensor, eps: float, relu: bool = False) -> bool:
+    """Instance-normalise ``x`` in place (then ReLU), if it is a channels-last CPU float32 tensor.
+
+    For inference: ``x`` (B, C, H, W) must need no gradient; one numba pass sums each channel in
+    float64, a second writes ``(x - mean) / sqrt(var + eps)`` (biased variance, as
+    :class:`InstanceNorm2d`) over ``x``. Writing into the convolution's output instead of a fresh tensor
+    saves the page faults of a new map: measured on 2 cores inside E-RAFT, the norm of a 64 x 240 x 320
+    map took ~9 ms through torch, of which ~1.5 ms is the arithmetic.
+
+    Returns:
+        Whether ``x`` was normalised (``False``: nothing done, e.g. NCHW, autograd, tracing, no numba).
+    """
+    if not (
+        x.dim() == 4
+        and x.device.type == "cpu"
+        and x.dtype == torch.float32
+        and x.is_contiguous(memory_format=torch.channels_last)
+        and not (torch.is_grad_enabled() and x.requires_grad)
+        and fastconv._eager_float32()
+        and numba_pool.enabled()
+    ):
+        return False
+    kernel = numba_pool.kernel_module("evo_toolkit.flow.raft._norm_numba")
+    if kernel is None:
+        return False
+    b, c, h, w = x.shape
+    nt = max(1, min(numba_pool.torch_threads(), (h * w * c) // NORM_VALUES_PER_THREAD))
+    for plane in x.detach().permute(0, 2, 3, 1).reshape(b, h * w, c).numpy():  # a view of x
+        with numba_pool.parallel_region(nt) as parallel:
+            sums = (kernel.sums_parallel if parallel else kernel.sums_serial)(plane).sum(axis=0) / (h * w)
+        mean = sums[0]
+        rstd = 1.0 / np.sqrt(np.maximum(sums[1] - mean * mean, 0.0) + eps)
+        with numba_pool.parallel_region(nt) as parallel:
+            normalise = kernel.normalise_parallel if parallel else kernel.normalise_serial
+            normalise(plane, mean.astype(np.float32), rstd.astype(np.float32), bool(relu))
+    return True
 
 
 def _make_norm(kind: NormKind, channels: int) -> nn.Module:
@@ -94,8 +138,8 @@ class ResidualBlock(nn.Module):
             fold_norms: fold eval-mode batch norms into the preceding convolutions where no gradient
                 is needed (see :func:`conv_norm`); the same maths to float rounding.
         """
-        y = self.relu(conv_norm(self.conv1, self.norm1, x, fold_norms))
-        y = self.relu(conv_norm(self.conv2, self.norm2, y, fold_norms))
+        y = conv_norm(self.conv1, self.norm1, x, fold_norms, self.relu)
+        y = conv_norm(self.conv2, self.norm2, y, fold_norms, self.relu)
         if self.downsample is not None:
             x = conv_norm(self.downsample[0], self.norm3, x, fold_norms)
         if not torch.is_grad_enabled() and y.shape == x.shape:
@@ -113,26 +157,40 @@ def _foldable(norm: nn.Module, tensors: Sequence[torch.Tensor]) -> nn.BatchNorm2
     return None if torch.is_grad_enabled() and any(t.requires_grad for t in tensors) else norm
 
 
-def conv_norm(conv: nn.Conv2d, norm: nn.Module, x: torch.Tensor, fold: bool) -> torch.Tensor:
-    """``norm(conv(x))``; with ``fold``, an eval-mode batch norm is folded into the convolution.
+def conv_norm(
+    conv: nn.Conv2d, norm: nn.Module, x: torch.Tensor, fold: bool, activation: nn.Module | None = None
+) -> torch.Tensor:
+    """``activation(norm(conv(x)))``; with ``fold``, an eval-mode batch norm is folded into the convolution.
 
     Folding scales the filters by ``weight / sqrt(running_var + eps)`` and shifts the bias to match: one
     pass over the output fewer. The folded parameters are cached on the convolution (not in its
-    ``state_dict``) and recomputed when any of the parameters or statistics changes. Norms that are not
-    eval-mode batch norms, and calls that need a gradient, take ``norm(conv(x))``.
+    ``state_dict``) and recomputed when any of the parameters or statistics changes. Without autograd,
+    an :class:`InstanceNorm2d` (and a ReLU after it) of a channels-last CPU output is applied in place
+    (:func:`instance_norm_`). Other norms, and calls that need a gradient, take ``norm(conv(x))``.
 
     Args:
         conv: the convolution.
         norm: the norm after it.
         x: (B, C, H, W) input.
         fold: allow folding.
+        activation: applied to the normalised output (``None``: none).
 
     Returns:
         (B, K, H', W') normalised output.
     """
     bn = _foldable(norm, [x, *conv.parameters(), *norm.parameters()]) if fold else None
     if bn is None:
-        return norm(fastconv.layer_conv2d(conv, x, conv.weight, conv.bias))
+        y = fastconv.layer_conv2d(conv, x, conv.weight, conv.bias)
+        relu = isinstance(activation, nn.ReLU)
+        if (
+            isinstance(norm, InstanceNorm2d)
+            and not (norm.affine or norm.track_running_stats)
+            and (activation is None or relu)
+            and instance_norm_(y, norm.eps, relu)
+        ):
+            return y  # normalised (and rectified) in place
+        y = norm(y)
+        return y if activation is None else activation(y)
     state = [conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var]
     key = tuple((t.data_ptr(), t._version) if t is not None else None for t in state) + (bn.eps,)
     cached = conv.__dict__.get(_FOLD_CACHE)
@@ -145,7 +203,8 @@ def conv_norm(conv: nn.Conv2d, norm: nn.Module, x: torch.Tensor, fold: bool) -> 
             weight = (w * scale.view(-1, 1, 1, 1)).to(conv.weight.dtype)
             cached = (key, weight.contiguous(), bias.to(conv.weight.dtype))
         conv.__dict__[_FOLD_CACHE] = cached
-    return fastconv.layer_conv2d(conv, x, cached[1], cached[2])
+    y = fastconv.layer_conv2d(conv, x, cached[1], cached[2])
+    return y if activation is None else activation(y)
 
 
 class BasicEncoder(nn.Module):
@@ -222,7 +281,7 @@ class BasicEncoder(nn.Module):
         if nhwc:
             x = x.contiguous(memory_format=torch.channels_last)
         fold = getattr(self, "fold_norms", True)  # modules pickled before the option existed: on
-        x = self.relu1(conv_norm(self.conv1, self.norm1, x, fold))
+        x = conv_norm(self.conv1, self.norm1, x, fold, self.relu1)
         for block in (*self.layer1, *self.layer2, *self.layer3):
             x = block(x, fold_norms=fold)
         x = fastconv.layer_conv2d(self.conv2, x, self.conv2.weight, self.conv2.bias)
