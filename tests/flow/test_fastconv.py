@@ -343,3 +343,16 @@ def test_layer_conv2d_equals_the_layer_and_keeps_the_layout(stride, channels_las
     y = fastconv.layer_conv2d(conv, x.requires_grad_(), conv.weight, conv.bias)  # autograd: F.conv2d
     y.sum().backward()
     assert x.grad is not None and conv.weight.grad is not None
+
+
+def test_upsample_conv_with_large_phase_filters_upsamples_first(monkeypatch) -> None:
+    """Over PHASE_MAX_WEIGHT_BYTES of phase filters (EV-FlowNet's first decoder): upsample, then convolve."""
+    conv = _conv(128, 64, (3, 3))
+    x = torch.randn(1, 128, 6, 5, generator=torch.Generator().manual_seed(12))
+    with torch.inference_mode():
+        phases = fastconv.upsample_conv2d(conv, x)
+        monkeypatch.setattr(fastconv, "PHASE_MAX_WEIGHT_BYTES", 36 * 128 * 64 * 4 - 1)
+        monkeypatch.setattr(fastconv, "phase_weight", lambda w: pytest.fail("phase filters computed"))
+        upsampled = fastconv.upsample_conv2d(conv, x)
+        ref = _upsample_then_conv(conv, x, False)
+    assert _rel_err(upsampled, ref) < 2e-6 and _rel_err(phases, ref) < 2e-5

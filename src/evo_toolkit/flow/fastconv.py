@@ -53,6 +53,7 @@ __all__ = [
     "LINE_POINTS",
     "LINE_TAPS",
     "PHASE_MAX_INPUT_BYTES",
+    "PHASE_MAX_WEIGHT_BYTES",
     "WINOGRAD_MAX_INPUT_BYTES",
     "WINOGRAD_MIN_CHANNEL_PRODUCT",
     "clear_workspace",
@@ -84,6 +85,14 @@ PHASE_MAX_INPUT_BYTES = 8 << 20
 """Largest padded float32 input of the F(2x2, 3x3) path of :func:`upsample_conv2d`, whose four phase
 filters share one input transform (EV-FlowNet at 256x320: 103 ms with this limit, 112 ms with the
 plain layers' limit or without Winograd; its last decoder, 10.6 MB, keeps oneDNN)."""
+
+PHASE_MAX_WEIGHT_BYTES = 32 << 20
+"""Largest float32 filter bank (four phases, Winograd or direct) :func:`upsample_conv2d` convolves with.
+
+oneDNN reorders the filters of every call into a fresh buffer, and glibc serves blocks over 32 MB
+(its largest mmap threshold) as new pages each time, which fault in one by one: EV-FlowNet's first
+decoder (1024 -> 256 channels at 16x20) took 45-50 ms with 67 MB of phase filters, 19-27 ms as
+upsampling followed by the layer's own 9 MB filters. Larger phase filters take that second way."""
 
 FEW_OUTPUTS = 4
 """Layers with at most this many output channels take the 1x1-GEMM-and-shift path ..."""
@@ -644,10 +653,12 @@ def upsample_conv2d(conv: nn.Conv2d, x: torch.Tensor, relu: bool = False) -> tor
     Returns:
         (B, K, 2H, 2W).
     """
-    if not (
+    plain = (
         x.dim() == 4 and _plain_inference(conv, x) and _direct_geometry(conv) and conv.kernel_size == (3, 3)
-    ):
-        out = conv(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))
+    )
+    if not plain or 36 * conv.out_channels * conv.in_channels * 4 > PHASE_MAX_WEIGHT_BYTES:
+        up = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
+        out = layer_conv2d(conv, up, conv.weight, conv.bias) if plain else conv(up)
         return F.relu(out) if relu else out
     b, c, h, w = x.shape
     x = x.detach()
@@ -659,6 +670,7 @@ def upsample_conv2d(conv: nn.Conv2d, x: torch.Tensor, relu: bool = False) -> tor
         kernel is not None
         and c * 4 * k >= WINOGRAD_MIN_CHANNEL_PRODUCT
         and xr.numel() * 4 <= PHASE_MAX_INPUT_BYTES
+        and 16 * 4 * k * c * 4 <= PHASE_MAX_WEIGHT_BYTES
     ):
         u = _cached(conv, "phase_winograd", lambda wt: winograd_weight(phase_weight(wt)))
         phases = _winograd_valid(kernel, u, bias4, xr, h, w, relu=False)
