@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+import torch.nn.functional as F
 
 from evo_toolkit.flow.raft import corr as corr_mod
 from evo_toolkit.flow.raft.corr import (
@@ -180,3 +181,18 @@ class TestCorrLookup:
             return corr_lookup([c, torch.nn.functional.avg_pool2d(c, 2)], xy, radius=1, impl=impl)  # type: ignore[arg-type]
 
         assert torch.autograd.gradcheck(fn, (corr, coords), fast_mode=True)
+
+
+@pytest.mark.parametrize("shape", [(6, 1, 15, 20), (3, 1, 5, 7), (2, 1, 2, 3)])
+def test_pyramid_average_equals_avg_pool(shape) -> None:
+    """Without autograd the 2x2 average is two strided adds: the pooling's values to float rounding."""
+    from evo_toolkit.flow.raft.corr import _average_2x2
+
+    x = torch.randn(*shape, generator=torch.Generator().manual_seed(shape[-1]))
+    with torch.no_grad():
+        fast = _average_2x2(x)
+    ref = F.avg_pool2d(x, 2, stride=2)
+    assert fast.shape == ref.shape and fast.is_contiguous()
+    torch.testing.assert_close(fast, ref, rtol=0, atol=1e-6)
+    xg = x.clone().requires_grad_()
+    assert torch.equal(_average_2x2(xg), ref)  # autograd: the pooling itself

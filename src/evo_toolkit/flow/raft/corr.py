@@ -140,9 +140,26 @@ def build_corr_pyramid(fmap1: torch.Tensor, fmap2: torch.Tensor, num_levels: int
     corr = all_pairs_correlation(fmap1, fmap2)
     pyramid = [corr]
     for _ in range(num_levels - 1):
-        corr = F.avg_pool2d(corr, 2, stride=2)
+        corr = _average_2x2(corr)
         pyramid.append(corr)
     return pyramid
+
+
+def _average_2x2(x: torch.Tensor) -> torch.Tensor:
+    """``F.avg_pool2d(x, 2, stride=2)`` of a (N, 1, H, W) level; without autograd, as two strided adds.
+
+    torch's pooling kernel walks the N one-channel maps one at a time; the same average as the sum of
+    the two rows of each 2x2 block, then of its two columns, times 1/4, took 0.96 ms instead of 4.9 ms
+    for E-RAFT's second level at 480x640 (4800 maps of 30x40, 2 cores). Values differ from the pooling
+    kernel's only by float rounding (within 2.4e-7 measured). Odd sizes drop the last row / column, as
+    the pooling does.
+    """
+    n, c, h, w = x.shape
+    if (torch.is_grad_enabled() and x.requires_grad) or c != 1 or h < 2 or w < 2:
+        return F.avg_pool2d(x, 2, stride=2)
+    blocks = x[:, 0, : h - h % 2, : w - w % 2].reshape(n, h // 2, 2, w // 2, 2)
+    rows = blocks[:, :, 0] + blocks[:, :, 1]  # (N, H/2, W/2, 2)
+    return torch.add(rows[..., 0], rows[..., 1]).mul_(0.25).unsqueeze(1)
 
 
 def _window_offsets(radius: int, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
