@@ -656,10 +656,20 @@ def upsample_conv2d(conv: nn.Conv2d, x: torch.Tensor, relu: bool = False) -> tor
     plain = (
         x.dim() == 4 and _plain_inference(conv, x) and _direct_geometry(conv) and conv.kernel_size == (3, 3)
     )
-    if not plain or 36 * conv.out_channels * conv.in_channels * 4 > PHASE_MAX_WEIGHT_BYTES:
-        up = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False)
-        out = layer_conv2d(conv, up, conv.weight, conv.bias) if plain else conv(up)
+    if not plain:
+        out = conv(F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=False))
         return F.relu(out) if relu else out
+    if 36 * conv.out_channels * conv.in_channels * 4 > PHASE_MAX_WEIGHT_BYTES:
+        # channels-last for the upsampling: torch's NCHW kernel took 5.5 ms (isolated; ~20 ms inside
+        # EV-FlowNet) for 1024 x 16 x 20, its channels-last one 0.15 ms; the output goes back to NCHW
+        up = F.interpolate(
+            x.contiguous(memory_format=torch.channels_last),
+            scale_factor=2,
+            mode="bilinear",
+            align_corners=False,
+        )
+        out = layer_conv2d(conv, up, conv.weight, conv.bias).contiguous()
+        return F.relu_(out) if relu else out
     b, c, h, w = x.shape
     x = x.detach()
     k = conv.out_channels
