@@ -356,3 +356,21 @@ def test_upsample_conv_with_large_phase_filters_upsamples_first(monkeypatch) -> 
         upsampled = fastconv.upsample_conv2d(conv, x)
         ref = _upsample_then_conv(conv, x, False)
     assert _rel_err(upsampled, ref) < 2e-6 and _rel_err(phases, ref) < 2e-5
+
+
+def test_kept_buffers_serve_inference_mode_and_no_grad_alike() -> None:
+    """A buffer kept under ``torch.inference_mode`` is reused under ``torch.no_grad`` (and back)."""
+    fastconv.clear_workspace()
+    conv = _conv(128, 128, (3, 3))
+    x = torch.randn(1, 128, 12, 10, generator=torch.Generator().manual_seed(13))
+    kernel = fastconv._kernel_module()
+    with torch.inference_mode():
+        a = fastconv._winograd(kernel, conv, x, False)
+    with torch.no_grad():
+        b = fastconv._winograd(kernel, conv, x, False)
+    with torch.inference_mode():
+        c = fastconv._winograd(kernel, conv, x, False)
+    ref = F.conv2d(x, conv.weight, conv.bias, padding=1).detach()
+    assert torch.equal(a, b) and torch.equal(b, c)
+    assert _rel_err(b, ref) < 2e-5
+    fastconv.clear_workspace()
