@@ -55,7 +55,9 @@ def instance_norm_(x: torch.Tensor, eps: float, relu: bool = False) -> bool:
     float64, a second writes ``(x - mean) / sqrt(var + eps)`` (biased variance, as
     :class:`InstanceNorm2d`) over ``x``. Writing into the convolution's output instead of a fresh tensor
     saves the page faults of a new map: measured on 2 cores inside E-RAFT, the norm of a 64 x 240 x 320
-    map took ~9 ms through torch, of which ~1.5 ms is the arithmetic.
+    map took ~9 ms through torch, of which ~1.5 ms is the arithmetic. The variance is ``E[x^2] - mean^2``
+    of the float64 sums: exact to float32 output precision unless a channel's mean exceeds its standard
+    deviation by more than ~3e4 (not the case for convolution outputs).
 
     Returns:
         Whether ``x`` was normalised (``False``: nothing done, e.g. NCHW, autograd, tracing, no numba).
@@ -74,8 +76,11 @@ def instance_norm_(x: torch.Tensor, eps: float, relu: bool = False) -> bool:
     if kernel is None:
         return False
     b, c, h, w = x.shape
+    nhwc = x.detach().permute(0, 2, 3, 1)
+    if not nhwc.is_contiguous():
+        return False
     nt = max(1, min(numba_pool.torch_threads(), (h * w * c) // NORM_VALUES_PER_THREAD))
-    for plane in x.detach().permute(0, 2, 3, 1).reshape(b, h * w, c).numpy():  # a view of x
+    for plane in nhwc.view(b, h * w, c).numpy():  # a view of x: written in place
         with numba_pool.parallel_region(nt) as parallel:
             sums = (kernel.sums_parallel if parallel else kernel.sums_serial)(plane).sum(axis=0) / (h * w)
         mean = sums[0]
