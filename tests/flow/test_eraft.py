@@ -375,3 +375,26 @@ class TestInferencePaths:
         _, preds = model(a, b, iters=1, memo=memo)  # autograd on: no reuse, gradients flow
         preds[-1].sum().backward()
         assert memo.hits == 2 and model.fnet.conv1.weight.grad is not None
+
+
+def test_a_model_built_under_inference_mode_runs_its_fast_paths() -> None:
+    """Weights that are inference tensors have no version counters: the caches recompute, same flows."""
+    from evo_toolkit.flow.eraft import FeatureMemo
+
+    torch.manual_seed(4)
+    model = ERAFT(preset="small").eval()
+    state = model.state_dict()
+    gen = torch.Generator().manual_seed(4)
+    grids = [torch.randn(1, 15, 128, 160, generator=gen) for _ in range(3)]
+    with torch.inference_mode():
+        ref = [model(a, b, iters=3)[1][-1] for a, b in zip(grids, grids[1:])]
+        built = ERAFT(preset="small").eval()
+        built.load_state_dict(state)
+        assert all(p.is_inference() for p in built.parameters())
+        memo = FeatureMemo()
+        got = [built(a, b, iters=3, memo=memo)[1][-1] for a, b in zip(grids, grids[1:])]
+        again = built(grids[0], grids[1], iters=3)[1][-1]
+    assert memo.hits == 0  # nothing reused without version counters
+    for r, g in zip(ref, got):
+        torch.testing.assert_close(g, r, atol=1e-4, rtol=0)
+    torch.testing.assert_close(again, ref[0], atol=1e-4, rtol=0)

@@ -112,3 +112,18 @@ def test_inference_paths_match_the_reference_ops() -> None:
     ref = net(x.requires_grad_(True))
     for a, b in zip(fast, ref):
         assert float((a - b.detach()).abs().max()) <= 1e-4  # px
+
+
+def test_a_model_built_under_inference_mode_matches() -> None:
+    """Inference-tensor weights (no version counters): the transformed filters are recomputed, same flows."""
+    torch.manual_seed(6)
+    net = EVFlowNet().eval()
+    x = torch.rand(1, 2, 64, 96, generator=torch.Generator().manual_seed(6))
+    with torch.inference_mode():
+        ref = net(x)[-1]
+        built = EVFlowNet().eval()
+        built.load_state_dict(net.state_dict())
+        assert all(p.is_inference() for p in built.parameters())
+        got, again = built(x)[-1], built(x)[-1]
+    torch.testing.assert_close(got, ref, atol=1e-5, rtol=0)
+    assert torch.equal(got, again)

@@ -45,6 +45,7 @@ from evo_toolkit.flow.raft.update import UpdateBlock
 from evo_toolkit.flow.raft.upsample import convex_upsample
 from evo_toolkit.utils.checks import check_shape
 from evo_toolkit.utils.errors import ShapeError
+from evo_toolkit.utils.versions import tensor_versions
 
 __all__ = ["ERAFT", "ERAFT_PRESETS", "FeatureMemo", "build_eraft", "pad_to_multiple"]
 
@@ -105,7 +106,9 @@ class FeatureMemo:
         if owner is not encoder:
             self._encoder = weakref.ref(encoder)
             self._key = None  # another encoder: nothing remembered applies
-        versions = tuple(t._version for t in [*encoder.parameters(), *encoder.buffers()])
+        versions = tensor_versions([*encoder.parameters(), *encoder.buffers()])
+        if versions is None:  # inference-tensor weights carry no versions: a key that never matches
+            versions = object()
         return versions, grid.dtype, grid.device, torch.is_autocast_enabled(grid.device.type)
 
     def features(self, encoder: nn.Module, grid: torch.Tensor, remember: bool) -> torch.Tensor:

@@ -45,6 +45,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from evo_toolkit.utils import numba_pool
+from evo_toolkit.utils.versions import tensor_versions
 
 __all__ = [
     "FEW_OUTPUTS",
@@ -132,9 +133,16 @@ def winograd_weight(weight: torch.Tensor) -> torch.Tensor:
 
 
 def _cached(conv: nn.Conv2d, name: str, make: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
-    """``make(conv.weight)``, cached on the module under ``name`` until the weight changes."""
+    """``make(conv.weight)``, cached on the module under ``name`` until the weight changes.
+
+    A weight that is an inference tensor has no version counter: then ``make`` runs at every call.
+    """
     w = conv.weight
-    key = (w.data_ptr(), w._version, w.device, tuple(w.shape))
+    versions = tensor_versions([w])
+    if versions is None:  # an inference tensor: no version counter, so nothing cached can be trusted
+        with torch.no_grad():
+            return make(w.detach())
+    key = (w.data_ptr(), versions, w.device, tuple(w.shape))
     store = conv.__dict__.setdefault(_CACHE_ATTR, {})
     cached = store.get(name)
     if cached is None or cached[0] != key:

@@ -12,6 +12,7 @@ from torch import nn
 from evo_toolkit.flow.eraft import ERAFT, FeatureMemo
 from evo_toolkit.flow.evflownet import EVFlowNet
 from evo_toolkit.flow.frames import FrameRAFT
+from evo_toolkit.utils.versions import tensor_versions
 
 __all__ = ["FrozenFlow", "frozen_flow", "predict_flow"]
 
@@ -88,7 +89,9 @@ _FROZEN: weakref.WeakKeyDictionary[nn.Module, dict[tuple, FrozenFlow]] = weakref
 
 
 def _signature(backbone: nn.Module, inputs: tuple[torch.Tensor, ...], iters: int | None) -> tuple:
-    weights = tuple(t._version for t in [*backbone.parameters(), *backbone.buffers()])
+    weights = tensor_versions([*backbone.parameters(), *backbone.buffers()])
+    if weights is None:  # inference-tensor weights carry no versions: a key that never matches
+        weights = object()
     shapes = tuple((tuple(t.shape), t.dtype, str(t.device)) for t in inputs)
     return shapes, iters, weights
 

@@ -19,6 +19,7 @@ from torch import nn
 from evo_toolkit.flow import fastconv
 from evo_toolkit.utils import numba_pool
 from evo_toolkit.utils.checks import check_shape
+from evo_toolkit.utils.versions import tensor_versions
 
 NormKind = Literal["instance", "batch", "none"]
 
@@ -197,9 +198,14 @@ def conv_norm(
         y = norm(y)
         return y if activation is None else activation(y)
     state = [conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var]
-    key = tuple((t.data_ptr(), t._version) if t is not None else None for t in state) + (bn.eps,)
+    versions = tensor_versions(state)  # None for inference tensors: fold again at every call
+    key = (
+        None
+        if versions is None
+        else (tuple(t.data_ptr() if t is not None else None for t in state), versions, bn.eps)
+    )
     cached = conv.__dict__.get(_FOLD_CACHE)
-    if cached is None or cached[0] != key:
+    if key is None or cached is None or cached[0] != key:
         with torch.inference_mode(False), torch.no_grad():
             w, b, gamma, beta, mean, var = (t.detach().double() if t is not None else None for t in state)
             scale = (var + bn.eps).rsqrt() * (gamma if gamma is not None else 1.0)
@@ -207,7 +213,8 @@ def conv_norm(
             bias = bias * scale + (beta if beta is not None else 0.0)
             weight = (w * scale.view(-1, 1, 1, 1)).to(conv.weight.dtype)
             cached = (key, weight.contiguous(), bias.to(conv.weight.dtype))
-        conv.__dict__[_FOLD_CACHE] = cached
+        if key is not None:
+            conv.__dict__[_FOLD_CACHE] = cached
     y = fastconv.layer_conv2d(conv, x, cached[1], cached[2])
     return y if activation is None else activation(y)
 
