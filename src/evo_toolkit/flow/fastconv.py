@@ -400,9 +400,9 @@ def plane_matmul(weight: torch.Tensor, planes: torch.Tensor) -> torch.Tensor:
     """Per-plane products ``weight[i] @ planes[i]``: (P, K, C) x (P, C, T) -> contiguous (P, K, T) float32.
 
     The sums over input channels of the Winograd algorithms. On CPU float32 with oneDNN this is one
-    grouped 1x1 convolution (``P`` groups over a (1, P C, 1, T) map): measured 1.4-2.2x the throughput
-    of ``torch.bmm`` (MKL) for E-RAFT's Winograd GEMMs on a 2-core AMD EPYC with AVX-512 (MKL does not
-    use its fastest kernels on AMD CPUs). Elsewhere ``torch.bmm``.
+    grouped 1x1 convolution (``P`` groups over a (1, P C, 1, T) map): for E-RAFT's Winograd GEMMs on a
+    2-core AMD EPYC with AVX-512 it ran at 100-180 GMAC/s, ``torch.bmm`` (MKL) at 50-70. Elsewhere
+    ``torch.bmm``.
 
     Args:
         weight: (P, K, C), contiguous.
