@@ -280,11 +280,10 @@ def layer_conv2d(
     Zero-padded, undilated, ungrouped layers go through :func:`direct_conv2d`; others through ``F.conv2d``
     with the layer's geometry.
     """
-    if conv.padding_mode == "zeros" and conv.dilation == (1, 1) and conv.groups == 1 and x.dim() == 4:
-        if isinstance(conv.padding, tuple):
-            return direct_conv2d(x, weight, bias, conv.padding, conv.stride)  # type: ignore[arg-type]
     if conv.padding_mode != "zeros":
         return conv._conv_forward(x, weight, bias)
+    if conv.dilation == (1, 1) and conv.groups == 1 and x.dim() == 4 and isinstance(conv.padding, tuple):
+        return direct_conv2d(x, weight, bias, conv.padding, conv.stride)  # type: ignore[arg-type]
     return F.conv2d(x, weight, bias, conv.stride, conv.padding, conv.dilation, conv.groups)
 
 
@@ -352,11 +351,10 @@ def _planes(rows: int, cols: int, planes: int = 16, workspace: str | None = None
     """
     padded = cols | 1
     shape = (planes, rows, padded)
-    fresh = workspace is None
-    if workspace is not None:
-        out, fresh = _workspace(workspace, shape)
+    if workspace is None:
+        out, fresh = torch.empty(shape, dtype=torch.float32), True
     else:
-        out = torch.empty(shape, dtype=torch.float32)
+        out, fresh = _workspace(workspace, shape)
     if fresh and padded != cols:
         out[:, :, cols:] = 0.0
     return out

@@ -49,7 +49,7 @@ import numpy as np
 import torch
 
 from evo_toolkit.representations import _normstats
-from evo_toolkit.utils.numba_pool import enabled, kernel_module, max_threads, parallel_region, torch_threads
+from evo_toolkit.utils.numba_pool import enabled, kernel_module, parallel_region, threads_for, torch_threads
 
 __all__ = ["available", "num_threads"]
 
@@ -83,8 +83,7 @@ def _threads(n_events: int, per_thread: int = 1 << 16) -> int:
     histogram / time-surface scatter is so cheap (~1-2 ns per event) that its private buffers and
     reduction only pay from a few million events per thread.
     """
-    t = min(num_threads(), max_threads())
-    return max(1, min(t, n_events // per_thread))
+    return threads_for(n_events, per_thread)
 
 
 def _np(x: torch.Tensor) -> np.ndarray:

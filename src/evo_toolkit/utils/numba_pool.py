@@ -38,6 +38,7 @@ __all__ = [
     "parallel_region",
     "prefer_openmp",
     "serial_and_parallel",
+    "threads_for",
     "torch_threads",
 ]
 
@@ -102,6 +103,15 @@ def max_threads() -> int:
     import numba
 
     return int(numba.config.NUMBA_NUM_THREADS)
+
+
+def threads_for(items: int, per_thread: int) -> int:
+    """Threads for ``items`` units of work: torch's count, at most the pool's size and one per ``per_thread``.
+
+    At least 1; the kernels' modules pass their own ``per_thread`` (below it a parallel region costs more
+    than it saves).
+    """
+    return max(1, min(torch_threads(), max_threads(), int(items) // max(1, int(per_thread))))
 
 
 @contextmanager

@@ -80,7 +80,7 @@ def instance_norm_(x: torch.Tensor, eps: float, relu: bool = False) -> bool:
     nhwc = x.detach().permute(0, 2, 3, 1)
     if not nhwc.is_contiguous():
         return False
-    nt = max(1, min(numba_pool.torch_threads(), (h * w * c) // NORM_VALUES_PER_THREAD))
+    nt = numba_pool.threads_for(h * w * c, NORM_VALUES_PER_THREAD)
     for plane in nhwc.view(b, h * w, c).numpy():  # a view of x: written in place
         with numba_pool.parallel_region(nt) as parallel:
             sums = (kernel.sums_parallel if parallel else kernel.sums_serial)(plane).sum(axis=0) / (h * w)

@@ -18,7 +18,7 @@ from types import ModuleType
 import numpy as np
 import torch
 
-from evo_toolkit.utils.numba_pool import enabled, kernel_module, max_threads, parallel_region, torch_threads
+from evo_toolkit.utils.numba_pool import enabled, kernel_module, parallel_region, threads_for
 
 #: poses (or pairs) per thread of the compute-bound passes (the SE(3) check, the pair errors)
 PER_THREAD = 16384
@@ -42,10 +42,6 @@ def usable(*tensors: torch.Tensor) -> bool:
     return all(t.device.type == "cpu" and t.dtype == torch.float64 for t in tensors) and available()
 
 
-def _threads(n: int, per_thread: int) -> int:
-    return max(1, min(torch_threads(), max_threads(), n // per_thread))
-
-
 def _np(x: torch.Tensor) -> np.ndarray:
     return x.detach().contiguous().numpy()
 
@@ -56,7 +52,7 @@ def _run(name: str, n: int, *args, per_thread: int | None = None):  # noqa: ANN0
     ``per_thread``: items per thread (default :data:`PER_THREAD_STREAMING`).
     """
     impl = _impl()
-    nt = _threads(n, PER_THREAD_STREAMING if per_thread is None else per_thread)
+    nt = threads_for(n, PER_THREAD_STREAMING if per_thread is None else per_thread)
     with parallel_region(nt) as parallel:
         return getattr(impl, f"{name}_{'parallel' if parallel else 'serial'}")(*args)
 
