@@ -16,6 +16,9 @@ where torch has it, else ``torch.bmm``).
     at least :data:`FEW_OUTPUTS_MIN_INPUT` values: one 1x1 GEMM to ``kh * kw * K`` channels, then the
     shifted sums; the direct convolution runs such a layer far below its usual throughput.
 
+  A **channels-last** input takes none of these: it runs on oneDNN with filters packed once
+  (:mod:`~evo_toolkit.flow.packedconv`), and the output is channels-last.
+
 * The ``line_*`` functions run F(4, 5) along one image axis, 8 instead of 20 multiplications per 4
   outputs and channel pair, for the separable GRU's 1x5 and 5x1 gates
   (:meth:`~evo_toolkit.flow.raft.update.SepConvGRU.step`), which add the hidden state's and the input's
@@ -44,6 +47,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from evo_toolkit.flow import packedconv
 from evo_toolkit.utils import numba_pool
 from evo_toolkit.utils.versions import tensor_versions
 
@@ -214,6 +218,8 @@ def conv2d(conv: nn.Conv2d, x: torch.Tensor, relu: bool = False) -> torch.Tensor
         (B, C_out, H, W) for the fast paths; for any other layer whatever ``conv``'s own forward gives.
     """
     if x.dim() == 4 and _plain_inference(conv, x) and _direct_geometry(conv):
+        if packedconv.applies(x, conv.weight, conv.bias):
+            return packedconv.run(x, packedconv.cached(conv, x), relu)
         if conv.out_channels <= FEW_OUTPUTS and x[0].numel() >= FEW_OUTPUTS_MIN_INPUT:
             out = _few_outputs(conv, x)
             return F.relu(out) if relu else out

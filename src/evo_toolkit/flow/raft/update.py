@@ -33,7 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from evo_toolkit.flow import fastconv
+from evo_toolkit.flow import fastconv, packedconv
 
 
 class MotionEncoder(nn.Module):
@@ -139,7 +139,8 @@ class SepConvGRU(nn.Module):
             and not any(torch.is_grad_enabled() and p.requires_grad for p in self.parameters())
             and fastconv.line_inference(context)  # last: it loads the kernels
         )
-        for cz, cr, cq in ((self.convz1, self.convr1, self.convq1), (self.convz2, self.convr2, self.convq2)):
+        packed = None if fast else self._packed_gates(context)
+        for i, (cz, cr, cq) in enumerate(self._gate_convs()):
             w = torch.cat([cz.weight, cr.weight, cq.weight], dim=0)  # (3 hid, hid + in, kh, kw)
             bias = torch.cat([cz.bias, cr.bias, cq.bias], dim=0)
             pad = cz.padding
@@ -152,17 +153,56 @@ class SepConvGRU(nn.Module):
                     q=fastconv.line_weight(w_varying[2 * hid :]),
                     axis=axis,
                 )
+            context_gates = fastconv.direct_conv2d(context, w[:, hid : hid + ctx], bias, pad)  # type: ignore[arg-type]
+            packed_pass = None
+            if packed is not None:
+                packed_pass = PackedPass(
+                    zr=packed[i][0],
+                    q2=packed[i][1],
+                    context_zr=packedconv.channels_last(context_gates[:, : 2 * hid]),
+                    context_q2=packedconv.channels_last(context_gates[:, 2 * hid :] * 2.0),
+                )
             passes.append(
                 PreparedPass(
-                    context_gates=F.conv2d(context, w[:, hid : hid + ctx], bias, padding=pad),
+                    context_gates=context_gates,
                     w_input=w[:, hid + ctx :].contiguous(),
                     w_hidden_zr=w[: 2 * hid, :hid].contiguous(),
                     w_hidden_q=w[2 * hid :, :hid].contiguous(),
                     padding=pad,  # type: ignore[arg-type]
                     line=line,
+                    packed=packed_pass,
                 )
             )
         return passes[0], passes[1]
+
+    def _gate_convs(self) -> tuple[tuple[nn.Conv2d, nn.Conv2d, nn.Conv2d], ...]:
+        """The (z, r, q) gate layers of the horizontal and the vertical pass."""
+        return (self.convz1, self.convr1, self.convq1), (self.convz2, self.convr2, self.convq2)
+
+    def _packed_gates(self, context: torch.Tensor) -> list[tuple[packedconv.PackedConv, ...]] | None:
+        """Per pass, the z/r filters and the doubled q filters over ``cat(h, x_rest)`` for :meth:`prepare`.
+
+        Packed for channels-last maps of ``context``'s size (:mod:`~evo_toolkit.flow.packedconv`) and
+        kept until a weight changes; ``None`` where that path does not apply.
+        """
+        params = [t for c in self.children() for t in (c.weight, c.bias)]
+        b, ctx, h, w = context.shape
+        if not packedconv.applies(packedconv.channels_last(context), *params):
+            return None
+        hid = self.convz1.out_channels
+        shape = (b, self.convz1.in_channels - ctx, h, w)
+
+        def make() -> list[tuple[packedconv.PackedConv, ...]]:
+            out = []
+            for cz, cr, cq in self._gate_convs():
+                wt = torch.cat([cz.weight, cr.weight, cq.weight], dim=0).detach()
+                varying = torch.cat([wt[:, :hid], wt[:, hid + ctx :]], dim=1)  # (3 hid, hid + C_rest, kh, kw)
+                zr = packedconv.pack(varying[: 2 * hid], None, cz.padding, shape)  # type: ignore[arg-type]
+                q2 = packedconv.pack(varying[2 * hid :] * 2.0, None, cz.padding, shape)  # type: ignore[arg-type]
+                out.append((zr, q2))
+            return out
+
+        return packedconv.cached_on(self, "gates", params, (b, ctx, h, w), make)
 
     @staticmethod
     def step(
@@ -182,6 +222,9 @@ class SepConvGRU(nn.Module):
         for p in prepared:
             if p.line is not None and fastconv.line_inference(h, x_rest):
                 h = SepConvGRU._line_pass(h, x_rest, p, p.line)
+                continue
+            if p.packed is not None and packedconv.applies(packedconv.channels_last(x_rest)):
+                h = SepConvGRU._packed_pass(h, x_rest, p.packed)
                 continue
             conv = fastconv.direct_conv2d
             gates = conv(x_rest, p.w_input, None, p.padding) + p.context_gates
@@ -210,6 +253,40 @@ class SepConvGRU(nn.Module):
         q = torch.tanh(fastconv.line_untile(products, p.context_gates[:, 2 * hid :], line.axis))
         return (1 - z) * h + z * q
 
+    @staticmethod
+    def _packed_pass(h: torch.Tensor, x_rest: torch.Tensor, gates: PackedPass) -> torch.Tensor:
+        """One GRU pass on channels-last maps with packed filters (:mod:`~evo_toolkit.flow.packedconv`).
+
+        Each gate is one convolution of ``cat(h, x_rest)`` (``cat(r * h, x_rest)`` for q) that adds the
+        context's share as it writes. ``tanh(a)`` is computed as ``2 sigmoid(2a) - 1`` from doubled q
+        filters and context (exact scalings; torch's float32 ``tanh`` ran 3-9x slower than its
+        ``sigmoid`` on a 2-core AMD EPYC; the two differ by ~1e-7 absolute), the update as
+        ``lerp(h, q, z) = (1 - z) h + z q``.
+        """
+        hid = h.shape[1]
+        h, x_rest = packedconv.channels_last(h), packedconv.channels_last(x_rest)
+        zr = packedconv.run(torch.cat([h, x_rest], dim=1), gates.zr, add=gates.context_zr).sigmoid_()
+        z, r = zr.split(hid, dim=1)
+        s = packedconv.run(torch.cat([r * h, x_rest], dim=1), gates.q2, add=gates.context_q2).sigmoid_()
+        return torch.lerp(h, s.mul_(2.0).sub_(1.0), z)
+
+
+class PackedPass(NamedTuple):
+    """One GRU pass prepared for channels-last maps (see :meth:`SepConvGRU.prepare`).
+
+    Attributes:
+        zr: packed (2 hidden, hidden + C_rest) z and r filters over ``cat(h, x_rest)``.
+        q2: packed (hidden, hidden + C_rest) q filters over ``cat(r * h, x_rest)``, doubled.
+        context_zr: (B, 2 hidden, H, W) channels-last z and r pre-activations of the context (biases
+            included).
+        context_q2: (B, hidden, H, W) channels-last q pre-activation of the context, doubled.
+    """
+
+    zr: packedconv.PackedConv
+    q2: packedconv.PackedConv
+    context_zr: torch.Tensor
+    context_q2: torch.Tensor
+
 
 class LineGates(NamedTuple):
     """F(4, 5) weights of one GRU pass (see :meth:`SepConvGRU.prepare`), from :func:`fastconv.line_weight`.
@@ -237,6 +314,9 @@ class PreparedPass(NamedTuple):
         padding: the pass's convolution padding (rows, cols).
         line: F(4, 5) Winograd weights for CPU inference, ``None`` where that path does not apply
             (autograd, CUDA, other dtypes, no numba).
+        packed: the pass prepared for channels-last maps with packed filters, for CPU inference where
+            ``line`` does not apply (e.g. ``eraft-small``'s narrow GRU); then :meth:`UpdateBlock.step`
+            runs the whole step on channels-last maps. ``None`` elsewhere.
     """
 
     context_gates: torch.Tensor
@@ -245,6 +325,7 @@ class PreparedPass(NamedTuple):
     w_hidden_q: torch.Tensor
     padding: tuple[int, int]
     line: LineGates | None = None
+    packed: PackedPass | None = None
 
 
 class FlowHead(nn.Module):
@@ -348,8 +429,16 @@ class UpdateBlock(nn.Module):
         Returns:
             ``(net, mask or None, delta_flow)`` as :meth:`forward`.
         """
+        packed = all(p.packed is not None for p in prepared)
+        if packed:  # the whole step on channels-last maps (the convolutions then take packed filters)
+            net, corr, flow = (packedconv.channels_last(t) for t in (net, corr, flow))
         motion = self.encoder.step(flow, corr)
         net = self.gru.step(net, motion, prepared)
         delta_flow = self.flow_head.step(net)
-        mask = 0.25 * self.mask[2](fastconv.conv2d(self.mask[0], net, relu=True)) if with_mask else None
+        mask = None
+        if with_mask:
+            mask = 0.25 * fastconv.conv2d(self.mask[2], fastconv.conv2d(self.mask[0], net, relu=True))
+        if packed:
+            delta_flow = delta_flow.contiguous()
+            mask = None if mask is None else mask.contiguous()
         return net, mask, delta_flow
