@@ -145,15 +145,16 @@ class SepConvGRU(nn.Module):
             bias = torch.cat([cz.bias, cr.bias, cq.bias], dim=0)
             pad = cz.padding
             axis = fastconv.line_axis(cz.kernel_size, pad) if fast else None
+            context_gates = fastconv.direct_conv2d(context, w[:, hid : hid + ctx], bias, pad)  # type: ignore[arg-type]
             line = None
             if axis is not None:  # Winograd weights, hidden-state channels first, then the varying input
                 w_varying = torch.cat([w[:, :hid], w[:, hid + ctx :]], dim=1)  # (3 hid, hid + C_rest, kh, kw)
                 line = LineGates(
                     zr=fastconv.line_weight(w_varying[: 2 * hid]),
-                    q=fastconv.line_weight(w_varying[2 * hid :]),
+                    q2=fastconv.line_weight(w_varying[2 * hid :] * 2.0),
                     axis=axis,
+                    context_q2=context_gates[:, 2 * hid :] * 2.0,
                 )
-            context_gates = fastconv.direct_conv2d(context, w[:, hid : hid + ctx], bias, pad)  # type: ignore[arg-type]
             packed_pass = None
             if packed is not None:
                 packed_pass = PackedPass(
@@ -239,7 +240,8 @@ class SepConvGRU(nn.Module):
         """One GRU pass with F(4, 5) gate convolutions (:mod:`~evo_toolkit.flow.fastconv`).
 
         The hidden state's and the input's share of a gate add up in the Winograd domain, so each gate is
-        one batched GEMM over ``hidden + C_rest`` channels; the input's tiles serve both gates.
+        one batched GEMM over ``hidden + C_rest`` channels; the input's tiles serve both gates. ``tanh`` and
+        the update as in :meth:`_packed_pass`.
         """
         hid = h.shape[1]
         tiles = fastconv.line_planes(hid + x_rest.shape[1], h.shape, line.axis, workspace="gru tiles")
@@ -249,9 +251,9 @@ class SepConvGRU(nn.Module):
         zr = torch.sigmoid(fastconv.line_untile(products, p.context_gates[:, : 2 * hid], line.axis))
         z, r = zr.split(hid, dim=1)
         fastconv.line_tiles(r * h, line.axis, tiles[:, :hid])
-        products = fastconv.plane_matmul(line.q, tiles)
-        q = torch.tanh(fastconv.line_untile(products, p.context_gates[:, 2 * hid :], line.axis))
-        return (1 - z) * h + z * q
+        products = fastconv.plane_matmul(line.q2, tiles)
+        s = fastconv.line_untile(products, line.context_q2, line.axis).sigmoid_()
+        return torch.lerp(h, s.mul_(2.0).sub_(1.0), z)
 
     @staticmethod
     def _packed_pass(h: torch.Tensor, x_rest: torch.Tensor, gates: PackedPass) -> torch.Tensor:
@@ -293,13 +295,16 @@ class LineGates(NamedTuple):
 
     Attributes:
         zr: (8, 2 hidden, hidden + C_rest) z and r gate weights over ``cat(h, x_rest)``.
-        q: (8, hidden, hidden + C_rest) q gate weights over ``cat(r * h, x_rest)``.
+        q2: (8, hidden, hidden + C_rest) q gate weights over ``cat(r * h, x_rest)``, doubled (``tanh`` is
+            computed from ``sigmoid``, see :meth:`SepConvGRU._packed_pass`).
         axis: 3 for the horizontal (1x5) pass, 2 for the vertical (5x1) one.
+        context_q2: (B, hidden, H, W) the q pre-activation of the context (bias included), doubled.
     """
 
     zr: torch.Tensor
-    q: torch.Tensor
+    q2: torch.Tensor
     axis: int
+    context_q2: torch.Tensor
 
 
 class PreparedPass(NamedTuple):
