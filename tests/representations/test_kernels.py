@@ -132,6 +132,27 @@ def test_histogram_and_time_surface_equal_torch_path(rectified, rng):
         assert torch.equal(ts_mod._latest_times(fb), ts_mod._latest_times_torch(fb))
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_time_surface_decay_equals_the_torch_path(rng, monkeypatch, threads):
+    """The one-pass decay kernel against the torch path's float32 steps: within exp's last bits, unseen
+    pixels exactly 0, per-window reference times; the same values for any thread count."""
+    ev = random_events(5000, 40, 48, rng)
+    off = torch.tensor([0, 0, 2000, 2001, 5000])
+    refs = torch.tensor([10, int(ev.t[1999]) + 7, int(ev.t[2000]), int(ev.t[-1]) + 50_000])
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    monkeypatch.setattr(_kernels, "_threads", lambda n, per_thread=0: threads)  # small maps: force the split
+    try:
+        ours = ts_mod.events_to_time_surface_batch(ev, off, tau_us=3000.0, t_ref_us=refs)
+    finally:
+        torch.set_num_threads(before)
+    monkeypatch.setenv("EVO_TOOLKIT_NUMBA", "0")
+    ref = ts_mod.events_to_time_surface_batch(ev, off, tau_us=3000.0, t_ref_us=refs)
+    assert ours.dtype == torch.float32 and ours.shape == (4, 2, 40, 48)
+    assert torch.equal(ours == 0, ref == 0) and float(ours[0].abs().sum()) == 0.0
+    torch.testing.assert_close(ours, ref, rtol=3e-7, atol=0)
+
+
 @pytest.mark.parametrize("rectified", [False, True])
 def test_env_switch_selects_the_torch_path(rectified, rng, monkeypatch):
     ev = random_events(500, 6, 8, rng, rectified=rectified)

@@ -29,8 +29,9 @@ results in one pass over the events, without the per-corner index/weight tempora
   no multi-threaded torch op (those leave OpenMP threads spinning on the cores numba's threads need).
 * **Histograms / time surfaces**: per-thread private counts (or latest timestamps) over contiguous
   event ranges, then a reduction. Counts are exact integers in float32 (below 2**24 events per
-  pixel), latest timestamps are a max: both independent of the order. The time surface's
-  ``exp`` stays in torch.
+  pixel), latest timestamps are a max: both independent of the order. The time surface's decay
+  is one more pass (:func:`time_decay`): the torch path's float32 steps, one output allocation
+  instead of six intermediate maps (numba's ``exp`` is within 1-2 ulp of torch's).
 
 * **Threads**: torch's intra-op count (:func:`num_threads`), through
   :func:`evo_toolkit.utils.numba_pool.parallel_region`: numba's OpenMP threading layer where it loads,
@@ -251,4 +252,27 @@ def pixel_scatter(
             impl.pixels_parallel(xs, ys, ts, ps, off, h, w, latest, layout, empty(int(layout[3][-1])), out)
         else:
             impl.pixels_serial(xs, ys, ts, ps, off, h, w, latest, out)
+    return torch.from_numpy(out)
+
+
+def time_decay(latest: torch.Tensor, t_ref: torch.Tensor, tau_us: float, per_window: int) -> torch.Tensor:
+    """``exp(-(t_ref - latest) / tau_us)`` per entry of :func:`pixel_scatter`'s latest times, 0 where unseen.
+
+    Args:
+        latest: ``(B * per_window,)`` int64 µs, ``INT64_MIN`` for no event.
+        t_ref: ``(B,)`` int64 µs, each window's reference time.
+        tau_us: decay constant (> 0).
+        per_window: entries per window (``2 * H * W``).
+
+    Returns:
+        ``(B * per_window,)`` float32: the time surface of the torch path (the age in float32 divided by
+        ``-tau_us`` in float32), in one pass and one allocation instead of six; ``exp`` is numba's
+        (within 1-2 ulp of torch's).
+    """
+    impl = _require()
+    lat, ref = _np(latest), _np(t_ref.to(torch.int64))
+    out = np.empty(lat.shape[0], dtype=np.float32)
+    nt = _threads(lat.shape[0], per_thread=1 << 18)
+    with parallel_region(nt) as parallel:
+        (impl.decay_parallel if parallel else impl.decay_serial)(lat, ref, np.float32(-tau_us), per_window, out)
     return torch.from_numpy(out)

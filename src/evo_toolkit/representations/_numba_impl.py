@@ -657,3 +657,27 @@ def pixels_parallel(x, y, t, p, off, height, width, latest, layout, buf, out):  
                         out[r * hw2 + k] += v
                     elif v > out[r * hw2 + k]:
                         out[r * hw2 + k] = v
+
+
+_DBLOCK = 1 << 16
+
+
+def _decay_body(latest, t_ref, neg_tau, hw2, out):  # noqa: ANN001, ANN202
+    """``out[i] = exp(float32(t_ref[w] - latest[i]) / neg_tau)`` (0 where ``latest`` is ``INT64_MIN``).
+
+    ``latest``: ``(B * hw2,)`` int64 µs; ``t_ref``: ``(B,)`` int64; ``neg_tau``: float32 ``-tau``; ``w``
+    the window of entry ``i`` (``i // hw2``). The float32 steps of the torch path, in one pass.
+    """
+    n = latest.shape[0]
+    zero = np.float32(0.0)
+    for blk in prange((n + _DBLOCK - 1) // _DBLOCK):
+        for i in range(blk * _DBLOCK, min(n, (blk + 1) * _DBLOCK)):
+            v = latest[i]
+            if v == _I64_MIN:
+                out[i] = zero
+            else:
+                out[i] = np.exp(np.float32(t_ref[i // hw2] - v) / neg_tau)
+    return out
+
+
+decay_serial, decay_parallel = serial_and_parallel(_decay_body, "decay")

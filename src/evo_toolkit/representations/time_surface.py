@@ -77,6 +77,8 @@ def _time_surface_from_flat(
             i = int(torch.nonzero(late)[0])
             raise ValueError(f"t_ref_us: window {i} has events up to {int(t_last[i])} µs, after its "
                              f"reference time {int(t_ref[i])} µs (t_ref_us must be >= the last event)")
+    if fb.device.type == "cpu" and _kernels.available():
+        return _kernels.time_decay(latest.view(-1), t_ref, tau_us, 2 * h * w).view(b, 2, h, w)
     seen = latest != _NONE
     age = (t_ref[:, None] - torch.where(seen, latest, t_ref[:, None])).to(torch.float32)
     surf = torch.exp(age / -tau_us)
