@@ -274,5 +274,6 @@ def time_decay(latest: torch.Tensor, t_ref: torch.Tensor, tau_us: float, per_win
     out = np.empty(lat.shape[0], dtype=np.float32)
     nt = _threads(lat.shape[0], per_thread=1 << 18)
     with parallel_region(nt) as parallel:
-        (impl.decay_parallel if parallel else impl.decay_serial)(lat, ref, np.float32(-tau_us), per_window, out)
+        decay = impl.decay_parallel if parallel else impl.decay_serial
+        decay(lat, ref, np.float32(-tau_us), per_window, out)
     return torch.from_numpy(out)
