@@ -22,6 +22,11 @@ Two ways to run a refinement step, with the same weights and the same maths:
   input's share of a gate add up before the output transform. Same weights, float rounding apart
   (~2e-6 relative per convolution); measured on a 2-core CPU, E-RAFT at 480x640 ran 1.1-1.3x faster
   than with the direct convolutions.
+
+  Where the GRU is too narrow for those gates (``eraft-small``, or without numba), :meth:`prepare`
+  packs its filters for oneDNN instead (:mod:`~evo_toolkit.flow.packedconv`) and the whole step runs
+  on channels-last maps, every layer with packed filters: on 16x20 maps oneDNN otherwise spends much
+  of each call reordering filters and layouts (``eraft-small``'s pair forward ~1.2x faster).
 """
 
 from __future__ import annotations
