@@ -272,12 +272,16 @@ class TestInferencePaths:
         torch.testing.assert_close(low_a, low_b, atol=1e-10, rtol=0)
 
     def test_prepared_matches_reference_float32(self, small_model: ERAFT, rng: torch.Generator) -> None:
+        """The small preset at CPU inference: the packed channels-last step (flow/packedconv.py)."""
         ref = ERAFT.small(update_impl="reference").eval()
         ref.load_state_dict(small_model.state_dict())
         v0, v1 = _pair(rng)
         with torch.no_grad():
+            prepared = small_model.update_block.prepare(torch.zeros(1, 64, 12, 16))
+            assert all(p.packed is not None for p in prepared)  # the path under test
             _, a = small_model(v0, v1, iters=12)
             _, b = ref(v0, v1, iters=12)
+        assert a[-1].shape == b[-1].shape
         assert float((a[-1] - b[-1]).abs().max()) <= 1e-4
 
     def test_standard_inference_paths_match_reference_float32(
