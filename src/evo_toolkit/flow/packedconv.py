@@ -165,7 +165,7 @@ def run(
 
 
 def cached(conv: nn.Conv2d, x: torch.Tensor) -> PackedConv:
-    """``conv``'s filters packed for ``x``'s shape, kept on the layer until its weight or bias changes.
+    """``conv``'s filters packed for ``x``'s shape, kept for the layer until its weight or bias changes.
 
     One packing per layer is kept (the last input shape). For inference-tensor parameters nothing is
     kept (see the module notes).
