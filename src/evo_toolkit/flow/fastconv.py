@@ -31,8 +31,8 @@ too small to gain, above them the tile buffers no longer stay in the caches.
 
 Any call that needs a gradient, runs on CUDA or in another dtype, under ``torch.jit`` tracing /
 scripting, ``torch.compile`` or CPU autocast, without numba or with ``EVO_TOOLKIT_NUMBA=0``, is the
-layer's own forward. The transformed 3x3 weights are cached on the module (not in its ``state_dict``) and
-recomputed when the weight changes (in-place updates bump its version).
+layer's own forward. The transformed 3x3 weights are kept beside the module (not in its ``state_dict``)
+and recomputed when the weight changes (in-place updates bump its version).
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ from torch import nn
 
 from evo_toolkit.flow import packedconv
 from evo_toolkit.utils import numba_pool
-from evo_toolkit.utils.versions import tensor_versions
+from evo_toolkit.utils.versions import cached_for
 
 __all__ = [
     "FEW_OUTPUTS",
@@ -109,8 +109,6 @@ LINE_MIN_CHANNEL_PRODUCT = 2 * 128 * 128
 """GRU passes whose z/r gate has fewer (hidden + input) x 2 hidden channels keep the direct convolutions
 (``eraft-small``'s 128 x 128 gained in isolation but not inside the refinement loop)."""
 
-_CACHE_ATTR = "_evo_winograd_weight"
-
 # G of F(2x2, 3x3): U = G g G^T maps a 3x3 filter to its 4x4 Winograd-domain form.
 _G = ((1.0, 0.0, 0.0), (0.5, 0.5, 0.5), (0.5, -0.5, 0.5), (0.0, 0.0, 1.0))
 
@@ -137,27 +135,17 @@ def winograd_weight(weight: torch.Tensor) -> torch.Tensor:
 
 
 def _cached(conv: nn.Conv2d, name: str, make: Callable[[torch.Tensor], torch.Tensor]) -> torch.Tensor:
-    """``make(conv.weight)``, cached on the module under ``name`` until the weight changes.
+    """``make(conv.weight)``, kept for the module under ``name`` until the weight changes.
 
-    A weight that is an inference tensor has no version counter: then ``make`` runs at every call.
+    (:func:`~evo_toolkit.utils.versions.cached_for`; a weight that is an inference tensor has no
+    version counter: then ``make`` runs at every call.)
     """
     w = conv.weight
-    versions = tensor_versions([w])
-    if versions is None:  # an inference tensor: no version counter, so nothing cached can be trusted
-        with torch.no_grad():
-            return make(w.detach())
-    key = (w.data_ptr(), versions, w.device, tuple(w.shape))
-    store = conv.__dict__.setdefault(_CACHE_ATTR, {})
-    cached = store.get(name)
-    if cached is None or cached[0] != key:
-        with torch.inference_mode(False), torch.no_grad():
-            cached = (key, make(w.detach()))
-        store[name] = cached
-    return cached[1]
+    return cached_for(conv, name, [w], (w.device, tuple(w.shape)), lambda: make(w.detach()))
 
 
 def _cached_winograd_weight(conv: nn.Conv2d) -> torch.Tensor:
-    """:func:`winograd_weight` of ``conv.weight``, cached on the module until the weight changes."""
+    """:func:`winograd_weight` of ``conv.weight``, kept for the module until the weight changes."""
     return _cached(conv, "winograd", winograd_weight)
 
 

@@ -9,10 +9,10 @@ oneDNN 3.12), the eleven convolution shapes of one ``eraft-small`` refinement st
 instead of 2.14 ms with NCHW maps, interleaved. A ReLU after the convolution is fused into it.
 
 The packed filters are oneDNN (``torch._mkldnn``) tensors for one input shape; :func:`cached` keeps
-them for a layer and packs again when the weight or the input shape changes. They are kept in a table
-beside the module, not in it: such tensors cannot be copied or saved, and ``copy.deepcopy`` /
-``torch.save`` of a model must keep working after inference. A weight that is an inference tensor
-carries no version counter, so it is packed at every call instead.
+them for a layer and packs again when the weight or the input shape changes
+(:func:`~evo_toolkit.utils.versions.cached_for`: beside the module, not in it, as such tensors cannot
+be copied or saved and ``copy.deepcopy`` / ``torch.save`` of a model must keep working). A weight
+that is an inference tensor carries no version counter, so it is packed at every call instead.
 
 Same maths as ``F.conv2d`` to float rounding (~1e-6 relative). :func:`applies` says where this path
 runs: CPU float32 channels-last maps, no gradient, eager mode (not under ``torch.jit`` tracing /
@@ -23,19 +23,14 @@ operators (every CPU build since 2.0; checked once).
 from __future__ import annotations
 
 import functools
-import weakref
-from collections.abc import Callable, Hashable
-from typing import NamedTuple, TypeVar
+from typing import NamedTuple
 
 import torch
 from torch import nn
 
-from evo_toolkit.utils.versions import tensor_versions
+from evo_toolkit.utils.versions import cached_for
 
-__all__ = ["PackedConv", "applies", "available", "cached", "cached_on", "channels_last", "pack", "run"]
-
-_T = TypeVar("_T")
-_KEPT: weakref.WeakKeyDictionary[nn.Module, dict[str, tuple[Hashable, object]]] = weakref.WeakKeyDictionary()
+__all__ = ["PackedConv", "applies", "available", "cached", "channels_last", "pack", "run", "usable"]
 
 
 class PackedConv(NamedTuple):
@@ -87,17 +82,17 @@ def channels_last(x: torch.Tensor) -> torch.Tensor:
 
 
 def applies(x: torch.Tensor, *weights: torch.Tensor | None) -> bool:
-    """Whether :func:`run` serves ``x`` with these filters: CPU float32 channels-last, no gradient, eager.
+    """Whether :func:`run` serves ``x`` with these filters: a channels-last map for which :func:`usable`.
 
     A map with one channel or one pixel is both NCHW- and channels-last-contiguous; it counts as
     channels-last here (the outputs are channels-last).
     """
-    if not (
-        x.dim() == 4
-        and x.device.type == "cpu"
-        and x.dtype == torch.float32
-        and x.is_contiguous(memory_format=torch.channels_last)
-    ):
+    return x.dim() == 4 and x.is_contiguous(memory_format=torch.channels_last) and usable(x, *weights)
+
+
+def usable(x: torch.Tensor, *weights: torch.Tensor | None) -> bool:
+    """Whether this path may run on ``x`` (B, C, H, W) in either layout: CPU float32, no gradient, eager."""
+    if not (x.dim() == 4 and x.device.type == "cpu" and x.dtype == torch.float32):
         return False
     if torch.jit.is_tracing() or torch.jit.is_scripting() or torch.compiler.is_compiling():
         return False
@@ -171,29 +166,4 @@ def cached(conv: nn.Conv2d, x: torch.Tensor) -> PackedConv:
     kept (see the module notes).
     """
     make = functools.partial(pack, conv.weight, conv.bias, conv.padding, tuple(x.shape), conv.stride)  # type: ignore[arg-type]
-    return cached_on(conv, "conv", [conv.weight, conv.bias], tuple(x.shape), make)
-
-
-def cached_on(
-    module: nn.Module,
-    name: str,
-    tensors: list[torch.Tensor | None],
-    extra_key: Hashable,
-    make: Callable[[], _T],
-) -> _T:
-    """``make()``, kept for ``module`` under ``name`` while ``tensors`` and ``extra_key`` are unchanged.
-
-    ``tensors`` are compared by storage and version counter; if one is an inference tensor nothing is
-    kept and ``make`` runs at every call. One value per ``(module, name)``.
-    """
-    versions = tensor_versions(tensors)
-    if versions is None:
-        return make()
-    key = (tuple(t.data_ptr() if t is not None else None for t in tensors), versions, extra_key)
-    store = _KEPT.setdefault(module, {})
-    entry = store.get(name)
-    if entry is None or entry[0] != key:
-        with torch.inference_mode(False), torch.no_grad():
-            entry = (key, make())
-        store[name] = entry
-    return entry[1]  # type: ignore[return-value]
+    return cached_for(conv, "packed conv", [conv.weight, conv.bias], tuple(x.shape), make)

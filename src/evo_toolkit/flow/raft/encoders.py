@@ -19,7 +19,7 @@ from torch import nn
 from evo_toolkit.flow import fastconv
 from evo_toolkit.utils import numba_pool
 from evo_toolkit.utils.checks import check_shape
-from evo_toolkit.utils.versions import tensor_versions
+from evo_toolkit.utils.versions import cached_for
 
 NormKind = Literal["instance", "batch", "none"]
 
@@ -153,9 +153,6 @@ class ResidualBlock(nn.Module):
         return self.relu(x + y)
 
 
-_FOLD_CACHE = "_evo_folded_batch_norm"
-
-
 def _foldable(norm: nn.Module, tensors: Sequence[torch.Tensor]) -> nn.BatchNorm2d | None:
     """``norm`` if it is an eval-mode ``nn.BatchNorm2d`` with running statistics, no gradient needed."""
     if not isinstance(norm, nn.BatchNorm2d) or norm.training or norm.running_var is None:
@@ -169,8 +166,9 @@ def conv_norm(
     """``activation(norm(conv(x)))``; with ``fold``, an eval-mode batch norm is folded into the convolution.
 
     Folding scales the filters by ``weight / sqrt(running_var + eps)`` and shifts the bias to match: one
-    pass over the output fewer. The folded parameters are cached on the convolution (not in its
-    ``state_dict``) and recomputed when any of the parameters or statistics changes. Without autograd,
+    pass over the output fewer. The folded parameters are kept beside the convolution (not in its
+    ``state_dict``; :func:`~evo_toolkit.utils.versions.cached_for`) and recomputed when any of the
+    parameters or statistics changes. Without autograd,
     an :class:`InstanceNorm2d` (and a ReLU after it) of a channels-last CPU output is applied in place
     (:func:`instance_norm_`). Other norms, and calls that need a gradient, take ``norm(conv(x))``.
 
@@ -198,24 +196,17 @@ def conv_norm(
         y = norm(y)
         return y if activation is None else activation(y)
     state = [conv.weight, conv.bias, bn.weight, bn.bias, bn.running_mean, bn.running_var]
-    versions = tensor_versions(state)  # None for inference tensors: fold again at every call
-    key = (
-        None
-        if versions is None
-        else (tuple(t.data_ptr() if t is not None else None for t in state), versions, bn.eps)
-    )
-    cached = conv.__dict__.get(_FOLD_CACHE)
-    if key is None or cached is None or cached[0] != key:
-        with torch.inference_mode(False), torch.no_grad():
-            w, b, gamma, beta, mean, var = (t.detach().double() if t is not None else None for t in state)
-            scale = (var + bn.eps).rsqrt() * (gamma if gamma is not None else 1.0)
-            bias = (b if b is not None else torch.zeros_like(mean)) - mean
-            bias = bias * scale + (beta if beta is not None else 0.0)
-            weight = (w * scale.view(-1, 1, 1, 1)).to(conv.weight.dtype)
-            cached = (key, weight.contiguous(), bias.to(conv.weight.dtype))
-        if key is not None:
-            conv.__dict__[_FOLD_CACHE] = cached
-    y = fastconv.layer_conv2d(conv, x, cached[1], cached[2])
+
+    def fold_into_conv() -> tuple[torch.Tensor, torch.Tensor]:
+        w, b, gamma, beta, mean, var = (t.detach().double() if t is not None else None for t in state)
+        scale = (var + bn.eps).rsqrt() * (gamma if gamma is not None else 1.0)
+        bias = (b if b is not None else torch.zeros_like(mean)) - mean
+        bias = bias * scale + (beta if beta is not None else 0.0)
+        weight = (w * scale.view(-1, 1, 1, 1)).to(conv.weight.dtype)
+        return weight.contiguous(), bias.to(conv.weight.dtype)
+
+    folded = cached_for(conv, "folded batch norm", state, bn.eps, fold_into_conv)
+    y = fastconv.layer_conv2d(conv, x, *folded)
     return y if activation is None else activation(y)
 
 

@@ -39,6 +39,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from evo_toolkit.flow import fastconv, packedconv
+from evo_toolkit.utils.versions import cached_for
 
 
 class MotionEncoder(nn.Module):
@@ -193,7 +194,7 @@ class SepConvGRU(nn.Module):
         """
         params = [t for c in self.children() for t in (c.weight, c.bias)]
         b, ctx, h, w = context.shape
-        if not packedconv.applies(packedconv.channels_last(context), *params):
+        if not packedconv.usable(context, *params):
             return None
         hid = self.convz1.out_channels
         shape = (b, self.convz1.in_channels - ctx, h, w)
@@ -208,7 +209,7 @@ class SepConvGRU(nn.Module):
                 out.append((zr, q2))
             return out
 
-        return packedconv.cached_on(self, "gates", params, (b, ctx, h, w), make)
+        return cached_for(self, "packed gates", params, (b, ctx, h, w), make)
 
     @staticmethod
     def step(
@@ -229,7 +230,7 @@ class SepConvGRU(nn.Module):
             if p.line is not None and fastconv.line_inference(h, x_rest):
                 h = SepConvGRU._line_pass(h, x_rest, p, p.line)
                 continue
-            if p.packed is not None and packedconv.applies(packedconv.channels_last(x_rest)):
+            if p.packed is not None and packedconv.usable(x_rest):
                 h = SepConvGRU._packed_pass(h, x_rest, p.packed)
                 continue
             conv = fastconv.direct_conv2d
